@@ -12,9 +12,9 @@ import argparse
 import statistics
 import time
 
-from poda_hw import body_kernels as bk
-from poda_hw.engine import Engine
-from poda_hw.figure_config import load_figure, resolve_shipped
+from poda_hw.compiled import body_kernels as bk
+from poda_hw.figure.loader import load_figure, resolve_shipped
+from poda_hw.locomotion.engine import Engine
 
 FIGURES = ("poda_quadruped", "insect14")
 PATHS = ("circle:1.0", "straight:3", str(resolve_shipped("slalom", "paths")))

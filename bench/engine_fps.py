@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 from poda_hw import load_figure
-from poda_hw.engine import Engine
+from poda_hw.locomotion.engine import Engine
 
 from .timing import measure
 

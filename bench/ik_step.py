@@ -20,8 +20,8 @@ import importlib.util
 import numpy as np
 
 from poda_hw import ConnectorSolver, LegSolver, load_figure
-from poda_hw.ik import solve_ik
-from poda_hw.kernels import HAVE_NUMBA
+from poda_hw.compiled.leg_kernels import HAVE_NUMBA
+from poda_hw.limb.ik import solve_ik
 
 from .timing import measure
 
@@ -91,8 +91,9 @@ def run(repeats: int = 7, run_s: float = 0.05, log=print) -> dict:
             skipped[name] = f"failed to load: {type(e).__name__}: {e}"
             return None
 
+    from poda_hw.compiled.leg_kernels import np_dq
+
     from . import peers
-    from poda_hw.kernels import np_dq
     pin = build("pinocchio", lambda: peers.PinocchioLegs(fig.legs, ji))
     if pin is not None:
         add("pinocchio: computeJointJacobians + batched NumPy solve", "step",
@@ -148,7 +149,7 @@ def run(repeats: int = 7, run_s: float = 0.05, log=print) -> dict:
 def engine_blocks(fig, frames: int, **run):
     """The IK inputs of an engine run, as the engine hands them to the block kernels: legs [(q0,
     targets, centers, gains)] and spine [(q0, targets)], one entry per block."""
-    from poda_hw.engine import Engine
+    from poda_hw.locomotion.engine import Engine
     legs, spine = [], []
     leg_call, spine_call = LegSolver.track_block, ConnectorSolver.track_block
 

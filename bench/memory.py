@@ -18,7 +18,7 @@ import tracemalloc
 import numpy as np
 
 from poda_hw import LegSolver, load_figure
-from poda_hw.engine import Engine
+from poda_hw.locomotion.engine import Engine
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from poda_hw.kernels import np_dq
-from poda_hw.kinematics import link_transform
+from poda_hw.compiled.leg_kernels import np_dq
+from poda_hw.limb.kinematics import link_transform
 
 
 def placements(chain) -> list[np.ndarray]:
@@ -123,6 +123,7 @@ class IkpyLegs:
 
     def __init__(self, legs):
         import warnings
+
         from ikpy.chain import Chain
         from ikpy.link import OriginLink, URDFLink
         self.chains = []

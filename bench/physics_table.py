@@ -26,8 +26,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from poda_hw import load_figure  # noqa: E402
-from poda_hw.engine import Engine  # noqa: E402
-from poda_hw.gait import named_gait  # noqa: E402
+from poda_hw.locomotion.engine import Engine  # noqa: E402
+from poda_hw.locomotion.gait import named_gait  # noqa: E402
 from poda_hw.sim.mjcf import ModelOptions  # noqa: E402
 from poda_hw.sim.preview import physics_preview  # noqa: E402
 

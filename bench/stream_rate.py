@@ -7,7 +7,7 @@ Wire limit: one frame is one sync write of the goals, one sync read of the prese
 capture of one frame's packets (what dynamixel_sdk sends), not from a formula.
 
 Measured: (1) the driver's write_goal + read_present round trip, back to back (no clock); (2) the
-bridge's `poda_hw.stream.Stream`, feedback every frame, at increasing rates: a rate is sustained when
+bridge's `poda_hw.bridge.stream.Stream`, feedback every frame, at increasing rates: a rate is sustained when
 every frame is sent (none skipped: by the stream's overrun rule each left less than a period late) and
 no fault is counted; the 99th-percentile lateness is reported with it. Four buses: the `null` driver
 (no wire: the stream's own ceiling, its threads real-time as in "pty"); "pty": the emulator in its
@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 
+from poda_hw.bridge.rig import load_rig
 from poda_hw.drivers.registry import load_driver
-from poda_hw.rig import load_rig
 from poda_hw.sim.bus import EmulatedBus
 
 RATES_HZ = [50, 100, 200, 250, 300, 310, 320, 325, 330, 340, 350, 360, 400, 450, 600, 800, 1000]
@@ -98,7 +98,7 @@ def wire_bytes(rig) -> dict:
 
 
 def round_trip_hz(rig, pty: bool | None, seconds: float = 1.0, priority: int = 0) -> float:
-    from poda_hw.stream import realtime, restore_scheduling
+    from poda_hw.bridge.stream import realtime, restore_scheduling
     emu = _Emulator(rig, pty, priority=priority)
     drv = emu.driver
     drv.open()
@@ -119,7 +119,7 @@ def round_trip_hz(rig, pty: bool | None, seconds: float = 1.0, priority: int = 0
 
 def stream_at(rig, rate_hz: float, q_frames: np.ndarray, seconds: float, pty: bool | None,
               priority: int = 0) -> dict:
-    from poda_hw.stream import Stream, StreamOptions
+    from poda_hw.bridge.stream import Stream, StreamOptions
     emu = _Emulator(rig, pty, priority=priority)
     drv = emu.driver
     n = int(round(rate_hz * seconds))
@@ -149,12 +149,12 @@ def run(rates=RATES_HZ, seconds: float = SECONDS_PER_RATE, log=print) -> dict:
     log(f"  wire limit {limit['wire_limit_hz']:.0f} Hz ({wb}); the emulator charges the same bytes")
     out = {"limit": limit}
     try:
-        import poda_hw.stream  # noqa: F401
-        from poda_hw.engine import Engine
+        import poda_hw.bridge.stream  # noqa: F401
+        from poda_hw.locomotion.engine import Engine
         q_frames = np.array([f.q for f in Engine(rig.figure, kinematic=True, rate_hz=100).run(2.0)])
     except ImportError:
         q_frames = None
-        out["note"] = "poda_hw.stream is not there: the driver round trip is the measure"
+        out["note"] = "poda_hw.bridge.stream is not there: the driver round trip is the measure"
     for mode, pty, priority in (("null_driver", None, PRIORITY), ("pty", True, PRIORITY), ("pty_normal", True, 0),
                                 ("in_process", False, 0)):
         rt = round_trip_hz(rig, pty, priority=priority)

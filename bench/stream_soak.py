@@ -23,10 +23,10 @@ import time
 
 import numpy as np
 
-from poda_hw.engine import Engine
+from poda_hw.bridge.rig import load_rig
+from poda_hw.bridge.stream import Stream, StreamOptions
 from poda_hw.drivers.registry import load_driver
-from poda_hw.rig import load_rig
-from poda_hw.stream import Stream, StreamOptions
+from poda_hw.locomotion.engine import Engine
 
 
 def _cpu_s(pid: int) -> float:

@@ -17,8 +17,8 @@ as `BusFault` carrying the servo id and the SDK's own result code; drivers never
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -178,7 +178,7 @@ class Driver(ABC):
     def close(self) -> list[BusFault]:
         """Torque off on every servo, close the port; return the faults met (never raises them)."""
 
-    def __enter__(self) -> "Driver":
+    def __enter__(self) -> Driver:
         self.open()
         return self
 

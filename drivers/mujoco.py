@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PodaError
-from .base import BusFault, BusSpec, Driver, Health, ServoInfo
+from .base import BusFault, Driver, Health, ServoInfo
 
 #: a pause longer than this between writes is simulated as this long (s)
 MAX_CATCH_UP_S = 0.1
@@ -28,13 +28,13 @@ MAX_CATCH_UP_S = 0.1
 class _World:
     """One rig's figure in MuJoCo, shared by that rig's mujoco drivers."""
 
-    _open: dict[str, "_World"] = {}
+    _open: dict[str, _World] = {}
     _lock = threading.Lock()
 
     def __init__(self, rig):
         from ..sim.mjcf import ModelOptions
-        from ..sim.twin import servo_profile_of
         from ..sim.mjfigure import MjFigure
+        from ..sim.twin import servo_profile_of
         self.rig = rig
         self.mjf = MjFigure(rig.figure, ModelOptions(servo=servo_profile_of(rig)))
         act = self.mjf.layout.actuators
@@ -54,8 +54,8 @@ class _World:
         self._apply_torque()
 
     @classmethod
-    def acquire(cls, rig_spec: str) -> "_World":
-        from ..rig import load_rig
+    def acquire(cls, rig_spec: str) -> _World:
+        from ..bridge.rig import load_rig
         rig = load_rig(rig_spec)
         key = str(Path(rig.path).resolve())
         with cls._lock:

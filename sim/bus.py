@@ -224,7 +224,7 @@ class EmulatedBus:
             server.close()
         self._pty.clear()
 
-    def __enter__(self) -> "EmulatedBus":
+    def __enter__(self) -> EmulatedBus:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -36,7 +36,7 @@ class FaultSpec:
     seed: int = 0
 
     @classmethod
-    def parse(cls, text: str) -> "FaultSpec":
+    def parse(cls, text: str) -> FaultSpec:
         fields: dict = {"silence": [], "errors": []}
         for item in (i.strip() for i in text.split(",")):
             if item:

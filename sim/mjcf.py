@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..figure import Figure
-from ..kinematics import Chain
+from ..figure.model import Figure
+from ..limb.kinematics import Chain
 
 #: a body with degrees of freedom needs some mass in MuJoCo: a DH frame that carries none (a joint
 #: stacked on another with no link between) gets this much (kg), the mass of a screw or two

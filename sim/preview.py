@@ -16,16 +16,16 @@ z), whether it fell, the largest foot slip while in contact and the number of fr
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Callable
 
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
-from ..engine import Engine, Frame  # noqa: E402
-from ..path import BodyPath  # noqa: E402
+from ..locomotion.engine import Engine, Frame  # noqa: E402
+from ..locomotion.path import BodyPath  # noqa: E402
 from .mjcf import ModelOptions  # noqa: E402
 from .mjfigure import MjFigure  # noqa: E402
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from functools import partial
 
-from .protocol_dxl1 import (ACTION, PING, READ, REG_WRITE, RESET, SYNC_READ, SYNC_WRITE, WRITE, Dialect,
-                            handle as _handle, parse)
+from .protocol_dxl1 import ACTION, PING, READ, REG_WRITE, RESET, SYNC_READ, SYNC_WRITE, WRITE, Dialect, parse
+from .protocol_dxl1 import handle as _handle
 
 FEETECH = Dialect(
     errbits={},

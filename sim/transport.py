@@ -38,7 +38,7 @@ PTY_LEAD_S = 20e-6
 class Link:
     """One host connection: its receive buffer and its schedule of replies (wall-clock due times)."""
 
-    def __init__(self, bus: "EmulatedBus"):
+    def __init__(self, bus: EmulatedBus):
         self.bus = bus
         self.buffer = bytearray()
         self._last_rx = 0.0
@@ -70,7 +70,7 @@ class InProcessSerial:
     """A pyserial-like port wired straight to the bus (no thread, no fd); `wait_readable` stands in
     for select() on a real port's fd."""
 
-    def __init__(self, bus: "EmulatedBus", baudrate: int = 1_000_000, port: str = "emulated"):
+    def __init__(self, bus: EmulatedBus, baudrate: int = 1_000_000, port: str = "emulated"):
         self._bus = bus
         self._link = Link(bus)
         self._rx = bytearray()
@@ -147,7 +147,7 @@ class InProcessSerial:
         self.close()
 
 
-def sdk_port(bus: "EmulatedBus", sdk, name: str = "emulated"):
+def sdk_port(bus: EmulatedBus, sdk, name: str = "emulated"):
     """`sdk.PortHandler` (dynamixel_sdk or scservo_sdk, unmodified) whose serial port is `bus.serial()`."""
 
     class EmulatedPortHandler(sdk.PortHandler):
@@ -186,7 +186,7 @@ class PtyServer:
     in select() for the next request or the next due time, whichever comes first. `priority` > 0 runs
     the thread under SCHED_FIFO at that priority where permitted (`_fine_timers`)."""
 
-    def __init__(self, bus: "EmulatedBus", priority: int = 0):
+    def __init__(self, bus: EmulatedBus, priority: int = 0):
         self._bus = bus
         self._priority = int(priority)
         self._master, self._slave = os.openpty()

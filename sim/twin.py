@@ -20,7 +20,7 @@ from collections import Counter
 
 import numpy as np
 
-from ..rig import Rig
+from ..bridge.rig import Rig
 from .mjcf import SERVOS, ModelOptions
 from .mjfigure import MjFigure
 from .preview import SlipMeter

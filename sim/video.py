@@ -114,7 +114,7 @@ class VideoWriter:
         self.renderer.close()
         return self.path
 
-    def __enter__(self) -> "VideoWriter":
+    def __enter__(self) -> VideoWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench import peers, stream_rate  # noqa: E402
 from bench.timing import measure  # noqa: E402
 from poda_hw import LegSolver, load_figure  # noqa: E402
-from poda_hw.rig import load_rig  # noqa: E402
+from poda_hw.bridge.rig import load_rig  # noqa: E402
 
 
 def _needs(module):

@@ -4,12 +4,12 @@ forget, both kernel back ends, and the kinematic body on its path."""
 import numpy as np
 import pytest
 
-from poda_hw import body_kernels as bk
-from poda_hw.body import FrameStore, KinematicBody
-from poda_hw.dynamics import DynamicBody, Dynamics
-from poda_hw.gait import named_gait
-from poda_hw.path import parse_path
-from poda_hw.schedule import Schedule
+from poda_hw.compiled import body_kernels as bk
+from poda_hw.locomotion.body import FrameStore, KinematicBody
+from poda_hw.locomotion.dynamics import DynamicBody, Dynamics
+from poda_hw.locomotion.gait import named_gait
+from poda_hw.locomotion.path import parse_path
+from poda_hw.locomotion.schedule import Schedule
 
 DT = 0.01
 QUAD_NAMES = ["lf", "rf", "lh", "rh"]

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from poda_hw import body_kernels as bk
-from poda_hw.path import parse_path
+from poda_hw.compiled import body_kernels as bk
+from poda_hw.locomotion.path import parse_path
 
 SPECS = ["circle:1.0", "straight:3", "eight:0.7", "configs/paths/slalom.toml"]
 
@@ -43,7 +43,7 @@ def test_path_frames_equal_the_path_functions(spec, back_end):
 
 
 def test_speed_profile_kernel_equals_interp():
-    from poda_hw.path import BodyPath, circle, straight
+    from poda_hw.locomotion.path import BodyPath, circle, straight
     closed = BodyPath(circle(1.0).spline, speed_keys=[[0.5, 0.1], [2.0, 0.4], [5.0, 0.2]])
     opened = BodyPath(straight(3.0).spline, speed_keys=[[0.5, 0.1], [2.0, 0.4], [3.0, 0.0]])
     K = bk.backend()

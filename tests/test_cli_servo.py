@@ -13,9 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.cli import main
-from poda_hw.drivers.dynamixel import DynamixelDriver
-from poda_hw.rig import load_rig, resolve_rig
 from poda_hw.sim.bus import EmulatedBus
 
 POD = Path(sys.executable).with_name("poda")

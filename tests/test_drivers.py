@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import scservo_sdk
 
+from poda_hw.bridge.rig import load_rig
 from poda_hw.drivers.base import BusFault, BusSpec, ServoSpec
 from poda_hw.drivers.dynamixel import DynamixelDriver
 from poda_hw.drivers.feetech import FeetechDriver
 from poda_hw.drivers.models import MODELS
 from poda_hw.errors import PodaError
-from poda_hw.rig import load_rig
 from poda_hw.sim.bus import EmulatedBus
 
 # (protocol, model, driver class, SDK module) for every protocol the drivers speak.

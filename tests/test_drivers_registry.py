@@ -8,12 +8,12 @@ import textwrap
 import numpy as np
 import pytest
 
+from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.drivers.base import BusSpec, Driver
 from poda_hw.drivers.null import NullDriver
 from poda_hw.drivers.record import RecordDriver
 from poda_hw.drivers.registry import driver_names, load_driver
 from poda_hw.errors import PodaError
-from poda_hw.rig import load_rig, resolve_rig
 
 THIRD_PARTY = '''
 from poda_hw.drivers.null import NullDriver
@@ -101,7 +101,7 @@ def test_a_missing_sdk_names_the_extra(monkeypatch):
 
 def test_the_engine_modules_do_not_import_an_sdk():
     import subprocess
-    code = ("import sys; import poda_hw.rig, poda_hw.drivers.dynamixel, poda_hw.drivers.feetech; "
+    code = ("import sys; import poda_hw.bridge.rig, poda_hw.drivers.dynamixel, poda_hw.drivers.feetech; "
             "print(any(m in sys.modules for m in ('dynamixel_sdk', 'scservo_sdk', 'serial')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

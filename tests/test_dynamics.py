@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from poda_hw import load_figure
-from poda_hw.engine import Engine
+from poda_hw.bridge.recording import Recorder, support_slip_m
 from poda_hw.errors import UnreachableError
-from poda_hw.gait import named_gait
-from poda_hw.recording import Recorder, support_slip_m
+from poda_hw.locomotion.engine import Engine
+from poda_hw.locomotion.gait import named_gait
 
 _figs = {}
 
@@ -151,7 +151,7 @@ def test_a_live_speed_change_out_of_reach_is_refused_and_changes_nothing():
 
 @pytest.mark.parametrize("kinematic", [False, True], ids=["dynamics", "kinematic"])
 def test_gait_shift_walk_trot_walk_by_phase_shifts(kinematic):
-    from poda_hw.recording import achieved_timing
+    from poda_hw.bridge.recording import achieved_timing
     eng = Engine(figure("servo_quadruped"), gait="walk", path="straight", period=1.0, kinematic=kinematic)
     parts = [record(eng, 4.0)]
     # the library's trot (duty 0.5: its diagonal pairs' pushes cancel, the body stays level), not the
@@ -219,6 +219,7 @@ def test_the_spine_bends_with_the_turn_and_joins_the_sections_by_ik(kinematic):
 
 def test_a_given_vertical_force_sets_the_transfer_by_eq_13():
     from dataclasses import replace
+
     from poda_hw.errors import PodaError
     fig = figure("servo_quadruped")
     m, g, n = sum(s.mass_kg for s in fig.sections), 9.81, 4

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from poda_hw import load_figure
-from poda_hw.engine import Engine
+from poda_hw.bridge.recording import Recorder, achieved_timing, support_slip_m
 from poda_hw.errors import PodaError, UnreachableError
-from poda_hw.gait import NAMES, gait_pattern
-from poda_hw.recording import Recorder, achieved_timing, support_slip_m
+from poda_hw.locomotion.engine import Engine
+from poda_hw.locomotion.gait import NAMES, gait_pattern
 
 FIGURES = ["servo_quadruped", "hexapod", "insect14", "biped", "poda_quadruped"]
 _figs = {}

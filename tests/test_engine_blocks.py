@@ -1,13 +1,13 @@
-"""The engine computes frames in blocks (poda_hw.engine.BLOCK_FRAMES ahead, one compiled IK call per
+"""The engine computes frames in blocks (poda_hw.locomotion.engine.BLOCK_FRAMES ahead, one compiled IK call per
 block): the frames must not depend on the block size, also across live commands that land inside a
 block (the block's leg plans are undone from the command's frame on)."""
 
 import numpy as np
 import pytest
 
-import poda_hw.engine as engine_mod
+import poda_hw.locomotion.engine as engine_mod
 from poda_hw import load_figure
-from poda_hw.engine import Engine
+from poda_hw.locomotion.engine import Engine
 
 #: (figure, engine keywords, command at frame: (frame, keywords) or None)
 CASES = [
@@ -49,7 +49,7 @@ def test_after_construction_the_schedule_still_answers_for_the_past(name):
     """The engine starts mid-stride (its legs' last lift-offs and touchdowns lie before frame 0); the
     cached cycle windows must then still give eq. 9's support for every earlier time."""
     eng = Engine(load_figure(name))
-    from poda_hw.schedule import Schedule
+    from poda_hw.locomotion.schedule import Schedule
     t = -np.arange(1, 401) * eng.dt
     got = eng.schedule.support_block(t)
     want = np.array([Schedule(eng.gait).in_support(x) for x in t])      # a fresh schedule per time
@@ -89,7 +89,7 @@ def test_what_a_caller_does_to_a_frame_does_not_reach_the_engine():
 
 @pytest.mark.parametrize("kinematic", [True, False], ids=["kinematic", "dynamics"])
 def test_a_live_path_change_is_walked_from_where_the_body_is(kinematic):
-    from poda_hw.recording import Recorder, support_slip_m
+    from poda_hw.bridge.recording import Recorder, support_slip_m
     fig = load_figure("servo_quadruped")
     eng = Engine(fig, gait="trot", path="straight:5", kinematic=kinematic)
     rec = Recorder(fig.joint_names, fig.leg_names, eng.rate_hz)

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from poda_hw.cli import main
-from poda_hw.figure_config import load_figure, shipped_figures
-from poda_hw.ik import task_error
-from poda_hw.kinematics import pose
+from poda_hw.figure.loader import load_figure, shipped_figures
+from poda_hw.limb.ik import task_error
+from poda_hw.limb.kinematics import pose
 
 BROKEN = sorted((Path(__file__).parent / "data" / "broken_figures").glob("*.toml"))
 SHIPPED = {p.stem: p for p in shipped_figures()}

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from poda_hw.config.schema import Source
 from poda_hw.errors import ConfigError, PodaError
-from poda_hw.gait import NAMES, Gait, GaitError, gait_from_table, gait_pattern, named_gait
-from poda_hw.schema import Source
+from poda_hw.locomotion.gait import NAMES, Gait, GaitError, gait_from_table, gait_pattern, named_gait
 
 # Hips (body frame, x forward, y left), deliberately not in front-to-back order.
 QUAD_NAMES = ["rh", "lf", "rf", "lh"]

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from poda_hw.figure_config import load_figure
-from poda_hw.ik import ik_step, rotation_log, solve_ik, task_error
-from poda_hw.kinematics import Chain, pose
+from poda_hw.figure.loader import load_figure
+from poda_hw.limb.ik import ik_step, rotation_log, solve_ik, task_error
+from poda_hw.limb.kinematics import Chain
 
 
 def arm(rng, n, limits=np.pi):

@@ -7,11 +7,12 @@ import sys
 import numpy as np
 import pytest
 
-from poda_hw import LegSolver, kernels
-from poda_hw.figure import Figure, Section
-from poda_hw.figure_config import load_figure
-from poda_hw.ik import DAMPING_EPS, ik_step
-from poda_hw.kinematics import Chain, pose
+from poda_hw import LegSolver
+from poda_hw.compiled import leg_kernels as kernels
+from poda_hw.figure.loader import load_figure
+from poda_hw.figure.model import Figure, Section
+from poda_hw.limb.ik import DAMPING_EPS, ik_step
+from poda_hw.limb.kinematics import Chain, pose
 
 SHIPPED = ["servo_quadruped", "hexapod", "insect14", "biped", "poda_quadruped"]
 BACKENDS = ["numpy"] + (["numba"] if kernels.HAVE_NUMBA else [])
@@ -201,7 +202,8 @@ ALLOCATIONS = """
 import numba
 import numpy as np
 from numba.core.runtime import rtsys
-from poda_hw import LegSolver, kernels as K, load_figure
+from poda_hw import LegSolver, load_figure
+from poda_hw.compiled import leg_kernels as K
 fig = load_figure("poda_quadruped")
 s = LegSolver(fig, "numba")
 q = fig.reference_q.copy()
@@ -247,7 +249,7 @@ def test_bad_shapes_are_refused():
 
 
 def test_no_numba_switch_selects_the_numpy_back_end():
-    code = ("from poda_hw import kernels, LegSolver, load_figure; "
+    code = ("from poda_hw import LegSolver, load_figure; from poda_hw.compiled import leg_kernels as kernels; "
             "print(kernels.HAVE_NUMBA, LegSolver(load_figure('biped')).backend)")
     env = dict(os.environ, PODA_HW_NO_NUMBA="1")
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)

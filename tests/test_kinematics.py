@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from poda_hw.figure_config import load_figure, shipped_figures
-from poda_hw.kinematics import Chain, link_transform, pose
+from poda_hw.figure.loader import load_figure, shipped_figures
+from poda_hw.limb.kinematics import Chain, link_transform, pose
 
 
 def _rot(axis, angle):

@@ -9,8 +9,8 @@ import pytest
 
 from poda_hw import load_figure
 from poda_hw.errors import PodaError
-from poda_hw.figure_config import shipped_figures
-from poda_hw.kinematics import pose
+from poda_hw.figure.loader import shipped_figures
+from poda_hw.limb.kinematics import pose
 from poda_hw.sim.mjcf import SERVOS, Layout, ModelOptions, build_model, figure_mjcf, mat2quat
 
 FIGURES = [p.stem for p in shipped_figures()]
@@ -84,8 +84,8 @@ def test_joint_axes_are_the_dh_z_axes_and_bodies_the_dh_frames():
 
 
 def test_a_prismatic_joint_becomes_a_slide_along_the_dh_z_axis():
-    from poda_hw.figure import Figure, Section
-    from poda_hw.kinematics import Chain
+    from poda_hw.figure.model import Figure, Section
+    from poda_hw.limb.kinematics import Chain
     leg = Chain([[0.0, 0.0, 0.05, 0.0], [0.1, 0.0, 0.0, 0.0]], "PR", pose(rpy=(np.pi, 0, 0)), name="leg",
                 joint_names=["slide", "turn"], lower=[-0.02, -1], upper=[0.02, 1], parent="body",
                 reference_in_parent=[0.1, 0, -0.05])

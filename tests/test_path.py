@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from poda_hw.errors import ConfigError, PodaError
-from poda_hw.path import BodyPath, parse_path
-from poda_hw.spline import Spline
+from poda_hw.locomotion.path import BodyPath, parse_path
+from poda_hw.locomotion.spline import Spline
 
 
 @pytest.mark.parametrize("spec", ["straight", "straight:3", "circle:0.5", "eight:1.2"])

@@ -4,9 +4,11 @@ an engine run's bend sequence and on random chains (prismatic joints, 6-joint ar
 import numpy as np
 import pytest
 
-from poda_hw import ConnectorSolver, kernels, load_figure, pose_kernels
-from poda_hw.ik import solve_ik, task_error
-from poda_hw.kinematics import Chain, pose
+from poda_hw import ConnectorSolver, load_figure
+from poda_hw.compiled import leg_kernels as kernels
+from poda_hw.compiled import pose_kernels
+from poda_hw.limb.ik import solve_ik, task_error
+from poda_hw.limb.kinematics import Chain, pose
 
 BACKENDS = ["numpy"] + (["numba"] if kernels.HAVE_NUMBA else [])
 needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
@@ -38,9 +40,10 @@ def poda():
 @pytest.fixture(scope="module")
 def spine_run(poda):
     """The spine's pose targets as the engine hands them over (bound gait along the slalom, 300 frames)."""
-    from poda_hw.engine import Engine
-    from poda_hw.configs import __file__ as configs_init
     import os
+
+    from poda_hw.configs import __file__ as configs_init
+    from poda_hw.locomotion.engine import Engine
     slalom = os.path.join(os.path.dirname(configs_init), "paths", "slalom.toml")
     seen = []
     original = ConnectorSolver.track_block

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from poda_hw.pseudoinverse import damped_pinv, pinv, pinv_full_rank, pinv_greville
+from poda_hw.limb.pseudoinverse import damped_pinv, pinv, pinv_full_rank, pinv_greville
 
 
 def penrose(A, X, atol=1e-9):

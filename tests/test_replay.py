@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from poda_hw.bridge.recording import load
+from poda_hw.bridge.rig import load_rig
+from poda_hw.bridge.stream import Stream, StreamOptions
 from poda_hw.cli import main
 from poda_hw.cli.replay import frames_of
 from poda_hw.drivers.registry import load_driver
-from poda_hw.recording import load
-from poda_hw.rig import load_rig
 from poda_hw.sim.bus import EmulatedBus
-from poda_hw.stream import Stream, StreamOptions
 
 RATE = 50.0
 

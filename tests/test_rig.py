@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from poda_hw.bridge.rig import load_rig, range_problem, resolve_rig, tick_range
 from poda_hw.drivers.models import MODELS
 from poda_hw.errors import ConfigError
-from poda_hw.rig import load_rig, range_problem, resolve_rig, tick_range
 
 BROKEN = sorted(Path(__file__).parent.joinpath("data", "broken_rigs").glob("*.toml"))
 

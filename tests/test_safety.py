@@ -1,19 +1,18 @@
-"""poda_hw.safety: limits (tighter of rig and figure), clamp reports, slew cap, ramps, pre-flight."""
+"""poda_hw.bridge.safety: limits (tighter of rig and figure), clamp reports, slew cap, ramps, pre-flight."""
 
 from __future__ import annotations
 
 import math
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
-from poda_hw.engine import Engine
+from poda_hw.bridge.rig import load_rig, resolve_rig
+from poda_hw.bridge.safety import Safety, preflight
 from poda_hw.errors import PodaError
-from poda_hw.rig import load_rig, resolve_rig
-from poda_hw.safety import Safety, preflight
+from poda_hw.locomotion.engine import Engine
 
 RATE = 100.0
 

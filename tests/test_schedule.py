@@ -1,10 +1,9 @@
 """Schedule: support in blocks (eq. 9), cycle windows for the compiled kernels, across gait shifts."""
 
 import numpy as np
-import pytest
 
-from poda_hw.gait import named_gait
-from poda_hw.schedule import _EPS, Schedule
+from poda_hw.locomotion.gait import named_gait
+from poda_hw.locomotion.schedule import _EPS, Schedule
 
 QUAD_NAMES = ["lf", "rf", "lh", "rh"]
 QUAD = np.array([[0.1, 0.05, 0], [0.1, -0.05, 0], [-0.1, 0.05, 0], [-0.1, -0.05, 0]])

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poda_hw.recording import load
-from poda_hw.rig import load_rig
-from poda_hw.shutdown import Interrupted, Signals, exit_code
+from poda_hw.bridge.recording import load
+from poda_hw.bridge.rig import load_rig
+from poda_hw.bridge.shutdown import Interrupted, Signals, exit_code
 from poda_hw.sim.bus import EmulatedBus
 
 POD = Path(sys.executable).with_name("poda")

@@ -3,7 +3,8 @@
 import math
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from poda_hw.sim.bus import EmulatedBus
 from poda_hw.sim.servo import ACCESS, LENGTH, LIMIT, RANGE, RESULT_FAIL, decode, encode

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from poda_hw.errors import PodaError
-from poda_hw.spline import KINDS, ArcLength, Spline
+from poda_hw.locomotion.spline import KINDS, ArcLength, Spline
 
 RNG = np.random.default_rng(7)
 PTS_3D = np.array([[0.0, 0.0, 0.0], [0.1, 0.05, 0.02], [0.25, 0.0, 0.08], [0.3, -0.1, 0.03],

@@ -1,9 +1,9 @@
-"""Steps: Catmull-Rom through key leg positions, adapted between lift-off and foothold (poda_hw.step)."""
+"""Steps: Catmull-Rom through key leg positions, adapted between lift-off and foothold (poda_hw.locomotion.step)."""
 
 import numpy as np
 
 from poda_hw import load_figure
-from poda_hw.step import KeyPosition, Step, default_keys, pose_key
+from poda_hw.locomotion.step import KeyPosition, Step, default_keys, pose_key
 
 
 def test_pose_key_moves_the_foot_with_ik_and_records_it_relative_to_the_reference():
@@ -47,7 +47,7 @@ def test_adapted_transfer_runs_from_lift_off_to_foothold_and_leaves_at_rest_in_t
 
 
 def test_transfers_at_many_legs_equal_each_transfer_alone_and_end_equals_phase_one():
-    from poda_hw.step import KeyPosition, transfers_at
+    from poda_hw.locomotion.step import KeyPosition, transfers_at
     rng = np.random.default_rng(3)
     steps = [Step(default_keys(0.06, 0.02), np.zeros(3), np.zeros(3)),
              Step([KeyPosition(np.array(p)) for p in ([-0.04, 0, 0], [-0.04, 0.01, 0.03], [0.05, 0.0, 0.01])],

@@ -1,23 +1,21 @@
-"""poda_hw.stream over the in-process emulated bus (the SDKs' own PortHandler on `bus.serial`): the
+"""poda_hw.bridge.stream over the in-process emulated bus (the SDKs' own PortHandler on `bus.serial`): the
 clock, the per-bus threads, feedback, recording arrays, faults and safe stops, several buses, the CLI."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from poda_hw.bridge.recording import load
+from poda_hw.bridge.rig import load_rig, resolve_rig
+from poda_hw.bridge.stream import EXIT_FAULT, Stream, StreamOptions, realtime, restore_scheduling
 from poda_hw.cli import main
 from poda_hw.drivers.registry import load_driver
-from poda_hw.engine import Engine
-from poda_hw.recording import load
-from poda_hw.rig import load_rig, resolve_rig
+from poda_hw.locomotion.engine import Engine
 from poda_hw.sim.bus import EmulatedBus
-from poda_hw.stream import EXIT_FAULT, Stream, StreamOptions, realtime, restore_scheduling
 
 RATE = 50.0  # the in-process emulator shares this process's CPU: a relaxed rate keeps tests steady
 

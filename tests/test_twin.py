@@ -9,11 +9,11 @@ import dynamixel_sdk as sdk
 import numpy as np
 import pytest
 
+from poda_hw.bridge.rig import load_rig
 from poda_hw.cli.emulate import emulated_buses
 from poda_hw.drivers.dynamixel import DynamixelDriver
 from poda_hw.drivers.registry import load_driver
 from poda_hw.errors import PodaError
-from poda_hw.rig import load_rig
 from poda_hw.sim.transport import sdk_port
 from poda_hw.sim.twin import Twin, servo_profile_of
 

@@ -8,15 +8,15 @@ import sys
 
 import numpy as np
 
+from ..bridge.faults import SafeStop
+from ..bridge.recording import Recorder
+from ..bridge.rig import Rig
+from ..bridge.safety import Safety, preflight
+from ..bridge.shutdown import Signals
+from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult, realtime, restore_scheduling
 from ..drivers.base import BusFault
 from ..drivers.registry import load_driver
 from ..errors import PodaError
-from ..faults import SafeStop
-from ..recording import Recorder
-from ..rig import Rig
-from ..safety import Safety, preflight
-from ..shutdown import Signals
-from ..stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult, realtime, restore_scheduling
 from .calibrate import port_overrides
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from ..engine import Engine
 from ..errors import PodaError
-from ..figure_config import load_figure
+from ..figure.loader import load_figure
+from ..locomotion.engine import Engine
 
 
 def add_walk_flags(p, seconds: float | None = 10.0) -> None:

@@ -20,9 +20,9 @@ import sys
 
 import numpy as np
 
+from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs, tick_range
 from ..drivers.registry import load_driver
 from ..errors import PodaError
-from ..rig import Rig, load_rig, range_problem, shipped_rigs, tick_range
 
 
 def register(sub) -> None:

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
-from ..figure import Figure
-from ..figure_config import load_figure, resolve_figure
-from ..ik import task_error
+from ..figure.loader import load_figure, resolve_figure
+from ..figure.model import Figure
+from ..limb.ik import task_error
 
 
 def register(sub) -> None:
@@ -50,7 +50,7 @@ def summary(fig: Figure) -> list[str]:
 
 
 def _is_rig(arg: str) -> bool:
-    from ..rig import resolve_rig
+    from ..bridge.rig import resolve_rig
     path = Path(arg)
     if not path.exists():
         return resolve_rig(arg).exists() and not resolve_figure(arg).exists()
@@ -76,7 +76,7 @@ def run(args) -> int:
     for path in args.figures:
         try:
             if _is_rig(path):
-                from ..rig import load_rig
+                from ..bridge.rig import load_rig
                 lines = rig_summary(load_rig(path))
             else:
                 lines = summary(load_figure(path))

@@ -13,13 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bridge.recording import Recorder
+from ..bridge.rig import load_rig
+from ..bridge.stream import Stream, StreamOptions
 from ..drivers.registry import load_driver
-from ..engine import Engine
-from ..figure_config import load_figure, shipped_figures
+from ..figure.loader import load_figure, shipped_figures
+from ..locomotion.engine import Engine
 from ..plotting import save_gait_plot
-from ..recording import Recorder
-from ..rig import load_rig
-from ..stream import Stream, StreamOptions
 from ._bridge import check_preflight
 from .check import summary
 from .emulate import emulated_buses
@@ -64,10 +64,11 @@ def run(args) -> int:
 def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
     """Stream `frames` through the Dynamixel driver and a pty to the MuJoCo-moved emulated bus;
     render what the twin did and report it."""
-    from ..sim.preview import report_of      # sets MUJOCO_GL=egl unless given, before mujoco loads
+    import mujoco
+
+    from ..sim.preview import report_of  # sets MUJOCO_GL=egl unless given, before mujoco loads
     from ..sim.twin import Twin
     from ..sim.video import Progress, VideoWriter
-    import mujoco
 
     rig = load_rig(RIG)
     check_preflight(rig, np.array([f.q for f in frames]), engine.rate_hz, force=False)

@@ -11,8 +11,8 @@ import signal
 import sys
 import time
 
+from ..bridge.rig import Rig, load_rig
 from ..errors import PodaError
-from ..rig import Rig, load_rig
 from ._bridge import check_realtime
 
 
@@ -47,7 +47,7 @@ def emulated_buses(rig: Rig, faults: str | None = None, instant: bool = False, w
 
 def _twin(rig: Rig, buses: dict, figure: str):
     """A real-time MuJoCo twin of `figure` behind the buses (sim/twin.py); the figure must be the rig's."""
-    from ..figure_config import load_figure
+    from ..figure.loader import load_figure
     from ..sim.twin import Twin
     if load_figure(figure).joint_names != rig.figure.joint_names:
         raise PodaError(f"--twin {figure}: not the figure of rig {rig.path} ({rig.figure.name})")

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import PodaError
-from ..figure_config import load_figure
+from ..figure.loader import load_figure
 
 
 def register(sub) -> None:

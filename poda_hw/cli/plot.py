@@ -3,8 +3,8 @@ paper's figs. 5 and 7), each foot's trajectory in its body frame, and the footpr
 
 from __future__ import annotations
 
+from ..bridge.recording import Recorder
 from ..plotting import save_gait_plot
-from ..recording import Recorder
 from ._common import add_walk_flags, engine_from_args
 
 

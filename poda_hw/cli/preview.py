@@ -10,7 +10,6 @@ of rendering, where a display exists."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from ..errors import PodaError

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..engine import Frame
+from ..bridge.recording import Recorder, load
+from ..bridge.rig import load_rig
+from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
-from ..recording import Recorder, load
-from ..rig import load_rig
-from ..shutdown import Interrupted, Signals, exit_code
+from ..locomotion.engine import Frame
 from ._bridge import add_rig_flags, check_preflight, stream_run
 
 

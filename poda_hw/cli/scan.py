@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import sys
 
+from ..bridge.rig import PROTOCOL_ALIASES
 from ..drivers.base import BusSpec
 from ..drivers.registry import driver_names, load_driver
 from ..errors import PodaError
-from ..rig import PROTOCOL_ALIASES
 
 #: the model `--port emulated` uses when --servos is not given
 DEFAULT_EMULATED = {"2.0": "XL430-W250", "1.0": "AX-12A", "sts": "STS3215", "scs": "SCS0009"}

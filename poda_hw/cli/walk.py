@@ -9,16 +9,16 @@ safety layer; `--seconds 0` (or `inf`) streams until Ctrl-C, pre-flight checking
 
 from __future__ import annotations
 
-import numpy as np
-
 import itertools
 import math
 
-from ..engine import Engine
+import numpy as np
+
+from ..bridge.recording import Recorder, achieved_timing, support_slip_m
+from ..bridge.rig import load_rig
+from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
-from ..recording import Recorder, achieved_timing, support_slip_m
-from ..rig import load_rig
-from ..shutdown import Interrupted, Signals, exit_code
+from ..locomotion.engine import Engine
 from ._bridge import add_rig_flags, check_preflight, stream_run
 from ._common import add_walk_flags, engine_from_args, settings_of
 
@@ -102,5 +102,5 @@ def run_rig(args) -> int:
 
 
 def load_figure_names(arg: str) -> list[str]:
-    from ..figure_config import load_figure
+    from ..figure.loader import load_figure
     return load_figure(arg).joint_names

@@ -41,7 +41,7 @@ class Signals:
         if not self.looping and first:
             raise Interrupted(signum)
 
-    def __enter__(self) -> "Signals":
+    def __enter__(self) -> Signals:
         if threading.current_thread() is threading.main_thread():
             for s in SIGNALS:
                 self._previous[s] = signal.signal(s, self._handle)

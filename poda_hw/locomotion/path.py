@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import body_kernels as bk
-from .errors import PodaError
+from ..compiled import body_kernels as bk
+from ..errors import PodaError
 from .spline import GL_TABLE, KINDS, ArcLength, Spline
 
 STRAIGHT_DEFAULT_M = 1000.0
@@ -161,7 +161,7 @@ class BodyPath:
     def has_speed(self) -> bool:
         return self.speed_mps is not None or self.speed_keys is not None
 
-    def placed(self, x_m: float, y_m: float, heading_rad: float) -> "BodyPath":
+    def placed(self, x_m: float, y_m: float, heading_rad: float) -> BodyPath:
         """The same curve (and speeds) moved rigidly so that it starts (s = 0) at (x_m, y_m), heading
         heading_rad: a path given from the origin heading +x, walked from where the body is."""
         c, s = math.cos(heading_rad), math.sin(heading_rad)
@@ -170,7 +170,7 @@ class BodyPath:
         return BodyPath(Spline(pts, start.kind, closed=start.closed), speed_mps=self.speed_mps,
                         speed_keys=self.speed_keys, name=self.name)
 
-    def with_speed(self, speed_mps: float) -> "BodyPath":
+    def with_speed(self, speed_mps: float) -> BodyPath:
         """The same curve at a constant speed (m/s)."""
         return BodyPath(self.spline, speed_mps=speed_mps, name=self.name)
 
@@ -295,7 +295,7 @@ def _points(table, key: str):
 
 def load_path_file(file) -> BodyPath:
     """A BodyPath from a TOML path file (schema in docs/paths.md); errors name file, line and key."""
-    from .schema import Source
+    from ..config.schema import Source
 
     src = Source.load(Path(file))
     root = src.root()

@@ -84,7 +84,7 @@ class Chain:
         return self.reference_in_parent is not None
 
     @classmethod
-    def from_dh(cls, rows, kinds: str | None = None, base=None, **kw) -> "Chain":
+    def from_dh(cls, rows, kinds: str | None = None, base=None, **kw) -> Chain:
         """A chain from DH rows (a, alpha, d, theta) in m and rad; kinds one letter per joint."""
         rows = np.array(rows, dtype=float).reshape(-1, 4)
         return cls(rows, kinds if kinds is not None else ROTARY * len(rows), base, **kw)
@@ -121,7 +121,7 @@ class Chain:
             F = F @ A[:, i]
         return F
 
-    def folded(self, q_fixed, varying) -> "FoldedChain":
+    def folded(self, q_fixed, varying) -> FoldedChain:
         """This chain with every joint but `varying` (indices) held at q_fixed (n,)."""
         return FoldedChain(self, q_fixed, varying)
 

@@ -7,7 +7,7 @@ Per frame k (t = k / rate_hz):
    frame is the world foothold carried through the body's current pose;
 4. at lift-off a leg plans its foothold (eq. 11) — the reference leg position carried to the world
    at the predicted body pose at f1 = t + transfer + support/2 — and adapts its step's Catmull-Rom
-   trajectory from the lift-off point to it (`poda_hw.step`);
+   trajectory from the lift-off point to it (`poda_hw.locomotion.step`);
 5. every leg is solved by pseudoinverse IK with its centre angles (eq. 6), from the previous frame's
    angles; chains that are not legs hold their centre angles.
 """
@@ -16,21 +16,22 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 
+from ..compiled.leg_kernels import LegSolver
+from ..compiled.pose_kernels import ConnectorSolver
+from ..errors import PodaError, UnreachableError
+from ..figure.model import Figure
+from ..limb.ik import rotation_log, solve_ik
 from .body import KinematicBody
-from .dynamics import Dynamics, DynamicBody
-from .errors import PodaError, UnreachableError
-from .figure import Figure
+from .dynamics import DynamicBody, Dynamics
 from .gait import Gait, named_gait
-from .ik import rotation_log, solve_ik
-from .kernels import LegSolver
-from .pose_kernels import ConnectorSolver
 from .path import BodyPath, parse_path
-from .schedule import EPS_S as SCHEDULE_EPS, Schedule
+from .schedule import EPS_S as SCHEDULE_EPS
+from .schedule import Schedule
 from .step import Step, Transfer, default_keys, transfers_at
 
 #: IK per frame: at most this many resolved-rate steps, stopping below the tolerance (m)
@@ -117,7 +118,7 @@ def _max_curvature(path: BodyPath) -> float:
 class Engine:
     """Walk `figure` with `gait` (a name, a figure's custom gait, or a Gait) along `path` (a CLI spec
     or a BodyPath) at `speed` m/s, `rate_hz` frames per second. The body moves under PODA's dynamics
-    (`poda_hw.dynamics`, parameters from the figure's [dynamics] table or `dynamics`), or, with
+    (`poda_hw.locomotion.dynamics`, parameters from the figure's [dynamics] table or `dynamics`), or, with
     `kinematic=True`, follows the path exactly at the commanded speed (the kinematic model). Unset
     parameters come from the figure's [locomotion] table, then from defaults. Impossible requests
     raise before any frame."""
@@ -483,7 +484,7 @@ class Engine:
         world poses T_ws (n, L, 4, 4), and the figure's centre angles and gains (n, N) — a swinging
         leg's interpolated between its step's keys. segments[i]: (first frame in ks, leg state) in
         order. A planted foot stays where it was placed in the world (eq. 10); a swinging foot
-        follows its transfer (poda_hw.step), its height above the ground in the world."""
+        follows its transfer (poda_hw.locomotion.step), its height above the ground in the world."""
         n, L = len(ks), len(self.legs)
         target_w = np.empty((n, L, 3))
         centers = np.tile(self.figure.center, (n, 1))
@@ -614,7 +615,7 @@ class Engine:
                 period: float | None = None, path: str | BodyPath | None = None) -> None:
         """Change the walk while it runs (the paper's live parameters). From the next frame on the
         body's predictions are computed again; a new gait or period reaches each leg at its next
-        mid-stance, the start of its push (poda_hw.schedule), so no foot slips and no joint jumps; a
+        mid-stance, the start of its push (poda_hw.locomotion.schedule), so no foot slips and no joint jumps; a
         new speed alone keeps the period and duty factor, the stroke follows (eq. 7), and the body
         reaches it force-limited (eq. 14–15). Under the dynamics the body's height cross-fades from
         the old gait's superposition to the new one's while the legs shift phase. A new `path` (a

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import body_kernels as bk
+from ..compiled import body_kernels as bk
 from .gait import Gait
 
 #: a time within this of a cycle's edge counts as past it (s): support from t ≥ t_touch − EPS_S
@@ -128,7 +128,7 @@ class Schedule:
         return self._cycles[i][max(j, 0)]
 
     def cycles_window(self, t_lo: float, t_hi: float) -> tuple[np.ndarray, np.ndarray]:
-        """Every leg's cycles as arrays for the compiled kernels (poda_hw.body_kernels): cyc (L, C, 4)
+        """Every leg's cycles as arrays for the compiled kernels (poda_hw.compiled.body_kernels): cyc (L, C, 4)
         rows (t_mid, t_lift, t_touch, t_next) in time order, covering every time in [t_lo, t_hi] as
         `cycle_at` does, and cnt (L,) the real rows per leg. The arrays are kept, reaching two periods
         before t_lo (as far as cycles are stored) and four beyond t_hi: later windows inside them cost

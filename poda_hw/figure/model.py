@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import Chain
+from ..limb.kinematics import Chain
 
 
 @dataclass
@@ -52,7 +52,7 @@ class Figure:
     description: str = ""
     reference_q: np.ndarray = field(default=None)
     locomotion: Locomotion = field(default_factory=Locomotion)
-    dynamics: "Dynamics" = None
+    dynamics: Dynamics = None
     gaits: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -68,7 +68,7 @@ class Figure:
         if self.reference_q is None:
             self.reference_q = self.center.copy()
         if self.dynamics is None:
-            from .dynamics import Dynamics
+            from ..locomotion.dynamics import Dynamics
             self.dynamics = Dynamics()
 
     # -- lookup ------------------------------------------------------------------------------

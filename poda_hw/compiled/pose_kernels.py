@@ -8,7 +8,7 @@ space, damping λ from the smallest singular value and faded with the error, lim
 solve's per-iteration step bound and stopping rule, residual the norm of the 6-D error (m and rad).
 
 Back ends: "numba" (`cache=True`, no allocation inside the call) or "numpy" (`ik.solve_ik` itself,
-frame by frame), chosen as in `poda_hw.kernels` (PODA_HW_NO_NUMBA=1 forces NumPy). The kernels keep
+frame by frame), chosen as in `poda_hw.compiled.leg_kernels` (PODA_HW_NO_NUMBA=1 forces NumPy). The kernels keep
 their own small linear algebra rather than calling `kernels`' : numba's on-disk cache of a function
 is not invalidated when a function it calls from another module changes.
 """
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ik import DAMPING_EPS, DAMPING_MAX, MAX_ROTATION_STEP, MAX_STEP, solve_ik
-from .kernels import HAVE_NUMBA
+from ..limb.ik import DAMPING_EPS, DAMPING_MAX, MAX_ROTATION_STEP, MAX_STEP, solve_ik
+from .leg_kernels import HAVE_NUMBA
 
 _JACOBI_SWEEPS = 16
 _KERNELS: list[str] = []

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import PodaError
+from ..errors import PodaError
 
 # The parameters a caller may give; transfer_arclength_m is the step's geometry, never derived.
 PARAMS = ("period_s", "duty", "support_s", "transfer_s", "stroke_m", "speed_mps", "leg_speed_mps")
@@ -211,7 +211,7 @@ class Gait:
     # --- construction ---------------------------------------------------------------------------
     @classmethod
     def solve(cls, phase, name: str = "custom", source: str = "", transfer_arclength_m=None,
-              **params) -> "Gait":
+              **params) -> Gait:
         """The gait fixed by `phase` (n_legs,) and a determining set of timing parameters.
 
         params: any of period_s, duty, support_s, transfer_s, stroke_m, speed_mps, leg_speed_mps (the
@@ -221,7 +221,7 @@ class Gait:
         return cls._build(name, phase, source, transfer_arclength_m, params, ())
 
     @classmethod
-    def _build(cls, name, phase, source, arclength, params, fallback) -> "Gait":
+    def _build(cls, name, phase, source, arclength, params, fallback) -> Gait:
         unknown = set(params) - set(PARAMS)
         if unknown:
             raise GaitError(f"unknown gait parameter(s): {', '.join(sorted(unknown))}; known: "
@@ -235,7 +235,7 @@ class Gait:
                    speed_mps=v["speed_mps"], leg_speed_mps=v.get("leg_speed_mps"),
                    transfer_arclength_m=v.get("transfer_arclength_m"), source=source)
 
-    def with_(self, keep=KEEP_ORDER, **changes) -> "Gait":
+    def with_(self, keep=KEEP_ORDER, **changes) -> Gait:
         """A copy with `changes` applied and the rest re-derived (eq. 7-8).
 
         changes: timing parameters (as `solve`), `transfer_arclength_m`, `phase`, `name`, `source`.
@@ -413,7 +413,7 @@ def named_gait(name: str, hips_in_body, leg_names=None, **timing) -> Gait:
 
 
 def gait_from_table(table, leg_names, hips_in_body=None, name: str | None = None) -> Gait | None:
-    """A Gait from a config table (a `poda_hw.schema.Table`, e.g. `[gait.NAME]`), or None after
+    """A Gait from a config table (a `poda_hw.config.schema.Table`, e.g. `[gait.NAME]`), or None after
     reporting problems to the table's source (the caller calls `src.raise_if_any()`).
 
     Keys: `name` (default: the `name` argument, else the table's key), `base` (a named gait to take

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import body_kernels as bk
+from ..compiled import body_kernels as bk
 from .path import BodyPath
 
 #: frames computed at a time when a body model runs ahead

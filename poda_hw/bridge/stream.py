@@ -25,7 +25,7 @@ With `realtime_priority` > 0 the clock thread (for the run) and the bus threads 
 
 Faults: a failed transaction is retried while the frame's budget lasts (`retries`, and only before the
 next slot is due); every failure is counted (`FaultLog`); a persistent or serious one ends the run
-with a `SafeStop` message (poda_hw.faults). A present position more than `track_ticks` from the goal
+with a `SafeStop` message (poda_hw.bridge.faults). A present position more than `track_ticks` from the goal
 triggers a health read, so a servo that dropped torque on a hardware error is named with its bits.
 """
 
@@ -38,13 +38,13 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 import numpy as np
 
-from .drivers.base import BusFault, Driver
-from .errors import PodaError
+from ..drivers.base import BusFault, Driver
+from ..errors import PodaError
 from .faults import TRANSIENT, FaultLog, SafeStop
 from .rig import Rig
 from .safety import Safety
@@ -75,7 +75,7 @@ class StreamOptions:
     silent_frames: int = 5
     track_ticks: int | None = None  # None: 4 × each servo's slew cap
     hang_s: float = 1.0
-    status: Callable[["Status"], None] | None = None
+    status: Callable[[Status], None] | None = None
     status_hz: float = 4.0
     realtime_priority: int = 0  # > 0: clock and bus threads under SCHED_FIFO at it (Linux, if permitted)
 
@@ -241,7 +241,7 @@ class Stream:
         self.present_at_start: np.ndarray | None = None
 
     # -- lifecycle ----------------------------------------------------------------------------
-    def __enter__(self) -> "Stream":
+    def __enter__(self) -> Stream:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -509,5 +509,5 @@ class Stream:
         lines.append(f"  bus faults: {self.faults.total}")
         lines.extend("    " + s for s in self.faults.summary())
         if result.close_faults:
-            lines.append(f"  faults while turning torque off: " + "; ".join(str(f) for f in result.close_faults))
+            lines.append("  faults while turning torque off: " + "; ".join(str(f) for f in result.close_faults))
         return lines

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics import Dynamics
-from .figure import Figure, Locomotion, Section
-from .ik import solve_ik
-from .kinematics import Chain, pose
-from .schema import Source, Table
-from .step import KeyPosition
+from ..config.schema import Source, Table
+from ..limb.ik import solve_ik
+from ..limb.kinematics import Chain, pose
+from ..locomotion.dynamics import Dynamics
+from ..locomotion.step import KeyPosition
+from .model import Figure, Locomotion, Section
 
 #: the residual (m) above which a reference leg position counts as out of reach
 REFERENCE_TOL_M = 1e-4
@@ -319,7 +319,7 @@ def _locomotion(t: Table) -> Locomotion:
 
 
 def _dynamics(t: Table) -> Dynamics:
-    """`[dynamics]`: mass, gravity and leg forces of PODA's dynamics (poda_hw.dynamics)."""
+    """`[dynamics]`: mass, gravity and leg forces of PODA's dynamics (poda_hw.locomotion.dynamics)."""
     d = Dynamics()
     out = Dynamics(
         gravity_mps2=t.num("gravity_mps2", d.gravity_mps2, lo=0.0, lo_open=True),
@@ -336,8 +336,8 @@ def _dynamics(t: Table) -> Dynamics:
 
 
 def _gaits(t: Table, figure: Figure) -> dict:
-    """`[gaits.NAME]` tables: custom gaits (poda_hw.gait.gait_from_table)."""
-    from .gait import gait_from_table
+    """`[gaits.NAME]` tables: custom gaits (poda_hw.locomotion.gait.gait_from_table)."""
+    from ..locomotion.gait import gait_from_table
     out = {}
     for name in t.keys():
         sub = t.table(name)

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import PodaError
+from ..errors import PodaError
 
 KINDS = ("catmull_rom", "centripetal", "bspline")
 
@@ -34,7 +34,7 @@ KINDS = ("catmull_rom", "centripetal", "bspline")
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 _GL_X = 0.5 * (_GL_X + 1.0)
 _GL_W = 0.5 * _GL_W
-#: (2, 8) the nodes and weights, for the compiled kernels (poda_hw.body_kernels)
+#: (2, 8) the nodes and weights, for the compiled kernels (poda_hw.compiled.body_kernels)
 GL_TABLE = np.ascontiguousarray(np.stack([_GL_X, _GL_W]))
 
 

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
-from .errors import ConfigError, Problem
+from ..errors import ConfigError, Problem
 from .tomlpos import format_path, key_lines, line_of
 
 _MISSING = object()
@@ -31,7 +32,7 @@ class Source:
         self.problems: list[Problem] = []
 
     @classmethod
-    def load(cls, path: str | Path) -> "Source":
+    def load(cls, path: str | Path) -> Source:
         path = Path(path)
         name = str(path)
         try:
@@ -43,7 +44,7 @@ class Source:
         return cls.parse(text, name)
 
     @classmethod
-    def parse(cls, text: str, name: str = "<string>") -> "Source":
+    def parse(cls, text: str, name: str = "<string>") -> Source:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
@@ -65,7 +66,7 @@ class Source:
     def line(self, path: Iterable) -> int | None:
         return line_of(self.lines, tuple(path))
 
-    def root(self) -> "Table":
+    def root(self) -> Table:
         return Table(self, self.data, ())
 
     def raise_if_any(self) -> None:
@@ -177,7 +178,7 @@ class Table:
             return None
         return list(v)
 
-    def table(self, key: str, default: Any = _MISSING) -> "Table | None":
+    def table(self, key: str, default: Any = _MISSING) -> Table | None:
         """A sub-table; pass default={} to get an empty view when the key is absent."""
         present, v = self._raw(key, default)
         if not present:
@@ -187,7 +188,7 @@ class Table:
             return None
         return Table(self.src, v, self.path + (key,))
 
-    def tables(self, key: str, default: Any = _MISSING) -> list["Table"]:
+    def tables(self, key: str, default: Any = _MISSING) -> list[Table]:
         """An array of tables ([[key]] or a list of inline tables)."""
         present, v = self._raw(key, default)
         if not present:

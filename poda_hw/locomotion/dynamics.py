@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import body_kernels as bk
+from ..compiled import body_kernels as bk
 from .body import CHUNK, FrameStore, PosedBody
 from .path import BodyPath
 from .schedule import Schedule

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from .ik import DAMPING_EPS, DAMPING_MAX
+from ..limb.ik import DAMPING_EPS, DAMPING_MAX
 
 #: numba is used when it is installed and PODA_HW_NO_NUMBA is not "1"; it is imported (and the kernels
 #: compiled, or loaded from the on-disk cache) only when a numba LegSolver is first made
@@ -58,7 +58,7 @@ def _compile() -> None:
 # Packed tables keep the compiled calls' argument lists short (the dispatcher costs ~0.1 µs an argument):
 # joints jt (L, N, 8): a, d, θ, cos α, sin α, lower, upper, prismatic (1/0); legs lt (L, 3): scale,
 # reach, n. Workspaces: wn (10, max(N, 3)) vectors, wm (6 + 2L, max(N + 1, 4), 3) small matrices (6 + 2l,
-# 7 + 2l: leg l's joint axes and origins at its last forward kinematics), wb (N,).
+# 7 + 2l: leg leg's joint axes and origins at its last forward kinematics), wb (N,).
 @_jit
 def _turn(r0, r1, r2, ct, st, ca, sa):
     """One row of R·A's rotation, A's columns n = (cθ, sθ, 0), o = (−cα sθ, cα cθ, sα),
@@ -67,22 +67,22 @@ def _turn(r0, r1, r2, ct, st, ca, sa):
 
 
 @_jit
-def _leg_fk(l, q_fig, jidx, jt, base, ql, z, p):
-    """Gather leg l's joints into ql (n,); joint axes z (n, 3) and origins p (n + 1, 3) in the section
+def _leg_fk(leg, q_fig, jidx, jt, base, ql, z, p):
+    """Gather leg leg's joints into ql (n,); joint axes z (n, 3) and origins p (n + 1, 3) in the section
     frame, p[n] the foot (eq. 1). The running frame is kept in scalars (registers)."""
     n = int(jt.shape[1])
-    r00, r01, r02, px = base[l, 0, 0], base[l, 0, 1], base[l, 0, 2], base[l, 0, 3]
-    r10, r11, r12, py = base[l, 1, 0], base[l, 1, 1], base[l, 1, 2], base[l, 1, 3]
-    r20, r21, r22, pz = base[l, 2, 0], base[l, 2, 1], base[l, 2, 2], base[l, 2, 3]
+    r00, r01, r02, px = base[leg, 0, 0], base[leg, 0, 1], base[leg, 0, 2], base[leg, 0, 3]
+    r10, r11, r12, py = base[leg, 1, 0], base[leg, 1, 1], base[leg, 1, 2], base[leg, 1, 3]
+    r20, r21, r22, pz = base[leg, 2, 0], base[leg, 2, 1], base[leg, 2, 2], base[leg, 2, 3]
     nl = 0
     for i in range(n):
-        if jidx[l, i] < 0:
+        if jidx[leg, i] < 0:
             break
         nl += 1
-        qi = q_fig[jidx[l, i]]
+        qi = q_fig[jidx[leg, i]]
         ql[i] = qi
-        a, d, theta, ca, sa = jt[l, i, 0], jt[l, i, 1], jt[l, i, 2], jt[l, i, 3], jt[l, i, 4]
-        if jt[l, i, 7] != 0.0:
+        a, d, theta, ca, sa = jt[leg, i, 0], jt[leg, i, 1], jt[leg, i, 2], jt[leg, i, 3], jt[leg, i, 4]
+        if jt[leg, i, 7] != 0.0:
             d += qi
         else:
             theta += qi
@@ -102,10 +102,10 @@ def _leg_fk(l, q_fig, jidx, jt, base, ql, z, p):
 
 
 @_jit
-def _leg_jacobian(l, n, jt, z, p, J):
+def _leg_jacobian(leg, n, jt, z, p, J):
     """J (n, 3), row i the foot's linear velocity per unit rate of joint i (eq. 3)."""
     for i in range(n):
-        if jt[l, i, 7] != 0.0:
+        if jt[leg, i, 7] != 0.0:
             J[i, 0], J[i, 1], J[i, 2] = z[i, 0], z[i, 1], z[i, 2]
         else:
             dx, dy, dz = p[n, 0] - p[i, 0], p[n, 1] - p[i, 1], p[n, 2] - p[i, 2]
@@ -215,11 +215,11 @@ def _div(a, b):
 
 
 @_jit
-def _leg_dq(l, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
-    """One step of eq. 6 for leg l (ik.ik_step): dq (n,) for the task dx (3,); free (n,) False where a
+def _leg_dq(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
+    """One step of eq. 6 for leg leg (ik.ik_step): dq (n,) for the task dx (3,); free (n,) False where a
     joint was locked at its limit. Returns λ."""
     if n < 3:
-        return _leg_dq_short(l, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W,
+        return _leg_dq_short(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W,
                              Lw, v, x, y)
     eps = DAMPING_EPS * scale
     lam_max = DAMPING_MAX * scale * factor
@@ -266,20 +266,20 @@ def _leg_dq(l, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, 
             dq[i] = dql[i] + zf[i]
             if free[i]:
                 dq[i] += J[i, 0] * x0 + J[i, 1] * x1 + J[i, 2] * x2
-        if not _lock_crossing(l, n, jt, ql, dq, dql, free):
+        if not _lock_crossing(leg, n, jt, ql, dq, dql, free):
             break
-    _clip_step(l, n, jt, ql, dq)
+    _clip_step(leg, n, jt, ql, dq)
     return lam
 
 
 @_jit
-def _lock_crossing(l, n, jt, ql, dq, dql, free):
+def _lock_crossing(leg, n, jt, ql, dq, dql, free):
     """Lock every free joint that dq (n,) takes past a limit at that limit (dql its locked step);
     True when one was."""
     crossed = False
     for i in range(n):
         qn = ql[i] + dq[i]
-        lo, hi = jt[l, i, 5], jt[l, i, 6]
+        lo, hi = jt[leg, i, 5], jt[leg, i, 6]
         if free[i] and (qn < lo or qn > hi):
             dql[i] = min(max(qn, lo), hi) - ql[i]
             free[i] = False
@@ -288,14 +288,14 @@ def _lock_crossing(l, n, jt, ql, dq, dql, free):
 
 
 @_jit
-def _clip_step(l, n, jt, ql, dq):
+def _clip_step(leg, n, jt, ql, dq):
     """dq (n,) such that ql + dq lies within the joint limits."""
     for i in range(n):
-        dq[i] = min(max(ql[i] + dq[i], jt[l, i, 5]), jt[l, i, 6]) - ql[i]
+        dq[i] = min(max(ql[i] + dq[i], jt[leg, i, 5]), jt[leg, i, 6]) - ql[i]
 
 
 @_jit
-def _leg_dq_short(l, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
+def _leg_dq_short(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
     """`_leg_dq` for a leg of fewer than 3 joints: J⁺ = (JfᵀJf + λ²I)⁻¹Jfᵀ, n × n."""
     eps = DAMPING_EPS * scale
     lam_max = DAMPING_MAX * scale * factor
@@ -329,18 +329,18 @@ def _leg_dq_short(l, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, 
         _chol_solve(Lw, n, y, x)
         for i in range(n):
             dq[i] = dql[i] + zf[i] + x[i]
-        if not _lock_crossing(l, n, jt, ql, dq, dql, free):
+        if not _lock_crossing(leg, n, jt, ql, dq, dql, free):
             break
-    _clip_step(l, n, jt, ql, dq)
+    _clip_step(leg, n, jt, ql, dq)
     return lam
 
 
 @_jit
 def nb_feet(q_fig, jidx, jt, base, out, wn, wm):
     """Feet out (L, 3) in their section frames."""
-    for l in range(jt.shape[0]):
-        n = _leg_fk(l, q_fig, jidx, jt, base, wn[0], wm[0], wm[1])
-        out[l, 0], out[l, 1], out[l, 2] = wm[1, n, 0], wm[1, n, 1], wm[1, n, 2]
+    for leg in range(jt.shape[0]):
+        n = _leg_fk(leg, q_fig, jidx, jt, base, wn[0], wm[0], wm[1])
+        out[leg, 0], out[leg, 1], out[leg, 2] = wm[1, n, 0], wm[1, n, 1], wm[1, n, 2]
 
 
 @_jit
@@ -348,12 +348,12 @@ def nb_jacobians(q_fig, jidx, jt, base, out, wn, wm):
     """Jacobians out (L, 3, N), zero past each leg's joint count."""
     out[:] = 0.0
     J = wm[2]
-    for l in range(jt.shape[0]):
-        n = _leg_fk(l, q_fig, jidx, jt, base, wn[0], wm[0], wm[1])
-        _leg_jacobian(l, n, jt, wm[0], wm[1], J)
+    for leg in range(jt.shape[0]):
+        n = _leg_fk(leg, q_fig, jidx, jt, base, wn[0], wm[0], wm[1])
+        _leg_jacobian(leg, n, jt, wm[0], wm[1], J)
         for i in range(n):
             for r in range(3):
-                out[l, r, i] = J[i, r]
+                out[leg, r, i] = J[i, r]
 
 
 @_jit
@@ -366,37 +366,37 @@ def _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach
     ql, cen, gain, dq, dql, zf, y, x, err, v = wn[0], wn[1], wn[2], wn[3], wn[4], wn[5], wn[6], wn[7], wn[8], wn[9]
     J, G, W, Lw = wm[2], wm[3], wm[4], wm[5]
     reuse = not fresh and fade_of_reach > 0.0
-    for l in range(jt.shape[0]):
-        n = int(lt[l, 2])
-        z, p = wm[6 + 2 * l], wm[7 + 2 * l]         # this leg's joint axes and origins
+    for leg in range(jt.shape[0]):
+        n = int(lt[leg, 2])
+        z, p = wm[6 + 2 * leg], wm[7 + 2 * leg]         # this leg's joint axes and origins
         for i in range(n):
-            cen[i] = cen_fig[jidx[l, i]]
-            gain[i] = gain_fig[jidx[l, i]]
+            cen[i] = cen_fig[jidx[leg, i]]
+            gain[i] = gain_fig[jidx[leg, i]]
         for it in range(steps + 1):
             if it == steps and fade_of_reach == 0.0:
                 break                       # a plain step: the residual is the error it acted on
             if it == 0 and reuse:
                 for i in range(n):
-                    ql[i] = q_out[jidx[l, i]]
+                    ql[i] = q_out[jidx[leg, i]]
             else:
-                _leg_fk(l, q_out, jidx, jt, base, ql, z, p)
+                _leg_fk(leg, q_out, jidx, jt, base, ql, z, p)
             e2 = 0.0
             for m in range(3):
-                feet[l, m] = p[n, m]
-                err[m] = targets[l, m] - p[n, m]
+                feet[leg, m] = p[n, m]
+                err[m] = targets[leg, m] - p[n, m]
                 e2 += err[m] * err[m]
             e = np.sqrt(e2)
-            residual[l] = e
+            residual[leg] = e
             if it == steps or e <= tol:
                 break
-            f = min(1.0, e / (fade_of_reach * lt[l, 1])) if fade_of_reach > 0.0 else factors[l]
-            _leg_jacobian(l, n, jt, z, p, J)
-            _leg_dq(l, n, jt, J, ql, err, cen, gain, lt[l, 0], f, it == 0 or fade_of_reach == 0.0, dq, wb,
+            f = min(1.0, e / (fade_of_reach * lt[leg, 1])) if fade_of_reach > 0.0 else factors[leg]
+            _leg_jacobian(leg, n, jt, z, p, J)
+            _leg_dq(leg, n, jt, J, ql, err, cen, gain, lt[leg, 0], f, it == 0 or fade_of_reach == 0.0, dq, wb,
                     dql, zf, G, W, Lw, v, x, y)
             for i in range(n):
-                q_out[jidx[l, i]] = ql[i] + dq[i]
+                q_out[jidx[leg, i]] = ql[i] + dq[i]
                 if it == 0:
-                    locked[l, i] = not wb[i]
+                    locked[leg, i] = not wb[i]
 
 
 @_jit
@@ -405,7 +405,7 @@ def nb_track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_rea
     """Per leg, up to `steps` steps of eq. 6 toward its target from q_fig, stopping once the foot is
     within tol (m), each step's damping factor min(1, |err| / (fade_of_reach·reach)) and the
     centre-angle gains on the first step only (engine.step). fade_of_reach = 0 means plain steps with
-    damping factor factors[l] and gains on every step, and no forward kinematics after the last.
+    damping factor factors[leg] and gains on every step, and no forward kinematics after the last.
     Writes q_out (n_joints,) — other joints copied —, residual (L,) |target − foot| and feet (L, 3) at the
     last forward kinematics, locked (L, N) the joints locked on the first step."""
     _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
@@ -529,12 +529,12 @@ class LegSolver:
         self.lower = np.full((L, N), -np.inf)
         self.upper = np.full((L, N), np.inf)
         self.joint_index = np.full((L, N), -1, dtype=np.int64)
-        for l, c in enumerate(legs):
+        for leg, c in enumerate(legs):
             sl = figure.slices[c.name]
-            self.dh[l, :c.n] = c.dh
-            self.prismatic[l, :c.n] = c.prismatic
-            self.lower[l, :c.n], self.upper[l, :c.n] = c.lower, c.upper
-            self.joint_index[l, :c.n] = np.arange(sl.start, sl.stop)
+            self.dh[leg, :c.n] = c.dh
+            self.prismatic[leg, :c.n] = c.prismatic
+            self.lower[leg, :c.n], self.upper[leg, :c.n] = c.lower, c.upper
+            self.joint_index[leg, :c.n] = np.arange(sl.start, sl.stop)
         self.reach = np.array([c.reach() for c in legs], dtype=float)
         self.scale = np.maximum(self.reach, 1e-9)
         self.center = figure.center.astype(float).copy()

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .drivers.base import FAULT_KINDS, BusFault
-from .errors import PodaError
+from ..drivers.base import FAULT_KINDS, BusFault
+from ..errors import PodaError
 
 #: faults that persist frame after frame before they stop the stream
 TRANSIENT = ("timeout", "corrupt", "tx", "busy")

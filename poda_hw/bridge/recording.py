@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import PodaError
+from ..errors import PodaError
 
 FORMAT_VERSION = 1
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .ik import solve_ik
-from .kinematics import Chain
+from ..limb.ik import solve_ik
+from ..limb.kinematics import Chain
 from .spline import ArcLength, Spline
 
 _SAMPLES = 257
@@ -118,7 +118,7 @@ class Step:
         c, g = self._key_centers, self._key_gains
         return c[i] + w * (c[i + 1] - c[i]), g[i] + w * (g[i + 1] - g[i])
 
-    def adapt(self, A, B, V0, V1, duration_s: float) -> "Transfer":
+    def adapt(self, A, B, V0, V1, duration_s: float) -> Transfer:
         """The actual transfer from A to B (2,) in the section frame, with the planted foot's velocity
         relative to the section V0 at lift-off and V1 at touchdown (2,) m/s.
 
