@@ -27,7 +27,8 @@ SECTIONS = ("engine", "ik", "stream", "memory")
 
 
 def _engine_table(r) -> list[str]:
-    lines = ["| figure | joints | legs | body | frames/s (median) | frames per CPU s | min–max µs/frame | set-up s | target | of target |",
+    lines = ["| figure | joints | legs | body | frames/s (median) | frames per CPU s | min–max µs/frame | set-up s "
+             "| target | of target |",
              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     for row in r["rows"].values():
         target = f"{row['target_fps']:,}" if "target_fps" in row else ""
@@ -56,7 +57,8 @@ def _stream_table(r) -> list[str]:
              f"{lim['return_delay_us']} µs: {lim['wire_limit_hz']:.0f} Hz (bytes per frame {lim['bytes']}); "
              f"the emulator charges the same bytes on one half-duplex line ({lim['emulator_bound_hz']:.0f} Hz). "
              f"pty: the emulator in its own process with real-time threads; pty_normal: ordinary scheduling.", "",
-             "| bus | write+read round trip Hz | of wire limit | stream sustained Hz | of wire limit | ladder (Hz: skipped, p99 late ms) |",
+             "| bus | write+read round trip Hz | of wire limit | stream sustained Hz | of wire limit "
+             "| ladder (Hz: skipped, p99 late ms) |",
              "|---|---:|---:|---:|---:|---|"]
     for mode in ("null_driver", "pty", "pty_normal", "in_process"):
         m = r.get(mode)
@@ -74,14 +76,19 @@ def _stream_table(r) -> list[str]:
 
 def _memory_table(r) -> list[str]:
     f, e = r["fast_path"], r["engine"]
-    mib = lambda b: f"{b / 2**20:.1f}"
+
+    def mib(b: float) -> str:
+        return f"{b / 2**20:.1f}"
+
     return ["| run | frames | frames/s | memory | growth | flat |", "|---|---:|---:|---|---|---|",
             f"| LegSolver.track ({f['backend']}), PODA animal | {f['frames']:,} | {f['frames_per_s']:,.0f} | RSS "
-            f"{mib(f['rss_bytes'][0])} → {mib(f['rss_bytes'][-1])} MiB | {f['growth_after_first_sample_bytes'] / 2**10:+.0f} KiB "
+            f"{mib(f['rss_bytes'][0])} → {mib(f['rss_bytes'][-1])} MiB | "
+            f"{f['growth_after_first_sample_bytes'] / 2**10:+.0f} KiB "
             f"after the first sample | {'yes' if f['flat'] else 'NO'} |",
             f"| Engine(kinematic=True), {e['figure']} (public API) | {e['frames']:,} + {e['traced_frames']:,} traced | "
             f"{e['frames_per_s']:,.0f} | RSS {mib(e['rss_bytes'][0])} → {mib(e['rss_bytes'][-1])} MiB; traced peak "
-            f"{e['traced_peak_early_bytes'] / 2**10:.0f} → {e['traced_peak_late_bytes'] / 2**10:.0f} KiB | RSS later-half peak "
+            f"{e['traced_peak_early_bytes'] / 2**10:.0f} → {e['traced_peak_late_bytes'] / 2**10:.0f} KiB | "
+            f"RSS later-half peak "
             f"{e['rss_later_half_peak_growth_bytes'] / 2**10:+.0f} KiB | {'yes' if e['flat'] else 'NO'} |"]
 
 
@@ -89,7 +96,8 @@ def _targets(results) -> list[str]:
     lines = ["| target (issue 8) | measured | met |", "|---|---|---|"]
     ik = results.get("ik", {}).get("target")
     if ik:
-        lines.append(f"| leg IK step ≥ 5× pinocchio's best path | {ik['speedup']:.1f}× | {'yes' if ik['met'] else 'NO'} |")
+        lines.append(f"| leg IK step ≥ 5× pinocchio's best path | {ik['speedup']:.1f}× | "
+                     f"{'yes' if ik['met'] else 'NO'} |")
     for row in results.get("engine", {}).get("rows", {}).values():
         if "target_fps" in row and not row["kinematic"]:
             lines.append(f"| engine ≥ {row['target_fps']:,} frames/s on {row['figure']} | {row['fps']:,.0f} "
@@ -97,13 +105,17 @@ def _targets(results) -> list[str]:
                          f"{'yes' if row['of_target'] >= 1 else 'NO'} |")
     st = results.get("stream", {}).get("target")
     if st:
-        lines.append(f"| stream ≥ 90 % of the wire limit | {st['of_wire_limit']:.0%} | {'yes' if st['met'] else 'NO'} |")
+        lines.append(f"| stream ≥ 90 % of the wire limit | {st['of_wire_limit']:.0%} | "
+                     f"{'yes' if st['met'] else 'NO'} |")
     mem = results.get("memory")
     if mem:
         e, f = mem["engine"], mem["fast_path"]
-        lines.append(f"| memory flat over 10⁶ frames | fast path {f['frames']:,} frames {f['growth_after_first_sample_bytes'] / 2**10:+.0f} KiB; "
-                     f"public engine {e['frames'] + e['traced_frames']:,} frames, RSS {e['rss_later_half_peak_growth_bytes'] / 2**10:+.0f} KiB | "
-                     f"{'yes' if f['flat'] and e['flat'] else 'NO'}{'' if f['frames'] >= 10**6 else ' (shorter run)'} |")
+        lines.append(f"| memory flat over 10⁶ frames | fast path {f['frames']:,} frames "
+                     f"{f['growth_after_first_sample_bytes'] / 2**10:+.0f} KiB; "
+                     f"public engine {e['frames'] + e['traced_frames']:,} frames, "
+                     f"RSS {e['rss_later_half_peak_growth_bytes'] / 2**10:+.0f} KiB | "
+                     f"{'yes' if f['flat'] and e['flat'] else 'NO'}"
+                     f"{'' if f['frames'] >= 10**6 else ' (shorter run)'} |")
     return lines
 
 

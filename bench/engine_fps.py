@@ -28,7 +28,8 @@ def run(repeats: int = 7, run_s: float = 0.2, figures=FIGURES, log=print) -> dic
             fps = 1.0 / m["median_s"]
             key = f"{name}{' (kinematic)' if kinematic else ''}"
             row = dict(figure=name, kinematic=kinematic, n_joints=fig.n_joints, n_legs=len(fig.legs),
-                       fps=fps, cpu_fps=1.0 / m["cpu_median_s"], setup_s=setup_s, frames_timed=m["number"] * repeats, **m)
+                       fps=fps, cpu_fps=1.0 / m["cpu_median_s"], setup_s=setup_s,
+                       frames_timed=m["number"] * repeats, **m)
             if name in TARGETS:
                 row["target_fps"] = TARGETS[name]
                 row["of_target"] = fps / TARGETS[name]

@@ -131,8 +131,10 @@ class IkpyLegs:
             C = placements(c)
             links = [OriginLink()]
             for i in range(c.n):
-                kind = dict(translation=[0, 0, 1], joint_type="prismatic") if c.prismatic[i] else dict(rotation=[0, 0, 1])
-                links.append(URDFLink(f"j{i}", C[i][:3, 3], _rpy(C[i][:3, :3]), bounds=(c.lower[i], c.upper[i]), **kind))
+                kind = (dict(translation=[0, 0, 1], joint_type="prismatic") if c.prismatic[i]
+                        else dict(rotation=[0, 0, 1]))
+                links.append(URDFLink(f"j{i}", C[i][:3, 3], _rpy(C[i][:3, :3]), bounds=(c.lower[i], c.upper[i]),
+                                      **kind))
             links.append(URDFLink("foot", C[-1][:3, 3], _rpy(C[-1][:3, :3]), joint_type="fixed"))
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")

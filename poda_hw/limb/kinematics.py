@@ -62,7 +62,9 @@ class Chain:
         self.base = np.eye(4) if base is None else np.array(base, dtype=float)
         self.name = name
         self.joint_names = list(joint_names) if joint_names is not None else [f"j{i}" for i in range(self.n)]
-        full = lambda v, fill: np.full(self.n, fill) if v is None else np.array(v, dtype=float).reshape(self.n)
+        def full(v, fill: float) -> np.ndarray:
+            return np.full(self.n, fill) if v is None else np.array(v, dtype=float).reshape(self.n)
+
         self.lower = full(lower, -np.inf)
         self.upper = full(upper, np.inf)
         self.center = full(center, 0.0)

@@ -1,0 +1,116 @@
+"""The layers of docs/architecture.md hold: each package imports only the layers below it, drivers/
+knows nothing of sim/ or the locomotion code, and no module imports itself round a circle (imports
+inside functions count; `if TYPE_CHECKING:` blocks do not)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: source folders and the installed package each one is
+PACKAGES = {"poda_hw": ROOT / "poda_hw", "poda_hw.drivers": ROOT / "drivers", "poda_hw.sim": ROOT / "sim"}
+#: a layer → the layers it may import (besides itself): a module's layer is its first name below poda_hw,
+#: but for the figure, whose description (figure.model) sits below locomotion and whose file loader
+#: (figure.loader, which parses gaits, steps and dynamics into locomotion's objects) above it
+ALLOWED = {
+    "errors": set(),
+    "config": {"errors"},
+    "compiled": {"errors"},
+    "limb": {"errors", "compiled"},
+    "figure.model": {"errors", "limb"},
+    "figure.loader": {"errors", "config", "limb", "locomotion", "figure.model"},
+    "locomotion": {"errors", "config", "limb", "compiled", "figure.model"},
+    "drivers": {"errors"},
+    "bridge": {"errors", "config", "figure.model", "figure.loader", "drivers"},
+    "plotting": {"errors"},
+    "sim": {"errors", "config", "limb", "figure.model", "figure.loader", "locomotion", "bridge", "drivers"},
+    "cli": {"errors", "config", "limb", "compiled", "figure.model", "figure.loader", "locomotion", "bridge", "drivers",
+            "sim", "plotting"},
+    "__init__": {"compiled", "figure.model", "figure.loader", "limb", "locomotion"},
+}
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for pkg, folder in PACKAGES.items():
+        for path in folder.rglob("*.py"):
+            rel = path.relative_to(folder)
+            if pkg == "poda_hw" and rel.parts[0] in ("drivers", "sim"):
+                continue
+            parts = list(rel.with_suffix("").parts)
+            name = ".".join([pkg] + parts[:-1]) if parts[-1] == "__init__" else ".".join([pkg] + parts)
+            out[name] = path
+    return out
+
+
+def _type_checking_only(node: ast.If) -> bool:
+    return isinstance(node.test, ast.Name | ast.Attribute) and "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
+    """The poda_hw modules `name` imports (a package's `from . import x` names module x)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text())
+    skip = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If) and _type_checking_only(node)
+            for n in ast.walk(node)}
+    out = set()
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name.startswith("poda_hw")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if not mod.startswith("poda_hw"):
+                continue
+            subs = {f"{mod}.{a.name}" for a in node.names} & known
+            out |= subs or {mod}
+    return {m for m in out if m in known and m != name}
+
+
+def layer(name: str) -> str:
+    parts = name.split(".")
+    if len(parts) == 1:
+        return "__init__"
+    return ".".join(parts[1:3]) if parts[1] == "figure" and len(parts) > 2 else parts[1]
+
+
+GRAPH = {n: imports_of(n, p, set(modules())) for n, p in modules().items()}
+
+
+@pytest.mark.parametrize("name", sorted(GRAPH))
+def test_a_module_imports_only_the_layers_below_it(name):
+    here = layer(name)
+    wrong = sorted(m for m in GRAPH[name] if layer(m) != here and layer(m) not in ALLOWED[here])
+    assert not wrong, f"{name} ({here}) imports {wrong}; {here} may import {sorted(ALLOWED[here])}"
+
+
+def test_no_import_circle():
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(GRAPH[n]):
+            if state.get(m) == 1:
+                raise AssertionError("import circle: " + " → ".join(stack[stack.index(m):] + [m]))
+            if m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(GRAPH):
+        if n not in state:
+            visit(n)
+
+
+def test_the_check_sees_a_circle():
+    """The graph is real: the engine imports the gait, and the package imports the engine."""
+    assert "poda_hw.locomotion.gait" in GRAPH["poda_hw.locomotion.engine"]
+    assert "poda_hw.locomotion.engine" in GRAPH["poda_hw"]
