@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from poda_hw.bridge.rig import load_rig, range_problem, resolve_rig, tick_range
+from poda_hw.bridge.rig import RigJoint, load_rig, range_problem, resolve_rig
 from poda_hw.drivers.models import MODELS
 from poda_hw.errors import ConfigError
 
@@ -158,8 +158,8 @@ knee   = { bus = "rear", id = 6 }
 
 def test_tick_range_and_its_problems():
     x, ax = MODELS["XL430-W250"], MODELS["AX-12A"]
-    assert tick_range(x, 1, 0, -math.pi / 2, math.pi / 2) == (1024, 3072)
-    assert tick_range(x, -1, 100, 0.0, math.pi / 2) == (2148 - 1024, 2148)
+    assert RigJoint("j", 0, 0, 1, x, 1, 0, -math.pi / 2, math.pi / 2, 1.0).tick_range() == (1024, 3072)
+    assert RigJoint("j", 0, 0, 1, x, -1, 100, 0.0, math.pi / 2, 1.0).tick_range() == (2148 - 1024, 2148)
     assert range_problem(x, 0, 4095) is None
     assert "straddles the encoder wrap" in range_problem(x, -10, 2000)
     assert "straddles the encoder wrap" in range_problem(x, 3000, 4100)

@@ -35,8 +35,8 @@ def test_limits_are_the_tighter_of_rig_and_figure_rounded_inwards(tmp_path):
     assert sf.lo[i] == math.ceil(2048 - 30 * math.pi / 180 * tpr)
     assert sf.hi[i] == math.floor(2048 + 40 * math.pi / 180 * tpr)
     # every tick inside [lo, hi] maps back inside the joint's limits (mirrored servos included)
-    lo_q = (sf.lo - sf.zero) / sf.scale
-    hi_q = (sf.hi - sf.zero) / sf.scale
+    lo_q = sf.rig.servo_rad(sf.lo)
+    hi_q = sf.rig.servo_rad(sf.hi)
     assert np.all(np.minimum(lo_q, hi_q) >= sf.lo_rad - 1e-12)
     assert np.all(np.maximum(lo_q, hi_q) <= sf.hi_rad + 1e-12)
 
@@ -44,10 +44,12 @@ def test_limits_are_the_tighter_of_rig_and_figure_rounded_inwards(tmp_path):
 def test_a_command_beyond_a_limit_is_clamped_and_reported(rig):
     sf = Safety(rig, RATE)
     q = rig.figure.reference_q.copy()
-    sf.start(sf.limit(sf.raw_ticks(q)))
+    sf.start(sf.limit(rig.ticks(q)).goal)
     j = rig.joint_names.index("front_right.knee")  # mirrored servo, limits [-150, 0] deg
     q[j] = rig.figure.upper[j] + 0.01
-    goal = sf.command(q, frame=7)
+    command = sf.propose(q, frame=7)
+    goal = command.goal
+    sf.commit(command)
     c = [x for x in sf.clamps]
     assert len(c) == 1 and c[0].frame == 7 and c[0].name == "front_right.knee"
     assert c[0].amount_rad == pytest.approx(0.01)
@@ -62,8 +64,10 @@ def test_slew_cap_from_the_servos_max_speed(rig):
     sf.start(np.full(12, 2048))
     target = np.full(12, 2048.0)
     target[1] += 500  # front_left.hip: a jump far beyond one frame's move
-    goal = sf.limit(target)
-    assert goal[1] - 2048 == sf.cap[1] and sf.slewed[1] and sf.slew_counts[1] == 1
+    command = sf.limit(target)
+    sf.commit(command)
+    goal = command.goal
+    assert goal[1] - 2048 == sf.cap[1] and command.slewed[1] and sf.slew_counts[1] == 1
     assert np.all(goal[np.arange(12) != 1] == 2048)
 
 
@@ -71,7 +75,7 @@ def test_ramp_reaches_the_target_within_the_cap_every_frame(rig):
     sf = Safety(rig, RATE)
     sf.start(np.full(12, 2048))
     target = np.clip(np.full(12, 2048) + np.arange(12) * 40 - 200, sf.lo, sf.hi)
-    goals = np.array(sf.ramp(target, 10))
+    goals = np.array([c.goal for c in sf.ramp(target, 10)])
     assert np.array_equal(goals[-1], target)
     steps = np.abs(np.diff(np.vstack([np.full(12, 2048), goals]), axis=0))
     assert np.all(steps <= sf.cap)
@@ -83,8 +87,25 @@ def test_non_finite_angle_holds_the_last_goal(rig):
     sf.start(np.full(12, 2048))
     q = rig.figure.reference_q.copy()
     q[0] = np.nan
-    goal = sf.command(q, 3)
+    command = sf.propose(q, 3)
+    sf.commit(command)
+    goal = command.goal
     assert goal[0] == 2048 and sf.clamps[-1].name == "front_left.abduct" and math.isinf(sf.clamps[-1].amount_rad)
+
+
+def test_a_proposed_command_changes_nothing_until_it_is_committed(rig):
+    sf = Safety(rig, RATE)
+    sf.start(np.full(12, 2048))
+    q = np.zeros(rig.n_joints)
+    j = rig.joint_names.index("front_left.hip")
+    q[j] = rig.figure.upper[j] + 0.5  # beyond the limit and far beyond one frame's move
+    command = sf.propose(q, 4)
+    i = sf.names.index("front_left.hip")
+    assert [c.name for c in command.clamps] == ["front_left.hip"] and command.slewed[i]
+    assert np.array_equal(sf.last, np.full(12, 2048)) and sf.clamps == [] and sf.slew_counts.sum() == 0
+    sf.commit(command)
+    assert np.array_equal(sf.last, command.goal) and sf.last[i] == 2048 + sf.cap[i]
+    assert [c.frame for c in sf.clamps] == [4] and sf.slew_counts[i] == 1 and sf.slew_counts.sum() == 1
 
 
 def test_preflight_names_the_joint_and_time_of_the_first_violation(rig):
@@ -120,13 +141,17 @@ def test_every_tick_sent_is_inside_the_limits_and_under_the_slew_cap(rig, gait, 
     present = rng.integers(0, 4096, sf.n_servos)  # anywhere, even beyond the limits
     sf.start(present)
     sent = [sf.last.copy()]
-    sent += sf.ramp(np.rint(sf.raw_ticks(frames[0].q)), 5)
+    for command in sf.ramp(np.rint(rig.ticks(frames[0].q)), 5):
+        sf.commit(command)
+        sent.append(command.goal)
     for f in frames:
         q = f.q + rng.normal(0.0, noise, f.q.shape)  # perturbed: commands beyond limits and speeds
-        sent.append(sf.command(q, f.index))
+        command = sf.propose(q, f.index)
+        sf.commit(command)
+        sent.append(command.goal)
     sent = np.array(sent)
     assert np.all((sent >= sf.lo) & (sent <= sf.hi))
     assert np.all(np.abs(np.diff(sent, axis=0)) <= sf.cap)
     # and the limits in ticks are the joint limits: each sent tick maps back inside them
-    q_sent = sf.to_radians(sent)
+    q_sent = rig.servo_rad(sent)
     assert np.all(q_sent >= sf.lo_rad - 1e-12) and np.all(q_sent <= sf.hi_rad + 1e-12)

@@ -3,6 +3,7 @@ clock, the per-bus threads, feedback, recording arrays, faults and safe stops, s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -11,7 +12,8 @@ import pytest
 
 from poda_hw.bridge.recording import load
 from poda_hw.bridge.rig import load_rig, resolve_rig
-from poda_hw.bridge.stream import EXIT_FAULT, Stream, StreamOptions, realtime, restore_scheduling
+from poda_hw.bridge.scheduling import realtime, restore_scheduling
+from poda_hw.bridge.stream import EXIT_FAULT, Stream, StreamOptions
 from poda_hw.cli import main
 from poda_hw.drivers.registry import load_driver
 from poda_hw.locomotion.engine import Engine
@@ -65,7 +67,7 @@ def test_stream_sends_every_frame_on_absolute_deadlines(rig, frames):
     # measured angles follow the commanded ones (the emulated servos move at their own speed)
     q_cmd, q_meas = a["q_cmd"], a["q_meas"]
     assert np.isfinite(q_meas).all()
-    assert np.nanmax(np.abs(q_meas - q_cmd)) < 2 * np.max(s.safety.cap / np.abs(s.safety.scale))
+    assert np.nanmax(np.abs(q_meas - q_cmd)) < 2 * np.max(s.safety.cap / np.abs(rig.servo_ticks_per_rad))
     assert np.allclose(q_cmd, np.array([f.q for f in frames if f.index in set(a["frame_index"])]), atol=1e-3)
     assert a["fault_frame"].shape == (0,)
 
@@ -81,9 +83,30 @@ def test_soft_start_begins_at_the_present_positions_and_soft_stop_ends_at_rest(r
         result = s.run(frames[:20])
     assert result.reason == "end"
     assert np.array_equal(start, np.clip(s.present_at_start, s.safety.lo, s.safety.hi))
-    rest = np.clip(np.rint(s.safety.raw_ticks(rig.figure.reference_q)), s.safety.lo, s.safety.hi)
+    rest = np.clip(np.rint(rig.ticks(rig.figure.reference_q)), s.safety.lo, s.safety.hi)
     assert np.array_equal(s.safety.last, rest)
     assert s.ramp_slots >= 2 * round(0.3 * RATE)
+
+
+def test_a_skipped_frame_counts_no_clamp_and_leaves_the_slew_state(rig, frames):
+    j = rig.joint_names.index("front_right.knee")
+    beyond = [dataclasses.replace(f, q=np.where(np.arange(len(f.q)) == j, rig.figure.upper[j] + 0.01, f.q))
+              for f in frames[:30]]  # every frame clamped once, at front_right.knee
+
+    def late_at_frame_10():
+        for k, f in enumerate(beyond):
+            if k == 10:
+                time.sleep(3 / RATE)  # frame 10 is computed two periods past its slot: skipped
+            yield f
+    buses, drivers = emulated(rig)
+    with Stream(rig, drivers, StreamOptions(rate_hz=RATE, soft_start_s=0.2)) as s:
+        s.open()
+        result = s.run(late_at_frame_10())
+    a = s.arrays()
+    assert result.reason == "end" and result.skipped >= 1 and beyond[10].index not in set(a["frame_index"])
+    # the clamps are those of the frames sent, one each; a skipped frame's are not counted
+    assert sorted(a["clamp_frame"]) == sorted(a["frame_index"])
+    assert np.all(np.abs(np.diff(a["cmd_ticks"], axis=0)) <= s.safety.cap)
 
 
 def test_drops_and_corrupt_replies_are_counted_per_servo_and_ridden_through(rig, frames):

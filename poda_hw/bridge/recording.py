@@ -60,7 +60,8 @@ class Recorder:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             with open(path, "wb") as f:
-                np.savez_compressed(f, **self.arrays())
+                # numpy's stub lets **kwds bind its `allow_pickle: bool`, so any dict of arrays fails
+                np.savez_compressed(f, **self.arrays())  # type: ignore[arg-type]
         except OSError as e:
             raise PodaError(f"cannot write recording {path}: {e.strerror or e}") from None
         return path

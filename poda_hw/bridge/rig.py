@@ -2,7 +2,8 @@
 
 One figure, many rigs. A rig names its figure, its buses (driver, port, baud, protocol) and, per figure
 joint, the servo that drives it: bus, id, model, sign, zero offset, limits and max speed — or
-`virtual = true` for a joint no servo drives. Angle ↔ tick conversion, per joint j on servo model m:
+`virtual = true` for a joint no servo drives. Angle ↔ tick conversion, per joint j on servo model m
+(`angle_to_ticks`, `ticks_to_angle`: the only place it is written):
 
     ticks_j = centre_m + zero_offset_ticks_j + sign_j · q_j · ticks_per_rad_m
 
@@ -10,19 +11,25 @@ joint, the servo that drives it: bus, id, model, sign, zero offset, limits and m
 and SCS0009). A calibration file `<rig stem>.calibration.json` beside the rig, written by
 `poda calibrate`, overrides the zero offsets it lists. Everything is validated at load and every
 problem reported as `file:line: key: message`; nothing is built from a rig that did not validate.
+
+The rig's servo vector: the servos of every bus concatenated in bus order (`buses[b].servos` order
+within a bus), S servos in all — `Rig.servos`; `split()` cuts an (S,) array into the per-bus arrays a
+`Driver` takes, `join()` puts them back.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..config.schema import Source, Table
-from ..drivers.base import BusSpec, ServoSpec
+from ..drivers.base import BusSpec, Driver, ServoSpec
 from ..drivers.models import MODELS, ServoModel
 from ..drivers.registry import load_driver
 from ..errors import ConfigError, PodaError, Problem
@@ -32,6 +39,17 @@ from ..figure.model import Figure
 ON_FAULT = ("torque_off", "hold")
 PROTOCOL_ALIASES = {"2": "2.0", "2.0": "2.0", "1": "1.0", "1.0": "1.0", "sts": "sts", "scs": "scs"}
 MAX_ID = 252
+
+
+def angle_to_ticks(zero_ticks, ticks_per_rad, q_rad):
+    """Servo ticks (float, unrounded) at joint angle `q_rad`: zero_ticks + ticks_per_rad · q_rad, with
+    `zero_ticks` = centre + zero offset and `ticks_per_rad` signed. Elementwise on arrays."""
+    return zero_ticks + ticks_per_rad * q_rad
+
+
+def ticks_to_angle(zero_ticks, ticks_per_rad, ticks):
+    """The inverse of `angle_to_ticks`: joint angle (rad) at servo position `ticks`. Elementwise."""
+    return (ticks - zero_ticks) / ticks_per_rad
 
 
 @dataclass(frozen=True)
@@ -49,12 +67,24 @@ class RigJoint:
     upper_rad: float
     max_speed_rad_s: float
 
+    @property
+    def zero_ticks(self) -> float:
+        """Ticks at 0 rad: the model's centre plus the zero offset."""
+        return float(self.model.centre_ticks + self.zero_offset_ticks)
 
-def tick_range(model: ServoModel, sign: int, zero_offset_ticks: float, lower_rad: float,
-               upper_rad: float) -> tuple[int, int]:
-    """(low, high) ticks the joint's limits map to on `model`."""
-    a, b = (model.centre_ticks + zero_offset_ticks + sign * q * model.ticks_per_rad for q in (lower_rad, upper_rad))
-    return int(np.rint(min(a, b))), int(np.rint(max(a, b)))
+    @property
+    def ticks_per_rad(self) -> float:
+        """Ticks per rad, with the joint's sign."""
+        return self.sign * self.model.ticks_per_rad
+
+    def ticks(self, q_rad: float) -> float:
+        """Ticks (float, unrounded) at joint angle `q_rad`."""
+        return float(angle_to_ticks(self.zero_ticks, self.ticks_per_rad, q_rad))
+
+    def tick_range(self) -> tuple[int, int]:
+        """(low, high) ticks the joint's limits map to (rounded)."""
+        a, b = self.ticks(self.lower_rad), self.ticks(self.upper_rad)
+        return int(np.rint(min(a, b))), int(np.rint(max(a, b)))
 
 
 def range_problem(model: ServoModel, lo: int, hi: int) -> str | None:
@@ -72,8 +102,12 @@ def range_problem(model: ServoModel, lo: int, hi: int) -> str | None:
 
 
 class Rig:
-    """A validated rig. Per-joint arrays are (n_joints,) in the figure's joint order; per-bus arrays
-    are (n_servos_on_bus,) in `buses[b].servos` order."""
+    """A validated rig. Per-joint arrays are (n_joints,) in the figure's joint order; per-servo arrays
+    (S,) in the servo vector's order (the module doc); per-bus arrays (n_servos_on_bus,) in
+    `buses[b].servos` order.
+
+    Servo arrays: `servo_joint` (S,) figure joint index, `servo_zero_ticks` (S,) ticks at 0 rad,
+    `servo_ticks_per_rad` (S,) ticks per rad with sign; `bus_sizes` servos per bus."""
 
     def __init__(self, path: Path, figure: Figure, buses: tuple[BusSpec, ...], joints: list[RigJoint],
                  on_fault: str, calibration: Path | None):
@@ -88,34 +122,56 @@ class Rig:
             self.driven[j.index] = True
             self.lower_rad[j.index], self.upper_rad[j.index] = j.lower_rad, j.upper_rad
             self.max_speed_rad_s[j.index] = j.max_speed_rad_s
-        # Per bus, in servo order: figure index, sign·ticks_per_rad, zero ticks.
-        self._index, self._scale, self._zero = [], [], []
-        for b, bus in enumerate(buses):
-            js = [next(j for j in joints if j.bus == b and j.id == s.id) for s in bus.servos]
-            self._index.append(np.array([j.index for j in js], dtype=np.int64))
-            self._scale.append(np.array([j.sign * j.model.ticks_per_rad for j in js]))
-            self._zero.append(np.array([j.model.centre_ticks + j.zero_offset_ticks for j in js], float))
+        by_key = {(j.bus, j.id): j for j in joints}
+        self.servos = tuple(by_key[(b, s.id)] for b, bus in enumerate(buses) for s in bus.servos)
+        self.bus_sizes = [len(bus.servos) for bus in buses]
+        self.servo_joint = np.array([j.index for j in self.servos], dtype=np.int64)
+        self.servo_zero_ticks = np.array([j.zero_ticks for j in self.servos], dtype=float)
+        self.servo_ticks_per_rad = np.array([j.ticks_per_rad for j in self.servos], dtype=float)
 
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
 
+    @property
+    def n_servos(self) -> int:
+        return len(self.servos)
+
+    def split(self, ticks: np.ndarray) -> list[np.ndarray]:
+        """(S,) → per bus (n_b,) arrays (views)."""
+        return np.split(ticks, np.cumsum(self.bus_sizes)[:-1])
+
+    def join(self, per_bus: Sequence) -> np.ndarray:
+        """Per-bus tick arrays → (S,) int64."""
+        return np.concatenate([np.asarray(t, dtype=np.int64) for t in per_bus]) if per_bus else np.zeros(0, np.int64)
+
+    def servo_ticks(self, q_servo_rad: np.ndarray) -> np.ndarray:
+        """Servo angles (..., S) rad, in servo-vector order → (..., S) float ticks; no rounding, no limits."""
+        return angle_to_ticks(self.servo_zero_ticks, self.servo_ticks_per_rad, np.asarray(q_servo_rad, dtype=float))
+
+    def servo_rad(self, ticks: np.ndarray) -> np.ndarray:
+        """(..., S) ticks → (..., S) servo angles in rad."""
+        return ticks_to_angle(self.servo_zero_ticks, self.servo_ticks_per_rad, np.asarray(ticks, dtype=float))
+
+    def ticks(self, q: np.ndarray) -> np.ndarray:
+        """Joint angles q (n_joints,) rad → (S,) float ticks; no rounding, no limits."""
+        return self.servo_ticks(np.asarray(q, dtype=float)[self.servo_joint])
+
     def bus_joint_index(self, b: int) -> np.ndarray:
         """(n_servos_on_bus,) figure joint index of each servo on bus b."""
-        return self._index[b]
+        return self.split(self.servo_joint)[b]
 
     def to_ticks(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
         """Joint angles q (n_joints,) rad → per bus (n_servos,) int64 goal ticks. No clipping: limits are
         checked by the caller (`out_of_limits`) before anything is sent."""
-        q = np.asarray(q, dtype=float)
-        return tuple(np.rint(z + s * q[i]).astype(np.int64) for i, s, z in zip(self._index, self._scale, self._zero))
+        return tuple(self.split(np.rint(self.ticks(q)).astype(np.int64)))
 
-    def to_radians(self, ticks) -> np.ndarray:
+    def to_radians(self, ticks: Sequence) -> np.ndarray:
         """Per-bus tick arrays (as from `to_ticks` or Driver.read_present) → q (n_joints,) rad; NaN for
         virtual joints."""
         q = np.full(self.n_joints, np.nan)
-        for i, s, z, t in zip(self._index, self._scale, self._zero, ticks):
-            q[i] = (np.asarray(t, dtype=float) - z) / s
+        if self.servos:
+            q[self.servo_joint] = self.servo_rad(np.concatenate([np.asarray(t, dtype=float) for t in ticks]))
         return q
 
     def out_of_limits(self, q: np.ndarray) -> np.ndarray:
@@ -148,9 +204,41 @@ def load_rig(path: str | Path, calibration: bool = True) -> Rig:
     return _Loader(src, path, calibration).run()
 
 
+@dataclass(frozen=True)
+class _Bus:
+    """A [buses.NAME] table as read: each value None where the table gave none or a bad one (reported)."""
+
+    name: str
+    table: Table
+    driver: str | None
+    cls: type[Driver] | None
+    port: str | None
+    baud: int | None
+    protocol: str | None
+    model: ServoModel | None  # the default model of the bus's joints
+    return_delay_us: int | None
+    watchdog_ms: int | None
+    latency_timer_ms: int | None
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """A driven joint as read, with what its later messages need: its table, whether the rig gave its
+    limits, and the calibration file its zero offset came from (None: the rig)."""
+
+    joint: RigJoint
+    table: Table
+    limits_given: bool
+    offset_from: str | None = None
+
+
 class _Loader:
+    """Phases: the figure, the buses (`_Bus`), the joints (`_Joint`), the calibration's zero offsets,
+    the tick ranges, the bus specs and the drivers' own checks; problems are collected in `src`."""
+
     def __init__(self, src: Source, path: Path, calibration: bool):
         self.src, self.path, self.use_calibration = src, path, calibration
+        self._model_reported: set[str] = set()  # buses whose default model's protocol was reported
 
     def run(self) -> Rig:
         src = self.src
@@ -163,23 +251,17 @@ class _Loader:
         joints = self._joints(root, figure, buses) if figure is not None else []
         root.done()
         src.raise_if_any()
+        assert figure is not None and on_fault is not None  # both were reported otherwise
         cal = calibration_path(self.path)
         loaded_cal = None
         if self.use_calibration and cal.exists():
-            offsets = read_calibration(cal, {j["name"] for j in joints}, figure.joint_names)
-            for j in joints:
-                if j["name"] in offsets:
-                    j["zero_offset_ticks"] = offsets[j["name"]]
-                    j["offset_from"] = cal.name
+            joints = self._calibrated(joints, cal, figure)
             loaded_cal = cal
         self._check_ranges(joints)
         specs = self._bus_specs(buses, joints)
         self._driver_checks(buses, specs)
         src.raise_if_any()
-        rig_joints = [RigJoint(j["name"], j["index"], j["bus"], j["id"], j["model"], j["sign"],
-                               int(j["zero_offset_ticks"]), j["lower"], j["upper"], j["max_speed"])
-                      for j in joints]
-        return Rig(self.path, figure, tuple(specs), rig_joints, on_fault, loaded_cal)
+        return Rig(self.path, figure, tuple(specs), [j.joint for j in joints], on_fault, loaded_cal)
 
     # -- figure --------------------------------------------------------------------------------
     def _figure(self, root: Table) -> Figure | None:
@@ -198,7 +280,7 @@ class _Loader:
             return None
 
     # -- buses ---------------------------------------------------------------------------------
-    def _buses(self, root: Table) -> list[dict]:
+    def _buses(self, root: Table) -> list[_Bus]:
         t = root.table("buses")
         if t is None:
             return []
@@ -207,46 +289,43 @@ class _Loader:
             t.problem(None, "a rig needs at least one bus")
         for name in t.keys():
             bt = t.table(name)
-            if bt is None:
-                continue
-            b = {"name": name, "table": bt, "ok": True}
-            driver = bt.text("driver")
-            b["cls"] = None
-            if driver is not None:
-                try:
-                    b["cls"] = load_driver(driver)
-                except PodaError as e:
-                    bt.problem("driver", str(e))
-            b["driver"] = driver
-            b["port"] = bt.text("port")
-            b["baud"] = bt.integer("baud", 1_000_000, lo=1)
-            proto = bt.text("protocol", None)
-            if proto is not None and proto not in PROTOCOL_ALIASES:
-                bt.problem("protocol", f"must be one of 2.0, 1.0, sts, scs; got '{proto}'")
-                proto = None
-            b["protocol"] = PROTOCOL_ALIASES.get(proto) if proto else None
-            cls = b["cls"]
-            if cls is not None:
-                if cls.protocols is not None and b["protocol"] is None and "protocol" not in bt:
-                    bt.problem(None, f"missing required key 'protocol' (driver {driver} speaks "
-                                     f"{', '.join(cls.protocols)})")
-                elif cls.protocols is not None and b["protocol"] not in cls.protocols and b["protocol"]:
-                    bt.problem("protocol", f"driver {driver} speaks {', '.join(cls.protocols)}, "
-                                           f"not {b['protocol']}")
-                    b["protocol"] = None  # reported: no model checks against it
-                if cls.bauds is not None and b["baud"] is not None and b["baud"] not in cls.bauds:
-                    bt.problem("baud", f"{b['baud']} is not a baud rate driver {driver} supports "
-                                       f"({', '.join(str(x) for x in cls.bauds)})")
-            b["model"] = self._model(bt, "model", None)
-            b["return_delay_us"] = bt.integer("return_delay_us", 0, lo=0, hi=508)
-            b["watchdog_ms"] = bt.integer("watchdog_ms", 0, lo=0, hi=2540)
-            b["latency_timer_ms"] = bt.integer("latency_timer_ms", 16, lo=1, hi=255)
-            bt.done()
-            out.append(b)
+            if bt is not None:
+                out.append(self._bus(name, bt))
         t.done()
         return out
 
-    def _model(self, t: Table, key: str, default) -> ServoModel | None:
+    def _bus(self, name: str, bt: Table) -> _Bus:
+        driver = bt.text("driver")
+        cls = None
+        if driver is not None:
+            try:
+                cls = load_driver(driver)
+            except PodaError as e:
+                bt.problem("driver", str(e))
+        port = bt.text("port")
+        baud = bt.integer("baud", 1_000_000, lo=1)
+        given = bt.text("protocol", None)
+        if given is not None and given not in PROTOCOL_ALIASES:
+            bt.problem("protocol", f"must be one of 2.0, 1.0, sts, scs; got '{given}'")
+            given = None
+        protocol = PROTOCOL_ALIASES.get(given) if given else None
+        if cls is not None:
+            if cls.protocols is not None and protocol is None and "protocol" not in bt:
+                bt.problem(None, f"missing required key 'protocol' (driver {driver} speaks "
+                                 f"{', '.join(cls.protocols)})")
+            elif cls.protocols is not None and protocol not in cls.protocols and protocol:
+                bt.problem("protocol", f"driver {driver} speaks {', '.join(cls.protocols)}, not {protocol}")
+                protocol = None  # reported: no model checks against it
+            if cls.bauds is not None and baud is not None and baud not in cls.bauds:
+                bt.problem("baud", f"{baud} is not a baud rate driver {driver} supports "
+                                   f"({', '.join(str(x) for x in cls.bauds)})")
+        bus = _Bus(name, bt, driver, cls, port, baud, protocol, self._model(bt, "model", None),
+                   bt.integer("return_delay_us", 0, lo=0, hi=508), bt.integer("watchdog_ms", 0, lo=0, hi=2540),
+                   bt.integer("latency_timer_ms", 16, lo=1, hi=255))
+        bt.done()
+        return bus
+
+    def _model(self, t: Table, key: str, default: str | None) -> ServoModel | None:
         name = t.text(key, default)
         if name is None:
             return None
@@ -256,15 +335,16 @@ class _Loader:
         return MODELS[name]
 
     # -- joints --------------------------------------------------------------------------------
-    def _joints(self, root: Table, figure: Figure, buses: list[dict]) -> list[dict]:
+    def _joints(self, root: Table, figure: Figure, buses: list[_Bus]) -> list[_Joint]:
         names = figure.joint_names
         index = {n: i for i, n in enumerate(names)}
         chains = {n.split(".", 1)[0] for n in names}
-        bus_by_name = {b["name"]: (i, b) for i, b in enumerate(buses)}
         t = root.table("joints")
         if t is None:
             return []
-        seen, out, used_ids = set(), [], {}
+        seen: set[str] = set()
+        out: list[_Joint] = []
+        used_ids: dict[tuple[int, int], str] = {}  # (bus index, id) -> joint name
         for chain in t.keys():
             ct = t.table(chain)
             if ct is None:
@@ -284,7 +364,7 @@ class _Loader:
                     jt.problem(None, f"unknown joint '{name}'; chain {chain} has {', '.join(own)}")
                     continue
                 seen.add(name)
-                j = self._joint(jt, name, index[name], figure, buses, bus_by_name, used_ids)
+                j = self._joint(jt, name, index[name], figure, buses, used_ids)
                 if j is not None:
                     out.append(j)
             ct.done()
@@ -296,7 +376,8 @@ class _Loader:
                                  f"figure joint '{name}' has no servo: give it one or mark it virtual = true")
         return out
 
-    def _joint(self, jt: Table, name: str, i: int, figure: Figure, buses, bus_by_name, used_ids) -> dict | None:
+    def _joint(self, jt: Table, name: str, i: int, figure: Figure, buses: list[_Bus],
+               used_ids: dict[tuple[int, int], str]) -> _Joint | None:
         if jt.flag("virtual", False):
             for k in jt.keys():
                 if k != "virtual":
@@ -308,16 +389,16 @@ class _Loader:
             jt.used.update(jt.keys())
             return None
         ok = True
-        bus_name = jt.text("bus", buses[0]["name"] if len(buses) == 1 else None)
+        bus_by_name = {b.name: (k, b) for k, b in enumerate(buses)}
+        bus_name = jt.text("bus", buses[0].name if len(buses) == 1 else None)
         if bus_name is None and "bus" not in jt:
             jt.problem(None, "missing required key 'bus' (the rig has several buses)")
-        b_index, bus = bus_by_name.get(bus_name, (None, None))
+        b_index, bus = bus_by_name.get(bus_name, (None, None)) if bus_name is not None else (None, None)
         if bus_name is not None and bus is None:
             jt.problem("bus", f"no bus '{bus_name}'; buses: {', '.join(bus_by_name)}")
         sid = jt.integer("id", lo=0, hi=MAX_ID)
-        model = self._model(jt, "model", None) if "model" in jt else (bus["model"] if bus else None)
-        if model is None and "model" not in jt and bus is not None and bus["table"] is not None and \
-                "model" not in bus["table"]:
+        model = self._model(jt, "model", None) if "model" in jt else (bus.model if bus else None)
+        if model is None and "model" not in jt and bus is not None and "model" not in bus.table:
             jt.problem(None, f"missing required key 'model' (or a default 'model' on bus '{bus_name}')")
         sign = jt.integer("sign", 1)
         if sign not in (1, -1, None):
@@ -333,15 +414,15 @@ class _Loader:
             limits = None
         max_speed = jt.num("max_speed_rad_s", None, lo=0.0, lo_open=True)
         jt.done()
-        if None in (bus, sid, model, sign):
+        if bus is None or b_index is None or sid is None or model is None or sign is None:
             return None
-        if bus["protocol"] is not None and model.protocol != bus["protocol"]:
-            msg = f"{model.name} speaks protocol {model.protocol}, but bus '{bus_name}' is {bus['protocol']}"
+        if bus.protocol is not None and model.protocol != bus.protocol:
+            msg = f"{model.name} speaks protocol {model.protocol}, but bus '{bus_name}' is {bus.protocol}"
             if "model" in jt:
                 jt.problem("model", msg)
-            elif not bus.get("model_reported"):  # the bus's default model: say it once, there
-                bus["table"].problem("model", msg)
-                bus["model_reported"] = True
+            elif bus.name not in self._model_reported:  # the bus's default model: say it once, there
+                bus.table.problem("model", msg)
+                self._model_reported.add(bus.name)
             ok = False
         key = (b_index, sid)
         if key in used_ids:
@@ -365,44 +446,47 @@ class _Loader:
             zero = off_ticks or 0
         if not ok:
             return None
-        return {"name": name, "index": i, "bus": b_index, "id": sid, "model": model, "sign": sign,
-                "zero_offset_ticks": zero, "lower": lower, "upper": upper, "table": jt,
-                "limits_given": limits is not None, "offset_from": None,
-                "max_speed": max_speed if max_speed is not None else model.max_speed_rad_s}
+        speed = max_speed if max_speed is not None else model.max_speed_rad_s
+        return _Joint(RigJoint(name, i, b_index, sid, model, sign, zero, lower, upper, speed), jt, limits is not None)
 
-    def _check_ranges(self, joints: list[dict]) -> None:
+    # -- calibration, ranges, bus specs ----------------------------------------------------------
+    def _calibrated(self, joints: list[_Joint], cal: Path, figure: Figure) -> list[_Joint]:
+        """The joints with the zero offsets the calibration file `cal` lists."""
+        offsets = read_calibration(cal, {j.joint.name for j in joints}, figure.joint_names)
+        return [dataclasses.replace(j, joint=dataclasses.replace(j.joint, zero_offset_ticks=offsets[j.joint.name]),
+                                    offset_from=cal.name) if j.joint.name in offsets else j for j in joints]
+
+    def _check_ranges(self, joints: list[_Joint]) -> None:
         for j in joints:
-            lo, hi = tick_range(j["model"], j["sign"], j["zero_offset_ticks"], j["lower"], j["upper"])
-            why = range_problem(j["model"], lo, hi)
+            rj = j.joint
+            why = range_problem(rj.model, *rj.tick_range())
             if why:
-                where = "limits_deg" if j["limits_given"] else None
-                src = "" if j["limits_given"] else " (the figure's limits)"
-                cal = f" with the zero offset from {j['offset_from']}" if j["offset_from"] else ""
-                lim = f"[{math.degrees(j['lower']):g}, {math.degrees(j['upper']):g}] deg{src}"
-                j["table"].problem(where, f"limits {lim}{cal}: {why}")
-            j["ticks"] = (lo, hi)
+                where = "limits_deg" if j.limits_given else None
+                src = "" if j.limits_given else " (the figure's limits)"
+                cal = f" with the zero offset from {j.offset_from}" if j.offset_from else ""
+                lim = f"[{math.degrees(rj.lower_rad):g}, {math.degrees(rj.upper_rad):g}] deg{src}"
+                j.table.problem(where, f"limits {lim}{cal}: {why}")
 
-    def _bus_specs(self, buses: list[dict], joints: list[dict]) -> list[BusSpec]:
+    def _bus_specs(self, buses: list[_Bus], joints: list[_Joint]) -> list[BusSpec]:
         specs = []
         for b, bus in enumerate(buses):
-            mine = sorted((j for j in joints if j["bus"] == b), key=lambda j: j["id"])
-            servos = tuple(ServoSpec(j["id"], j["model"], *j["ticks"], joint=j["name"]) for j in mine)
-            if bus["watchdog_ms"] and any(j["model"].bus_watchdog is None for j in mine):
-                bus["table"].problem("watchdog_ms", "these servos have no bus watchdog")
-            specs.append(BusSpec(bus["name"], bus["driver"] or "", bus["port"] or "", bus["baud"] or 0,
-                                 bus["protocol"], servos, bus["return_delay_us"] or 0, bus["watchdog_ms"] or 0,
-                                 bus["latency_timer_ms"] or 16))
+            mine = sorted((j.joint for j in joints if j.joint.bus == b), key=lambda j: j.id)
+            servos = tuple(ServoSpec(j.id, j.model, *j.tick_range(), joint=j.name) for j in mine)
+            if bus.watchdog_ms and any(j.model.bus_watchdog is None for j in mine):
+                bus.table.problem("watchdog_ms", "these servos have no bus watchdog")
+            specs.append(BusSpec(bus.name, bus.driver or "", bus.port or "", bus.baud or 0, bus.protocol, servos,
+                                 bus.return_delay_us or 0, bus.watchdog_ms or 0, bus.latency_timer_ms or 16))
         return specs
 
-    def _driver_checks(self, buses: list[dict], specs: list[BusSpec]) -> None:
+    def _driver_checks(self, buses: list[_Bus], specs: list[BusSpec]) -> None:
         """Each driver's constraints across all the rig's buses it drives (e.g. Feetech byte order)."""
-        by_cls: dict[type, list[int]] = {}
+        by_cls: dict[type[Driver], list[int]] = {}
         for i, b in enumerate(buses):
-            if b["cls"] is not None:
-                by_cls.setdefault(b["cls"], []).append(i)
+            if b.cls is not None:
+                by_cls.setdefault(b.cls, []).append(i)
         for cls, idx in by_cls.items():
             for k, msg in cls.check_buses([specs[i] for i in idx]):
-                buses[idx[k]]["table"].problem("protocol", msg)
+                buses[idx[k]].table.problem("protocol", msg)
 
 
 def read_calibration(path: Path, driven: set[str], names: list[str]) -> dict[str, int]:

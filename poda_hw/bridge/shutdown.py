@@ -13,6 +13,12 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
+
+#: what `signal.signal` takes and gives back
+Handler = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -30,12 +36,12 @@ class Interrupted(BaseException):
 
 
 class Signals:
-    def __init__(self):
+    def __init__(self) -> None:
         self.signum: int | None = None
         self.looping = False
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Handler] = {}
 
-    def _handle(self, signum, frame) -> None:
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
         first = self.signum is None
         self.signum = self.signum or signum
         if not self.looping and first:

@@ -13,8 +13,9 @@ instant is the frame's send time — and records the row. The workers then read 
 
 Overrun policy: a frame whose slot is already more than one period past when the clock thread gets to
 it is skipped (not sent; counted in `skipped`) so the stream catches up with the clock instead of
-falling behind it; a frame less than a period late is sent late (its lateness is recorded). A skipped
-frame's goal is taken back from the slew state, so what is sent still respects the slew cap.
+falling behind it; a frame less than a period late is sent late (its lateness is recorded). A frame's
+command is proposed by the safety layer and committed only when it is sent, so a skipped frame changes
+neither the slew state nor the clamp and slew counts: what is sent still respects the slew cap.
 
 Frames are computed by the caller's iterator in the clock thread, in the slack after each send (the
 CLI pre-computes the planned run for its pre-flight check, so during a timed run they are ready).
@@ -22,6 +23,8 @@ A producer thread would compete with the bus workers for the GIL (5 ms switch in
 stream lowers the switch interval to 0.5 ms while it runs so a waking thread gets the GIL quickly.
 With `realtime_priority` > 0 the clock thread (for the run) and the bus threads run under SCHED_FIFO
 (Linux, where permitted), so other processes' load does not delay a send or a reply's read.
+
+The bus workers and the typed messages they pass back are in poda_hw.bridge.worker.
 
 Faults: a failed transaction is retried while the frame's budget lasts (`retries`, and only before the
 next slot is due); every failure is counted (`FaultLog`); a persistent or serious one ends the run
@@ -33,13 +36,13 @@ from __future__ import annotations
 
 import atexit
 import collections
-import os
 import signal
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from functools import partial
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -47,8 +50,10 @@ from ..drivers.base import BusFault, Driver
 from ..errors import PodaError
 from .faults import TRANSIENT, FaultLog, SafeStop
 from .rig import Rig
-from .safety import Safety
+from .safety import Command, Safety
+from .scheduling import realtime, restore_scheduling
 from .shutdown import Signals, exit_code
+from .worker import BusOk, BusWorker, Crashed, Failed, HealthRead, Job, Present
 
 #: exit status of a run ended by a bus fault (SafeStop); 0 normal, 130 SIGINT, 143 SIGTERM, 1 user error
 EXIT_FAULT = 3
@@ -58,6 +63,22 @@ SWITCH_INTERVAL_S = 0.0005
 SETUP_ATTEMPTS = 30
 #: the rows the status line's p99 lateness looks back over
 STATUS_WINDOW = 400
+
+T = TypeVar("T")
+
+
+class StreamFrame(Protocol):
+    """What the stream needs of a frame (an engine `Frame` has more): its index, time (s) and joint
+    angles q (n_joints,) rad."""
+
+    @property
+    def index(self) -> int: ...
+
+    @property
+    def t(self) -> float: ...
+
+    @property
+    def q(self) -> np.ndarray: ...
 
 
 @dataclass
@@ -100,103 +121,7 @@ class StreamResult:
     frames: int
     skipped: int
     lateness_s: np.ndarray  # (frames,)
-    close_faults: list = field(default_factory=list)
-
-
-@dataclass
-class _Job:
-    slot: int
-    row: int  # recording row, -1 for soft start / stop
-    frame: int
-    t_s: float
-    goal: np.ndarray  # (n_b,) int64
-    read: bool
-    health: bool
-    budget_end: float  # perf_counter time by which retries must stop
-
-
-class BusWorker:
-    """One bus's thread: write the goal, then read feedback (and health), retrying within the budget.
-    Everything it learns goes to `results` (a deque the clock thread drains)."""
-
-    def __init__(self, name: str, driver: Driver, retries: int, priority: int = 0):
-        self.name, self.driver, self.retries = name, driver, int(retries)
-        self.priority = int(priority)
-        self.results: collections.deque = collections.deque()
-        self._go = threading.Event()
-        self._written = threading.Event()
-        self._job: _Job | None = None
-        self.sent_at = 0.0
-        self.thread = threading.Thread(target=self._loop, name=f"bus {name}", daemon=True)
-
-    def submit(self, job: _Job | None) -> None:
-        self._written.clear()
-        self._job = job
-        self._go.set()
-
-    def wait_written(self, timeout_s: float) -> bool:
-        return self._written.wait(timeout_s)
-
-    def _attempt(self, job: _Job, fn):
-        for attempt in range(self.retries + 1):
-            try:
-                return fn()
-            except BusFault as f:
-                final = (f.kind not in TRANSIENT or attempt == self.retries
-                         or time.perf_counter() > job.budget_end)
-                self.results.append(("fault", job, f, final))
-                if final:
-                    return None
-        return None
-
-    def _loop(self) -> None:
-        realtime(self.priority)
-        try:
-            while True:
-                self._go.wait()
-                self._go.clear()
-                job = self._job
-                if job is None:
-                    return
-                wrote = self._attempt(job, lambda: self.driver.write_goal(job.goal) or True)
-                self.sent_at = time.perf_counter()
-                self._written.set()
-                if wrote is None:
-                    continue
-                ok = True
-                if job.read:
-                    present = self._attempt(job, self.driver.read_present)
-                    ok = present is not None
-                    if ok:
-                        self.results.append(("present", job, present))
-                if job.health and ok:
-                    health = self._attempt(job, self.driver.read_health)
-                    ok = health is not None
-                    if ok:
-                        self.results.append(("health", job, health))
-                if ok:
-                    self.results.append(("ok", job))
-        except Exception as e:  # a driver bug must stop the stream, not hang it
-            self.results.append(("crash", self._job, e))
-            self._written.set()
-
-
-def realtime(priority: int):
-    """Put the calling thread under SCHED_FIFO at `priority` (> 0; Linux, where permitted); returns the
-    (policy, param) to hand to `restore_scheduling`, or None when nothing changed."""
-    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
-        return None
-    try:
-        before = (os.sched_getscheduler(0), os.sched_getparam(0))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError:
-        return None
-    return before
-
-
-def restore_scheduling(before) -> None:
-    if before is not None:
-        os.sched_setscheduler(0, *before)
+    close_faults: list[BusFault] = field(default_factory=list)
 
 
 def sleep_until(deadline: float) -> None:
@@ -221,11 +146,8 @@ class Stream:
         self.faults = FaultLog({(b.name, s.id): s.joint for b in rig.buses for s in b.servos}, o.silent_frames)
         self.track = (np.full(self.safety.n_servos, o.track_ticks) if o.track_ticks
                       else 4 * self.safety.cap)
-        self._slices = []
-        start = 0
-        for n in self.safety.sizes:
-            self._slices.append(slice(start, start + n))
-            start += n
+        ends = np.cumsum(rig.bus_sizes).tolist()
+        self._slices = [slice(e - n, e) for e, n in zip(ends, rig.bus_sizes)]
         self._opened: list[Driver] = []
         self._workers: list[BusWorker] = []
         self._closed = False
@@ -234,10 +156,18 @@ class Stream:
         self._health_due = [False] * len(rig.buses)
         self.skipped = 0
         self.ramp_slots = 0
+        self._t0 = 0.0  # perf_counter time of slot 0
+        self._slot = 0
+        self._next_status = 0.0
         # per recording row
-        self._frame, self._t, self._deadline, self._sent = [], [], [], []
-        self._cmd, self._meas, self._slewed = [], [], []
-        self.frames: list = []  # the engine Frames sent, for a Recorder
+        self._frame: list[int] = []
+        self._t: list[float] = []
+        self._deadline: list[float] = []
+        self._sent: list[float] = []
+        self._cmd: list[np.ndarray] = []
+        self._meas: list[np.ndarray] = []
+        self._slewed: list[np.ndarray] = []
+        self.frames: list[StreamFrame] = []  # the frames sent, for a Recorder
         self.present_at_start: np.ndarray | None = None
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -257,17 +187,19 @@ class Stream:
             self._setup(drv.identify, "identifying the servos")
             self._setup(drv.configure, "configuring the servos")
         present = [self._setup(drv.read_present, "reading the present positions") for drv in self.drivers]
-        self.present_at_start = self.safety.join(present)
+        self.present_at_start = self.rig.join(present)
         self.safety.start(self.present_at_start)
 
-    def _setup(self, fn, what: str):
+    def _setup(self, fn: Callable[[], T], what: str) -> T:
         """A set-up step (idempotent), retried on transient faults; SafeStop when they persist."""
-        for attempt in range(SETUP_ATTEMPTS):
+        attempts = 0
+        while True:
             try:
                 return fn()
             except BusFault as f:
                 self.faults.add(-1, 0.0, f)
-                if f.kind not in TRANSIENT or attempt == SETUP_ATTEMPTS - 1:
+                attempts += 1
+                if f.kind not in TRANSIENT or attempts == SETUP_ATTEMPTS:
                     raise SafeStop(f"{f} while {what}") from None
 
     def close(self, torque_off: bool = True) -> list[BusFault]:
@@ -291,7 +223,7 @@ class Stream:
         self.close(torque_off=self.rig.on_fault != "hold")
 
     # -- the run ------------------------------------------------------------------------------
-    def run(self, frames: Iterable, signals: Signals | None = None) -> StreamResult:
+    def run(self, frames: Iterable[StreamFrame], signals: Signals | None = None) -> StreamResult:
         """Torque on, soft start from the present positions to the first frame, every frame at its
         slot, optional soft stop; ends on the last frame, a signal or a fault. `frames` yields engine
         `Frame`s (anything with `index`, `t` and `q`)."""
@@ -301,11 +233,11 @@ class Stream:
         first = next(it, None)
         if first is None:
             return self._result("end", "no frames", 0)
-        present = sf.split(sf.last.copy())
+        present = self.rig.split(sf.last.copy())
         for drv, p in zip(self.drivers, present):
-            self._setup(lambda: drv.write_goal(p), "writing the start goal")  # torque on holds still
+            self._setup(partial(drv.write_goal, p), "writing the start goal")  # torque on holds still
         for drv in self.drivers:
-            self._setup(lambda: drv.torque(True), "turning torque on")
+            self._setup(partial(drv.torque, True), "turning torque on")
         self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority)
                          for b, d in zip(self.rig.buses, self.drivers)]
         for w in self._workers:
@@ -325,25 +257,23 @@ class Stream:
             restore_scheduling(scheduling)
         return self._finish(reason, signals)
 
-    def _stream(self, first, it, signals) -> str:
+    def _stream(self, first: StreamFrame, it: Iterator[StreamFrame], signals: Signals) -> str:
         o, sf = self.options, self.safety
-        target = np.clip(np.rint(sf.raw_ticks(first.q)), sf.lo, sf.hi)
-        for goal in sf.ramp(target, int(round(o.soft_start_s * o.rate_hz))):
+        target = np.clip(np.rint(self.rig.ticks(first.q)), sf.lo, sf.hi)
+        for command in sf.ramp(target, int(round(o.soft_start_s * o.rate_hz))):
             self.ramp_slots += 1
-            if not self._send(goal, None, signals):
+            if not self._send(command, None, signals):
                 return self._why(signals)
-        frame = first
+        frame: StreamFrame | None = first
         while frame is not None:
-            before = sf.last.copy()
-            goal = sf.command(frame.q, frame.index)
-            if not self._send(goal, frame, signals, before):
+            if not self._send(sf.propose(frame.q, frame.index), frame, signals):
                 return self._why(signals)
             frame = next(it, None)
         if o.soft_stop_s > 0:
             rest = o.rest_q if o.rest_q is not None else self.rig.figure.reference_q
-            for goal in sf.ramp(np.rint(sf.raw_ticks(rest)), int(round(o.soft_stop_s * o.rate_hz))):
+            for command in sf.ramp(np.rint(self.rig.ticks(rest)), int(round(o.soft_stop_s * o.rate_hz))):
                 self.ramp_slots += 1
-                if not self._send(goal, None, signals):
+                if not self._send(command, None, signals):
                     return self._why(signals)
         for w in self._workers:  # the last frame's feedback
             w.submit(None)
@@ -351,13 +281,14 @@ class Stream:
         self._drain()
         return "fault" if self._stop else "end"
 
-    def _why(self, signals) -> str:
+    def _why(self, signals: Signals) -> str:
         if signals.signum is not None:
             return signal.Signals(signals.signum).name
         return "fault"
 
-    def _send(self, goal: np.ndarray, frame, signals, before: np.ndarray | None = None) -> bool:
-        """Send `goal` (S,) at the next slot; False when the stream must stop."""
+    def _send(self, command: Command, frame: StreamFrame | None, signals: Signals) -> bool:
+        """Send `command` at the next slot and commit it to the safety layer; a frame too late is
+        skipped (nothing sent, nothing committed). False when the stream must stop."""
         o = self.options
         slot = self._slot
         self._slot += 1
@@ -370,8 +301,8 @@ class Stream:
             return False
         if frame is not None and time.perf_counter() > deadline + self.period_s:
             self.skipped += 1  # overrun: catch up with the clock
-            self.safety.last = before
             return True
+        goal = command.goal
         row = len(self._frame) if frame is not None else -1
         t_s = frame.t if frame is not None else -1.0
         index = frame.index if frame is not None else -1
@@ -379,14 +310,15 @@ class Stream:
         health = bool(o.health_every_s) and slot % max(1, int(round(o.health_every_s * o.rate_hz))) == 0
         budget_end = deadline + self.period_s - 0.001
         for b, (w, sl) in enumerate(zip(self._workers, self._slices)):
-            w.submit(_Job(slot, row, index, t_s, goal[sl], read or self._health_due[b],
-                          health or self._health_due[b], budget_end))
+            w.submit(Job(slot, row, index, t_s, goal[sl], read or self._health_due[b],
+                         health or self._health_due[b], budget_end))
             self._health_due[b] = False
         for w in self._workers:
             if not w.wait_written(o.hang_s):
                 self._stop = SafeStop(f"bus '{w.name}': the driver did not finish a write within "
                                       f"{o.hang_s:g} s (frame {index})")
                 return False
+        self.safety.commit(command)
         sent = max(w.sent_at for w in self._workers)
         if frame is not None:
             self.frames.append(frame)
@@ -396,7 +328,7 @@ class Stream:
             self._sent.append(sent - self._t0)
             self._cmd.append(goal)
             self._meas.append(np.full(len(goal), -1, dtype=np.int64))
-            self._slewed.append(self.safety.slewed.copy())
+            self._slewed.append(command.slewed)
         if o.status is not None and sent >= self._next_status:
             self._next_status = sent + 1.0 / o.status_hz
             o.status(self.status())
@@ -407,28 +339,27 @@ class Stream:
         for b, w in enumerate(self._workers):
             while w.results:
                 item = w.results.popleft()
-                kind, job = item[0], item[1]
-                frame = job.frame if job is not None else -1
-                t_s = job.t_s if job is not None else -1.0
-                if kind == "fault":
-                    f, final = item[2], item[3]
-                    self.faults.add(frame, t_s, f)
-                    if final:
-                        self._set_stop(self.faults.failed(frame, t_s, f))
-                elif kind == "ok":
-                    self.faults.ok(w.name)
-                elif kind == "present":
-                    self._feedback(b, job, item[2])
-                elif kind == "health":
-                    self._set_stop(self.faults.health(frame, t_s, w.name, item[2]))
-                elif kind == "crash":
-                    self._set_stop(SafeStop(f"bus '{w.name}': driver failed: {item[2]!r}"))
+                frame = item.job.frame if item.job is not None else -1
+                t_s = item.job.t_s if item.job is not None else -1.0
+                match item:
+                    case Failed(fault=f, final=final):
+                        self.faults.add(frame, t_s, f)
+                        if final:
+                            self._set_stop(self.faults.failed(frame, t_s, f))
+                    case BusOk():
+                        self.faults.ok(w.name)
+                    case Present(job=job, ticks=ticks):
+                        self._feedback(b, job, ticks)
+                    case HealthRead(health=health):
+                        self._set_stop(self.faults.health(frame, t_s, w.name, health))
+                    case Crashed(error=e):
+                        self._set_stop(SafeStop(f"bus '{w.name}': driver failed: {e!r}"))
 
     def _set_stop(self, stop: SafeStop | None) -> None:
         if stop is not None and self._stop is None:
             self._stop = stop
 
-    def _feedback(self, b: int, job: _Job, present: np.ndarray) -> None:
+    def _feedback(self, b: int, job: Job, present: np.ndarray) -> None:
         sl = self._slices[b]
         if job.row >= 0:
             self._meas[job.row][sl] = present
@@ -457,7 +388,7 @@ class Stream:
         return StreamResult(reason, message, code, len(self._frame), self.skipped, self.lateness_s())
 
     def _finish(self, reason: str, signals: Signals) -> StreamResult:
-        if reason in ("SIGINT", "SIGTERM"):
+        if reason in ("SIGINT", "SIGTERM") and signals.signum is not None:
             return self._result(reason, f"stopped by {reason}", exit_code(signals.signum))
         if reason == "fault":
             return self._result("fault", str(self._stop), EXIT_FAULT)
@@ -470,8 +401,8 @@ class Stream:
         cmd = np.array(self._cmd, dtype=np.int64).reshape(T, S)
         meas = np.array(self._meas, dtype=np.int64).reshape(T, S)
         q_cmd, q_meas = np.full((T, n), np.nan), np.full((T, n), np.nan)
-        q_cmd[:, sf.joint] = sf.to_radians(cmd)
-        q_meas[:, sf.joint] = np.where(meas >= 0, sf.to_radians(meas), np.nan)
+        q_cmd[:, sf.joint] = self.rig.servo_rad(cmd)
+        q_meas[:, sf.joint] = np.where(meas >= 0, self.rig.servo_rad(meas), np.nan)
         c = sf.clamps
         out = {
             "frame_index": np.array(self._frame, dtype=np.int64), "deadline_s": np.array(self._deadline),

@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs, tick_range
+from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs
 from ..drivers.registry import load_driver
 from ..errors import PodaError
 
@@ -76,21 +76,20 @@ def open_drivers(rig: Rig, ports: dict[str, str]) -> list:
 
 def offsets_for(rig: Rig, present: list[np.ndarray], q_pose: np.ndarray) -> dict[str, int]:
     """Zero offsets (ticks) under which `present` (per bus) reads as `q_pose` (n_joints,)."""
-    out = {}
-    for j in rig.joints:
-        b = rig.buses[j.bus]
-        k = next(i for i, s in enumerate(b.servos) if s.id == j.id)
-        off = present[j.bus][k] - j.model.centre_ticks - j.sign * q_pose[j.index] * j.model.ticks_per_rad
-        out[j.name] = int(round(off))
-    return out
+    ticks = present_by_joint(rig, present)
+    return {j.name: int(round(j.zero_offset_ticks + ticks[j.name] - j.ticks(q_pose[j.index]))) for j in rig.joints}
+
+
+def present_by_joint(rig: Rig, present: list[np.ndarray]) -> dict[str, int]:
+    """{joint name: present ticks} from the per-bus present positions."""
+    return {j.name: int(t) for j, t in zip(rig.servos, rig.join(present))}
 
 
 def wrap_report(rig: Rig, offsets: dict[str, int]) -> list[str]:
     """One line per joint whose limits, under the new offsets, cannot be commanded."""
     lines = []
     for j in rig.joints:
-        lo, hi = tick_range(j.model, j.sign, offsets[j.name], j.lower_rad, j.upper_rad)
-        why = range_problem(j.model, lo, hi)
+        why = range_problem(j.model, *dataclasses.replace(j, zero_offset_ticks=offsets[j.name]).tick_range())
         if why:
             lim = f"[{math.degrees(j.lower_rad):g}, {math.degrees(j.upper_rad):g}] deg"
             lines.append(f"{j.name} (bus '{rig.buses[j.bus].name}', id {j.id}): limits {lim} {why}")
@@ -121,9 +120,9 @@ def run(args) -> int:
             d.close()
     offsets = offsets_for(rig, present, q_pose)
     path = rig.calibration_path()
+    ticks = present_by_joint(rig, present)
     doc = {"rig": rig.path.name, "pose": args.pose, "zero_offset_ticks": offsets,
-           "present_ticks": {j.name: int(present[j.bus][[s.id for s in rig.buses[j.bus].servos].index(j.id)])
-                             for j in rig.joints}}
+           "present_ticks": {j.name: ticks[j.name] for j in rig.joints}}
     try:
         path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     except OSError as e:
