@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from poda_hw.bridge.rig import load_rig
-from poda_hw.cli.emulate import emulated_buses
+from poda_hw.cli._drivers import emulated_buses
 from poda_hw.drivers.dynamixel import DynamixelDriver
 from poda_hw.drivers.registry import load_driver
 from poda_hw.errors import PodaError

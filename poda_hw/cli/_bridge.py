@@ -1,9 +1,9 @@
-"""What `poda walk --rig` and `poda replay` share: rig flags, drivers (or the in-process emulated bus),
-pre-flight, the stream with its status line and summary, and the recording written on every exit path."""
+"""What `poda walk --rig` and `poda replay` share: rig flags, pre-flight, the --realtime check, the
+stream (drivers from `_drivers`) with its status line and summary, and the recording written on every
+exit path."""
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 
 import numpy as np
@@ -12,12 +12,12 @@ from ..bridge.faults import SafeStop
 from ..bridge.recording import Recorder
 from ..bridge.rig import Rig
 from ..bridge.safety import Safety, preflight
+from ..bridge.scheduling import realtime, restore_scheduling
 from ..bridge.shutdown import Signals
-from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult, realtime, restore_scheduling
+from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult
 from ..drivers.base import BusFault
-from ..drivers.registry import load_driver
 from ..errors import PodaError
-from .calibrate import port_overrides
+from ._drivers import make_drivers, port_overrides
 
 
 def add_rig_flags(p, rig_required: bool) -> None:
@@ -43,29 +43,6 @@ def add_rig_flags(p, rig_required: bool) -> None:
     p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
                    help="run the clock and bus threads real-time (SCHED_FIFO at PRIORITY, 1-99; Linux, where "
                         "permitted: root or CAP_SYS_NICE) so other load cannot delay a frame (default 0: off)")
-
-
-def make_drivers(rig: Rig, args) -> tuple[list, dict]:
-    """One driver per rig bus with the --driver / --port overrides; and {bus: EmulatedBus} for the
-    buses on `--port emulated`."""
-    ports = port_overrides(rig, args.port)
-    drivers, emulated = [], {}
-    for bus in rig.buses:
-        name = args.driver if getattr(args, "driver", None) not in (None, "") else bus.driver
-        spec = dataclasses.replace(bus, driver=name, port=ports.get(bus.name, bus.port))
-        cls = load_driver(name)
-        factory = None
-        if spec.port == "emulated":
-            from ..sim.bus import EmulatedBus
-            if spec.protocol is None:
-                raise PodaError(f"--port emulated: bus '{bus.name}' has no servo protocol to emulate")
-            em = EmulatedBus(spec.protocol, {s.id: s.model.name for s in spec.servos},
-                             faults=args.emulate_faults, baud=spec.baud)
-            emulated[bus.name] = em
-            factory = em.serial
-            spec = dataclasses.replace(spec, latency_timer_ms=1)   # in-process: no USB adapter latency
-        drivers.append(cls(spec, serial_factory=factory))
-    return drivers, emulated
 
 
 def check_preflight(rig: Rig, q: np.ndarray, rate_hz: float, force: bool) -> None:
@@ -108,7 +85,7 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
                record_path: str | None) -> int:
     """Stream `frames` to the rig's servos; print the summary; save the recording (every exit path)."""
     check_realtime(args.realtime)
-    drivers, emulated = make_drivers(rig, args)
+    drivers, emulated = make_drivers(rig, port_overrides(rig, args.port), args.driver, args.emulate_faults)
     show, hz = _status_printer()
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
                          feedback_every=args.feedback_every, health_every_s=args.health_every,

@@ -21,8 +21,9 @@ import sys
 import numpy as np
 
 from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs
-from ..drivers.registry import load_driver
+from ..drivers.base import Driver
 from ..errors import PodaError
+from ._drivers import make_drivers, port_overrides
 
 
 def register(sub) -> None:
@@ -35,43 +36,6 @@ def register(sub) -> None:
                    help="the pose the puppet is held in (default zero)")
     p.add_argument("--yes", action="store_true", help="do not wait for Enter (the puppet is already posed)")
     p.set_defaults(func=run)
-
-
-def port_overrides(rig: Rig, args: list[str]) -> dict[str, str]:
-    """{bus name: port} from `--port P` (one-bus rigs) and `--port NAME=P` arguments."""
-    names = [b.name for b in rig.buses]
-    out = {}
-    for a in args:
-        name, eq, port = a.partition("=")
-        if not eq:
-            if len(names) != 1:
-                raise PodaError(f"--port {a}: the rig has buses {', '.join(names)}: say which, as NAME=PORT")
-            name, port = names[0], a
-        if name not in names:
-            raise PodaError(f"--port {a}: no bus '{name}' in the rig (buses: {', '.join(names)})")
-        out[name] = port
-    return out
-
-
-def open_drivers(rig: Rig, ports: dict[str, str]) -> list:
-    """One opened driver per bus (ports overridden; 'emulated' → an in-process emulated bus)."""
-    emulated = {}
-    if any(p == "emulated" for p in ports.values()):
-        from .emulate import emulated_buses
-        emulated = emulated_buses(rig, instant=True)
-    drivers = []
-    try:
-        for bus in rig.buses:
-            port = ports.get(bus.name, bus.port)
-            factory = emulated[bus.name].serial if port == "emulated" and bus.name in emulated else None
-            d = load_driver(bus.driver)(dataclasses.replace(bus, port=port), serial_factory=factory)
-            d.open()
-            drivers.append(d)
-    except BaseException:
-        for d in drivers:
-            d.close()
-        raise
-    return drivers
 
 
 def offsets_for(rig: Rig, present: list[np.ndarray], q_pose: np.ndarray) -> dict[str, int]:
@@ -103,8 +67,12 @@ def run(args) -> int:
                         "calibrate the copy (its calibration file is written beside it)")
     ports = port_overrides(rig, args.port)
     q_pose = np.zeros(rig.n_joints) if args.pose == "zero" else rig.figure.reference_q.copy()
-    drivers = open_drivers(rig, ports)
+    drivers, emulated = make_drivers(rig, ports, instant=True)
+    opened: list[Driver] = []
     try:
+        for d in drivers:
+            d.open()
+            opened.append(d)
         for d in drivers:
             d.identify()
             d.torque(False)
@@ -116,8 +84,10 @@ def run(args) -> int:
                 raise PodaError("no answer on stdin: pose the puppet first and pass --yes") from None
         present = [d.read_present() for d in drivers]
     finally:
-        for d in drivers:
+        for d in opened:
             d.close()
+        for em in emulated.values():
+            em.close()
     offsets = offsets_for(rig, present, q_pose)
     path = rig.calibration_path()
     ticks = present_by_joint(rig, present)

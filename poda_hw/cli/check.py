@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bridge.rig import load_rig, resolve_rig
 from ..errors import ConfigError
 from ..figure.loader import load_figure, resolve_figure
 from ..figure.model import Figure
@@ -50,7 +51,6 @@ def summary(fig: Figure) -> list[str]:
 
 
 def _is_rig(arg: str) -> bool:
-    from ..bridge.rig import resolve_rig
     path = Path(arg)
     if not path.exists():
         return resolve_rig(arg).exists() and not resolve_figure(arg).exists()
@@ -76,7 +76,6 @@ def run(args) -> int:
     for path in args.figures:
         try:
             if _is_rig(path):
-                from ..bridge.rig import load_rig
                 lines = rig_summary(load_rig(path))
             else:
                 lines = summary(load_figure(path))

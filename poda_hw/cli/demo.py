@@ -6,7 +6,6 @@ twin); the twin's run is rendered to demo.mp4 and reported in demo_summary.json.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -16,13 +15,12 @@ import numpy as np
 from ..bridge.recording import Recorder
 from ..bridge.rig import load_rig
 from ..bridge.stream import Stream, StreamOptions
-from ..drivers.registry import load_driver
 from ..figure.loader import load_figure, shipped_figures
 from ..locomotion.engine import Engine
 from ..plotting import save_gait_plot
 from ._bridge import check_preflight
+from ._drivers import emulated_buses, make_drivers
 from .check import summary
-from .emulate import emulated_buses
 from .walk import diagnostics
 
 FIGURE, RIG, GAIT, PATH = "servo_quadruped", "dxl_quadruped", "walk", "circle:1.0"
@@ -77,7 +75,7 @@ def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
     twin.record(VIDEO_FPS)
     bus = rig.buses[0]
     pty = buses[bus.name].open_pty()
-    driver = load_driver(bus.driver)(dataclasses.replace(bus, port=pty))
+    (driver,), _ = make_drivers(rig, {bus.name: pty})
     print(f"streaming {len(frames)} frames: engine -> {bus.driver} driver -> dynamixel_sdk -> {pty} -> "
           f"emulated bus ({len(bus.servos)} {bus.servos[0].model.name}) -> MuJoCo twin", file=sys.stderr)
     stream = Stream(rig, [driver], StreamOptions(rate_hz=engine.rate_hz))
@@ -108,10 +106,11 @@ def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
     report = report_of("twin", engine.path, np.array(poses), np.array([f.body_in_world for f in frames]),
                        engine.gait.period_s, VIDEO_FPS, engine.height_m, twin.slip.max_m)
     print("\n".join(report.lines()))
+    late = result.lateness_s
     data = dict(report.as_dict(), figure=FIGURE, rig=RIG, gait=engine.gait.name, path=engine.path.name,
                 period_s=engine.gait.period_s, speed_mps=engine.gait.speed_mps, servo=twin.options.servo,
                 stream={"reason": result.reason, "frames": result.frames, "skipped": result.skipped,
-                        "p99_late_ms": float(np.percentile(result.lateness_s, 99) * 1e3) if len(result.lateness_s) else 0.0},
+                        "p99_late_ms": float(np.percentile(late, 99) * 1e3) if len(late) else 0.0},
                 bus={k: int(v) for k, v in stats.items()})
     path = out / "demo_summary.json"
     path.write_text(json.dumps(data, indent=2) + "\n")

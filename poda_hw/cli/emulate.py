@@ -13,7 +13,9 @@ import time
 
 from ..bridge.rig import Rig, load_rig
 from ..errors import PodaError
+from ..figure.loader import load_figure
 from ._bridge import check_realtime
+from ._drivers import emulated_buses
 
 
 def register(sub) -> None:
@@ -31,24 +33,9 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def emulated_buses(rig: Rig, faults: str | None = None, instant: bool = False, wire_timing: bool = False) -> dict:
-    """{bus name: EmulatedBus} for every bus of the rig that speaks a wire protocol."""
-    from ..sim.bus import EmulatedBus
-    out = {}
-    for bus in rig.buses:
-        if bus.protocol is None:
-            continue
-        out[bus.name] = EmulatedBus(bus.protocol, {s.id: s.model.name for s in bus.servos}, instant=instant,
-                                    wire_timing=wire_timing, faults=faults, baud=bus.baud)
-    if not out:
-        raise PodaError(f"{rig.path}: no bus of this rig speaks a servo protocol: nothing to emulate")
-    return out
-
-
 def _twin(rig: Rig, buses: dict, figure: str):
     """A real-time MuJoCo twin of `figure` behind the buses (sim/twin.py); the figure must be the rig's."""
-    from ..figure.loader import load_figure
-    from ..sim.twin import Twin
+    from ..sim.twin import Twin  # MuJoCo: the sim extra
     if load_figure(figure).joint_names != rig.figure.joint_names:
         raise PodaError(f"--twin {figure}: not the figure of rig {rig.path} ({rig.figure.name})")
     twin = Twin(rig, buses)

@@ -66,7 +66,7 @@ def run(args) -> int:
     mjf = MjFigure(engine.figure, opts, frame_dt_s=engine.dt)
     n_frames = int(round(args.seconds * engine.rate_hz))
     stride = frame_stride(engine.rate_hz, args.fps)
-    on_frame, writer, progress, viewer = None, None, None, None
+    writer, viewer = None, None
     if args.out:
         writer = VideoWriter(args.out, mjf.model, fps=engine.rate_hz / stride, width=width, height=height)
     if args.viewer:

@@ -18,6 +18,7 @@ from ..bridge.recording import Recorder, achieved_timing, support_slip_m
 from ..bridge.rig import load_rig
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
+from ..figure.loader import load_figure
 from ..locomotion.engine import Engine
 from ._bridge import add_rig_flags, check_preflight, stream_run
 from ._common import add_walk_flags, engine_from_args, settings_of
@@ -85,7 +86,7 @@ def run_rig(args) -> int:
             rig = load_rig(args.rig)
             figure = rig.figure
             if args.figure not in (figure.name, str(figure.source)) and \
-                    load_figure_names(args.figure) != figure.joint_names:
+                    load_figure(args.figure).joint_names != figure.joint_names:
                 raise PodaError(f"the rig {rig.path} drives figure '{figure.name}', not '{args.figure}'")
             engine = Engine(figure, gait=args.gait, path=args.path, speed=args.speed, rate_hz=args.rate,
                             stroke=args.stroke, period=args.period, step_height=args.step_height)
@@ -99,8 +100,3 @@ def run_rig(args) -> int:
             return stream_run(rig, frames, args, engine.rate_hz, rec, signals, args.record)
         except Interrupted as e:
             return exit_code(e.signum)
-
-
-def load_figure_names(arg: str) -> list[str]:
-    from ..figure.loader import load_figure
-    return load_figure(arg).joint_names

@@ -1,0 +1,67 @@
+"""A rig's drivers for a command: the `--port` overrides, the in-process emulated bus behind
+`--port emulated`, and the one factory that builds a driver per bus (walk, replay, calibrate, demo)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+from ..bridge.rig import Rig
+from ..drivers.base import BusSpec, Driver
+from ..drivers.registry import load_driver
+from ..errors import PodaError
+from ..sim.bus import EmulatedBus
+
+
+def port_overrides(rig: Rig, args: Sequence[str]) -> dict[str, str]:
+    """{bus name: port} from `--port P` (one-bus rigs) and `--port NAME=P` arguments."""
+    names = [b.name for b in rig.buses]
+    out = {}
+    for a in args:
+        name, eq, port = a.partition("=")
+        if not eq:
+            if len(names) != 1:
+                raise PodaError(f"--port {a}: the rig has buses {', '.join(names)}: say which, as NAME=PORT")
+            name, port = names[0], a
+        if name not in names:
+            raise PodaError(f"--port {a}: no bus '{name}' in the rig (buses: {', '.join(names)})")
+        out[name] = port
+    return out
+
+
+def emulated_bus(bus: BusSpec, faults: str | None = None, instant: bool = False,
+                 wire_timing: bool = False) -> EmulatedBus:
+    """The emulated servos of `bus` (which speaks a wire protocol)."""
+    assert bus.protocol is not None, "the callers refuse a bus without a servo protocol"
+    return EmulatedBus(bus.protocol, {s.id: s.model.name for s in bus.servos}, instant=instant,
+                       wire_timing=wire_timing, faults=faults, baud=bus.baud)
+
+
+def emulated_buses(rig: Rig, faults: str | None = None, instant: bool = False,
+                   wire_timing: bool = False) -> dict[str, EmulatedBus]:
+    """{bus name: EmulatedBus} for every bus of the rig that speaks a wire protocol."""
+    out = {bus.name: emulated_bus(bus, faults, instant, wire_timing) for bus in rig.buses if bus.protocol is not None}
+    if not out:
+        raise PodaError(f"{rig.path}: no bus of this rig speaks a servo protocol: nothing to emulate")
+    return out
+
+
+def make_drivers(rig: Rig, ports: dict[str, str], driver: str | None = None, faults: str | None = None,
+                 instant: bool = False) -> tuple[list[Driver], dict[str, EmulatedBus]]:
+    """One driver per rig bus, not yet opened: `driver` (if given) replaces every bus's driver and
+    `ports` {bus name: port} their ports. A bus on port 'emulated' is served by an in-process
+    `EmulatedBus` (with `faults` and `instant`), returned by bus name for the caller to close."""
+    drivers: list[Driver] = []
+    emulated: dict[str, EmulatedBus] = {}
+    for bus in rig.buses:
+        spec = dataclasses.replace(bus, driver=driver or bus.driver, port=ports.get(bus.name, bus.port))
+        cls = load_driver(spec.driver)
+        if spec.port != "emulated":
+            drivers.append(cls(spec))
+            continue
+        if spec.protocol is None:
+            raise PodaError(f"--port emulated: bus '{bus.name}' has no servo protocol to emulate")
+        em = emulated[bus.name] = emulated_bus(spec, faults, instant)
+        # in-process: no USB adapter latency
+        drivers.append(cls(dataclasses.replace(spec, latency_timer_ms=1), serial_factory=em.serial))
+    return drivers, emulated
