@@ -98,7 +98,7 @@ def wire_bytes(rig) -> dict:
 
 
 def round_trip_hz(rig, pty: bool | None, seconds: float = 1.0, priority: int = 0) -> float:
-    from poda_hw.bridge.stream import realtime, restore_scheduling
+    from poda_hw.bridge.scheduling import realtime, restore_scheduling
     emu = _Emulator(rig, pty, priority=priority)
     drv = emu.driver
     drv.open()
