@@ -20,9 +20,10 @@ import sys
 
 import numpy as np
 
-from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs, tick_range
-from ..drivers.registry import load_driver
+from ..bridge.rig import Rig, load_rig, range_problem, shipped_rigs
+from ..drivers.base import Driver
 from ..errors import PodaError
+from ._drivers import make_drivers, port_overrides
 
 
 def register(sub) -> None:
@@ -37,60 +38,22 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def port_overrides(rig: Rig, args: list[str]) -> dict[str, str]:
-    """{bus name: port} from `--port P` (one-bus rigs) and `--port NAME=P` arguments."""
-    names = [b.name for b in rig.buses]
-    out = {}
-    for a in args:
-        name, eq, port = a.partition("=")
-        if not eq:
-            if len(names) != 1:
-                raise PodaError(f"--port {a}: the rig has buses {', '.join(names)}: say which, as NAME=PORT")
-            name, port = names[0], a
-        if name not in names:
-            raise PodaError(f"--port {a}: no bus '{name}' in the rig (buses: {', '.join(names)})")
-        out[name] = port
-    return out
-
-
-def open_drivers(rig: Rig, ports: dict[str, str]) -> list:
-    """One opened driver per bus (ports overridden; 'emulated' → an in-process emulated bus)."""
-    emulated = {}
-    if any(p == "emulated" for p in ports.values()):
-        from .emulate import emulated_buses
-        emulated = emulated_buses(rig, instant=True)
-    drivers = []
-    try:
-        for bus in rig.buses:
-            port = ports.get(bus.name, bus.port)
-            factory = emulated[bus.name].serial if port == "emulated" and bus.name in emulated else None
-            d = load_driver(bus.driver)(dataclasses.replace(bus, port=port), serial_factory=factory)
-            d.open()
-            drivers.append(d)
-    except BaseException:
-        for d in drivers:
-            d.close()
-        raise
-    return drivers
-
-
 def offsets_for(rig: Rig, present: list[np.ndarray], q_pose: np.ndarray) -> dict[str, int]:
     """Zero offsets (ticks) under which `present` (per bus) reads as `q_pose` (n_joints,)."""
-    out = {}
-    for j in rig.joints:
-        b = rig.buses[j.bus]
-        k = next(i for i, s in enumerate(b.servos) if s.id == j.id)
-        off = present[j.bus][k] - j.model.centre_ticks - j.sign * q_pose[j.index] * j.model.ticks_per_rad
-        out[j.name] = int(round(off))
-    return out
+    ticks = present_by_joint(rig, present)
+    return {j.name: int(round(j.zero_offset_ticks + ticks[j.name] - j.ticks(q_pose[j.index]))) for j in rig.joints}
+
+
+def present_by_joint(rig: Rig, present: list[np.ndarray]) -> dict[str, int]:
+    """{joint name: present ticks} from the per-bus present positions."""
+    return {j.name: int(t) for j, t in zip(rig.servos, rig.join(present))}
 
 
 def wrap_report(rig: Rig, offsets: dict[str, int]) -> list[str]:
     """One line per joint whose limits, under the new offsets, cannot be commanded."""
     lines = []
     for j in rig.joints:
-        lo, hi = tick_range(j.model, j.sign, offsets[j.name], j.lower_rad, j.upper_rad)
-        why = range_problem(j.model, lo, hi)
+        why = range_problem(j.model, *dataclasses.replace(j, zero_offset_ticks=offsets[j.name]).tick_range())
         if why:
             lim = f"[{math.degrees(j.lower_rad):g}, {math.degrees(j.upper_rad):g}] deg"
             lines.append(f"{j.name} (bus '{rig.buses[j.bus].name}', id {j.id}): limits {lim} {why}")
@@ -104,8 +67,12 @@ def run(args) -> int:
                         "calibrate the copy (its calibration file is written beside it)")
     ports = port_overrides(rig, args.port)
     q_pose = np.zeros(rig.n_joints) if args.pose == "zero" else rig.figure.reference_q.copy()
-    drivers = open_drivers(rig, ports)
+    drivers, emulated = make_drivers(rig, ports, instant=True)
+    opened: list[Driver] = []
     try:
+        for d in drivers:
+            d.open()
+            opened.append(d)
         for d in drivers:
             d.identify()
             d.torque(False)
@@ -117,13 +84,15 @@ def run(args) -> int:
                 raise PodaError("no answer on stdin: pose the puppet first and pass --yes") from None
         present = [d.read_present() for d in drivers]
     finally:
-        for d in drivers:
+        for d in opened:
             d.close()
+        for em in emulated.values():
+            em.close()
     offsets = offsets_for(rig, present, q_pose)
     path = rig.calibration_path()
+    ticks = present_by_joint(rig, present)
     doc = {"rig": rig.path.name, "pose": args.pose, "zero_offset_ticks": offsets,
-           "present_ticks": {j.name: int(present[j.bus][[s.id for s in rig.buses[j.bus].servos].index(j.id)])
-                             for j in rig.joints}}
+           "present_ticks": {j.name: ticks[j.name] for j in rig.joints}}
     try:
         path.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     except OSError as e:
