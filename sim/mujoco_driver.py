@@ -18,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bridge.rig import Rig, load_rig
+from ..drivers.base import BusFault, Driver, Health, ServoInfo
 from ..errors import PodaError
-from .base import BusFault, Driver, Health, ServoInfo
+from .mjcf import ModelOptions
 
 #: a pause longer than this between writes is simulated as this long (s)
 MAX_CATCH_UP_S = 0.1
@@ -31,10 +33,10 @@ class _World:
     _open: dict[str, _World] = {}
     _lock = threading.Lock()
 
-    def __init__(self, rig):
-        from ..sim.mjcf import ModelOptions
-        from ..sim.mjfigure import MjFigure
-        from ..sim.twin import servo_profile_of
+    def __init__(self, rig: Rig):
+        # MuJoCo is imported when a driver opens (as the SDKs are), so the driver loads without the extra
+        from .mjfigure import MjFigure
+        from .twin import servo_profile_of
         self.rig = rig
         self.mjf = MjFigure(rig.figure, ModelOptions(servo=servo_profile_of(rig)))
         act = self.mjf.layout.actuators
@@ -55,7 +57,6 @@ class _World:
 
     @classmethod
     def acquire(cls, rig_spec: str) -> _World:
-        from ..bridge.rig import load_rig
         rig = load_rig(rig_spec)
         key = str(Path(rig.path).resolve())
         with cls._lock:
