@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import textwrap
 
@@ -140,3 +141,24 @@ def test_record_driver_refuses_a_missing_directory(tmp_path):
     with pytest.raises(PodaError) as e:
         d.open()
     assert "nowhere" in str(e.value)
+
+
+def test_record_driver_close_returns_a_failed_write_as_a_fault(tmp_path):
+    """close never raises: a file it cannot write is a `port` fault naming it, and the bus is closed."""
+    out_dir = tmp_path / "gone"
+    out_dir.mkdir()
+    rig = load_rig("dxl_quadruped")
+    d = RecordDriver(dataclasses.replace(rig.buses[0], driver="record", port=str(out_dir / "x.npz")))
+    d.open()
+    d.torque(True)
+    d.write_goal(np.full(12, 2048))
+    out_dir.rmdir()
+    faults = d.close()
+    assert [(f.bus, f.servo_id, f.kind) for f in faults] == [("main", None, "port")]
+    assert "x.npz" in str(faults[0]) and not d.torque_on
+
+
+def test_record_driver_never_opened_closes_quietly(tmp_path):
+    d = RecordDriver(BusSpec("rec", "record", str(tmp_path / "x.npz")))
+    assert d.close() == [] and not (tmp_path / "x.npz").exists()
+
