@@ -5,12 +5,18 @@ symbolic error (`ACCESS`, `RANGE`, `LENGTH`, `LIMIT`, `INSTRUCTION`, `RESULT_FAI
 maps to its own error byte. Host-side methods (`read`, `write`, `set_present`, `raise_hardware_error`,
 `reboot`) are how a test or a physics twin touches the servo from outside the wire.
 
-Rules, by protocol (what the manuals say, or this emulator's documented choice):
-- EEPROM writes with torque on: Protocol 2.0 refuses them (access error, ERR 7). AX-12A (1.0) and
-  Feetech have no such rule; AX-12A refuses EEPROM writes while Lock (47) is 1 (error bit 3, range);
-  Feetech applies them (its Lock only stops saving to flash, and the emulator has no power loss).
+Rules (what the manuals say, or this emulator's documented choice). Where models differ, the rule is a
+field of the model's `ServoModel` (servo_tables.py), named in brackets; the code never asks the vendor.
+- EEPROM writes with torque on: Protocol 2.0 refuses them (access error, ERR 7) [`eeprom_torque_lock`].
+  AX-12A (1.0) and Feetech have no such rule; AX-12A refuses EEPROM writes while Lock (47) is 1 (error
+  bit 3, range) [`eeprom_lock_register`]; Feetech applies them (its Lock only stops saving to flash, and
+  the emulator has no power loss).
 - Goal position outside the position limits: refused with the data-limit error (2.0) or the angle-limit
-  bit (1.0); Feetech clamps it silently.
+  bit (1.0); Feetech clamps it silently [`clamps_goal`].
+- Position mode: Operating Mode equal to `position_mode` (where the register exists), and not both
+  position limits 0 where that selects wheel mode [`zero_limits_wheel`]. Present position saturates at
+  the position range on the 300° models [`present_saturates`]; AX-12A present velocity at ±1023
+  [`present_velocity_max`].
 - A write must cover whole registers (else data-length error); read-only registers refuse writes.
 - Hardware error (`raise_hardware_error`): torque drops, 2.0 statuses carry the alert bit (0x80) and
   Hardware Error Status (70) holds the bits; 1.0 and Feetech statuses carry the bits themselves. Torque
@@ -424,9 +430,9 @@ class EmulatedServo:
                 return LENGTH, data
             if reg.access != "RW":
                 return ACCESS, data
-            if reg.eeprom and m.protocol == "2.0" and torque_on:
+            if reg.eeprom and m.eeprom_torque_lock and torque_on:
                 return ACCESS, data
-            if reg.eeprom and m.protocol == "1.0" and self._get("lock"):
+            if reg.eeprom and m.eeprom_lock_register and self._get("lock"):
                 return RANGE, data
         names = {r.name: r for r in touched}
         if self._watchdog_tripped() and any(n.startswith("goal_") for n in names):
@@ -439,7 +445,7 @@ class EmulatedServo:
             goal = decode(reg, data[i:i + reg.size], m.endian)
             lo, hi = self._motion()[4]
             if not lo <= goal <= hi:
-                if m.protocol in ("2.0", "1.0"):
+                if not m.clamps_goal:
                     return LIMIT, data
                 data = data[:i] + encode(reg, min(max(goal, lo), hi), m.endian) + data[i + reg.size:]
         return None, data
@@ -456,11 +462,9 @@ class EmulatedServo:
             self._last_heard = self._now()
 
     def _position_mode(self) -> bool:
-        if self.model.protocol == "2.0":
-            return self._get("operating_mode", 3) == 3
-        if self.model.protocol == "1.0":
-            return not (self._get("min_position_limit") == 0 and self._get("max_position_limit") == 0)
-        return self._get("operating_mode", 0) == 0 and self._limits() != (0, 0)
+        m = self.model
+        mode = self._get("operating_mode", m.position_mode) == m.position_mode
+        return mode and not (m.zero_limits_wheel and self._limits() == (0, 0))
 
     def _limits(self) -> tuple[int, int]:
         return self._get("min_position_limit"), self._get("max_position_limit")
@@ -520,7 +524,7 @@ class EmulatedServo:
         """Present position register value from the physical state."""
         m = self.model
         present = round(self._phys + self._offset())
-        if m.protocol in ("1.0", "scs"):
+        if m.present_saturates:
             present = min(max(present, m.position_min), m.position_max)
         return present
 
@@ -537,8 +541,9 @@ class EmulatedServo:
                 value = self._present()
             elif name == "present_velocity":
                 value = round(self._vel * m.rad_per_tick / m.velocity_unit_rad_s)
-                if m.protocol == "1.0":  # AX: magnitude 0..1023, bit 10 set for CW (negative)
-                    value = max(-1023, min(1023, value))
+                cap = m.present_velocity_max
+                if cap is not None:  # AX: magnitude 0..1023, bit 10 set for CW (negative)
+                    value = max(-cap, min(cap, value))
             elif name == "moving":
                 r = self._r_goal
                 goal = decode(r, self.mem[r.addr:r.addr + r.size], m.endian)

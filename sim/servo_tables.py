@@ -58,6 +58,15 @@ class ServoModel:
     baud_codes: dict[int, int] = field(default_factory=dict)  # register value → bits per second
     offset_sign: int = 0  # present = physical + offset_sign * homing_offset (0: no offset register)
     aliases: dict[str, str] = field(default_factory=dict)
+    # Firmware rules where the models differ: the emulator reads these, never the protocol or vendor.
+    # (Feetech's Lock only stops saving to flash: its EEPROM writes apply, so it sets neither EEPROM rule.)
+    eeprom_torque_lock: bool = False  # EEPROM writes refused (access error) while torque is on: Dynamixel 2.0
+    eeprom_lock_register: bool = False  # EEPROM writes refused (range error) while Lock is 1: AX-12A
+    clamps_goal: bool = False  # a goal outside the position limits is clamped silently (Feetech), not refused
+    position_mode: int = 0  # the Operating Mode value of position control (a model without the register: always)
+    zero_limits_wheel: bool = False  # both position limits 0 select wheel mode (AX-12A, Feetech)
+    present_saturates: bool = False  # present position held in position_min..max (the 300° pots: AX, SCS)
+    present_velocity_max: int | None = None  # |present velocity| register cap (AX-12A: 1023 + direction bit)
 
     def __post_init__(self):
         object.__setattr__(self, "_by_name", {r.name: r for r in self.registers})
@@ -178,6 +187,7 @@ def _x_model(name, number, firmware, rpm, velocity_limit, current) -> ServoModel
         accel_unit_rad_s2=214.577 * RPM / 60.0,  # 214.577 rev/min² per LSB
         registers=_x_table(number, velocity_limit, current), baud_codes=X_BAUD, offset_sign=+1,
         aliases={"present_load": "present_current"} if current else {},
+        eeprom_torque_lock=True, position_mode=3,
     )
 
 
@@ -301,7 +311,8 @@ def _all() -> dict[str, ServoModel]:
             name="AX-12A", protocol="1.0", model_number=12, firmware=24, endian="little",
             ticks_per_turn=1024 * 360 / 300, position_min=0, position_max=1023,
             max_speed_rad_s=59.0 * RPM, velocity_unit_rad_s=0.111 * RPM, accel_unit_rad_s2=0.0,
-            registers=_AX_TABLE, baud_codes=AX_BAUD,
+            registers=_AX_TABLE, baud_codes=AX_BAUD, eeprom_lock_register=True, zero_limits_wheel=True,
+            present_saturates=True, present_velocity_max=1023,
         ),
         ServoModel(
             name="STS3215", protocol="sts", model_number=777, firmware=3, endian="little",
@@ -309,6 +320,7 @@ def _all() -> dict[str, ServoModel]:
             max_speed_rad_s=(math.pi / 3) / 0.222, velocity_unit_rad_s=2 * math.pi / 4096,
             accel_unit_rad_s2=100 * 2 * math.pi / 4096,
             registers=_feetech_table(777, sts=True), baud_codes=STS_BAUD, offset_sign=-1,
+            clamps_goal=True, zero_limits_wheel=True,
         ),
         ServoModel(
             name="SCS0009", protocol="scs", model_number=1284, firmware=1, endian="big",
@@ -316,6 +328,7 @@ def _all() -> dict[str, ServoModel]:
             max_speed_rad_s=(math.pi / 3) / 0.15, velocity_unit_rad_s=2 * math.pi / (1024 * 360 / 300),
             accel_unit_rad_s2=0.0,
             registers=_feetech_table(1284, sts=False), baud_codes=STS_BAUD,
+            clamps_goal=True, zero_limits_wheel=True, present_saturates=True,
         ),
     ]
     return {m.name: m for m in models}

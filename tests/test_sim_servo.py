@@ -1,13 +1,17 @@
 """The emulated servo on its own: control tables, register codecs, motion model, watchdog, errors."""
 
+import ast
+import dataclasses
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from poda_hw.sim import servo as servo_module
 from poda_hw.sim.bus import EmulatedBus
-from poda_hw.sim.servo import ACCESS, LENGTH, LIMIT, RANGE, RESULT_FAIL, decode, encode
+from poda_hw.sim.servo import ACCESS, LENGTH, LIMIT, RANGE, RESULT_FAIL, EmulatedServo, decode, encode
 from poda_hw.sim.servo_tables import MODELS, RPM, Register, model_by_number
 
 
@@ -143,6 +147,28 @@ def test_eeprom_rule_absent_on_ax_and_feetech():
     assert sts.bus_write(11, (3000).to_bytes(2, "little")) is None
     assert sts.bus_write(42, (4000).to_bytes(2, "little")) is None  # clamped, not refused
     assert sts.goal_ticks == 3000
+
+
+def test_firmware_rules_are_table_data():
+    """An XL430 given Feetech's rules in its table behaves like a Feetech: the rule is the row, not the vendor."""
+    xl = MODELS["XL430-W250"]
+    like_feetech = dataclasses.replace(xl, eeprom_torque_lock=False, clamps_goal=True)
+    s = EmulatedServo(like_feetech, 1, now=lambda: 0.0)
+    s.bus_write(64, b"\x01")
+    assert s.bus_write(48, (3000).to_bytes(4, "little")) is None     # EEPROM with torque on
+    assert s.bus_write(116, (3500).to_bytes(4, "little")) is None    # beyond the limit: clamped
+    assert s.goal_ticks == 3000
+    for model, goal_error in ((xl, LIMIT), (dataclasses.replace(xl, zero_limits_wheel=True), None)):
+        s = EmulatedServo(model, 1, now=lambda: 0.0)
+        s.bus_write(48, bytes(4))                                       # both limits 0: wheel mode
+        s.bus_write(52, bytes(4))                                       # where the row says so
+        assert s.bus_write(116, (100).to_bytes(4, "little")) == goal_error
+
+
+def test_the_emulated_servo_never_asks_the_protocol():
+    tree = ast.parse(Path(servo_module.__file__).read_text())
+    asks = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Attribute) and n.attr == "protocol"]
+    assert not asks, f"sim/servo.py reads .protocol at lines {asks}"
 
 
 def test_hardware_error_shutdown_and_reboot():
