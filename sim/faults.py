@@ -18,8 +18,11 @@ The same spec, seed and request sequence give the same faults. A bad item is a `
 
 from __future__ import annotations
 
+import math
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 from ..errors import PodaError
 
@@ -46,43 +49,35 @@ class FaultSpec:
         return cls(**fields)
 
 
+N = TypeVar("N", int, float)
+
+
 def _bad(item: str, why: str) -> PodaError:
     return PodaError(f"faults: {item!r}: {why}")
 
 
-def _fraction(item: str, text: str) -> float:
+def _value(item: str, text: str, parse: Callable[[str], N], lo: float, hi: float, what: str) -> N:
+    """`text` read by `parse` and within lo..hi (a NaN is not); else a PodaError 'expected <what>'."""
     try:
-        p = float(text)
-    except ValueError:
-        raise _bad(item, "expected a fraction between 0 and 1") from None
-    if not 0.0 <= p <= 1.0:
-        raise _bad(item, "expected a fraction between 0 and 1")
-    return p
-
-
-def _number(item: str, text: str, what: str, integer: bool = False) -> float:
-    try:
-        v = int(text, 0) if integer else float(text)
+        v = parse(text)
     except ValueError:
         raise _bad(item, f"expected {what}") from None
-    if v < 0:
+    if not lo <= v <= hi:
         raise _bad(item, f"expected {what}")
     return v
 
 
+def _fraction(item: str, text: str) -> float:
+    return _value(item, text, float, 0.0, 1.0, "a fraction between 0 and 1")
+
+
 def _servo_id(item: str, text: str) -> int:
-    try:
-        sid = int(text)
-    except ValueError:
-        raise _bad(item, "expected a servo id 0..252") from None
-    if not 0 <= sid <= 252:
-        raise _bad(item, "expected a servo id 0..252")
-    return sid
+    return _value(item, text, int, 0, 252, "a servo id 0..252")
 
 
 def _at(item: str, text: str) -> tuple[str, float]:
     head, sep, t = text.partition("@")
-    return head, (_number(item, t, "a time in seconds >= 0") if sep else 0.0)
+    return head, (_value(item, t, float, 0.0, math.inf, "a time in seconds >= 0") if sep else 0.0)
 
 
 def _parse_item(item: str, fields: dict) -> None:
@@ -98,7 +93,7 @@ def _parse_item(item: str, fields: dict) -> None:
         fields[key] = _fraction(item, value)
     elif key == "delay_ms":
         ms, _, frac = value.partition(":")
-        fields["delay_s"] = _number(item, ms, "a delay in milliseconds >= 0") / 1000.0
+        fields["delay_s"] = _value(item, ms, float, 0.0, math.inf, "a delay in milliseconds >= 0") / 1000.0
         if frac:
             fields["delay_fraction"] = _fraction(item, frac)
     elif key == "silence":
@@ -109,15 +104,10 @@ def _parse_item(item: str, fields: dict) -> None:
         sid, colon, bits = target.partition(":")
         if not colon:
             raise _bad(item, "expected error=ID:BITS[@T]")
-        b = int(_number(item, bits, "error bits 1..255 (decimal or 0x..)", integer=True))
-        if not 1 <= b <= 255:
-            raise _bad(item, "expected error bits 1..255 (decimal or 0x..)")
+        b = _value(item, bits, lambda x: int(x, 0), 1, 255, "error bits 1..255 (decimal or 0x..)")
         fields["errors"].append((_servo_id(item, sid), b, t))
     elif key == "seed":
-        try:
-            fields["seed"] = int(value)
-        except ValueError:
-            raise _bad(item, "expected an integer seed") from None
+        fields["seed"] = _value(item, value, int, -math.inf, math.inf, "an integer seed")
     else:
         raise _bad(item, f"unknown fault {key!r} (drop, corrupt, delay_ms, silence, error, vanish, seed)")
 

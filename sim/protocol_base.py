@@ -42,6 +42,19 @@ class BusView(_Protocol):
     def count(self, key: str, n: int = 1) -> None: ...
 
 
+def receive(pkt: Instruction, bus: BusView) -> tuple[bool, list[EmulatedServo]]:
+    """(broadcast, the live servos `pkt` reaches: all of them on a broadcast, else the one with its id
+    or none). Each has heard an instruction (its bus watchdog restarts), good checksum or not; a bad
+    one is counted as `crc_errors_received`."""
+    broadcast = pkt.servo_id == BROADCAST_ID
+    targets = bus.live() if broadcast else [s for s in [bus.find(pkt.servo_id)] if s]
+    for s in targets:
+        s.heard()
+    if not pkt.ok:
+        bus.count("crc_errors_received")
+    return broadcast, targets
+
+
 def return_delay_s(servo: EmulatedServo) -> float:
     """Return delay time register × 2 µs (every model here uses that unit)."""
     return servo.return_delay_s()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .protocol_base import BROADCAST_ID, BusView, Instruction, Reply, checksum, return_delay_s, status_level
+from .protocol_base import BusView, Instruction, Reply, checksum, receive, return_delay_s, status_level
 from .servo import ACCESS, INSTRUCTION, LENGTH, LIMIT, RANGE, RESULT_FAIL, EmulatedServo
 
 PING, READ, WRITE, REG_WRITE, ACTION, RESET, SYNC_READ, SYNC_WRITE = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x82, 0x83
@@ -75,12 +75,8 @@ def handle(pkt: Instruction, bus: BusView, dialect: Dialect = AX) -> list[Reply]
     """Execute one instruction on the bus's servos; the status packets it produces, in wire order."""
     bus.count(NAMES.get(pkt.inst, "unknown_instruction") if pkt.inst in dialect.instructions
               else "unknown_instruction")
-    broadcast = pkt.servo_id == BROADCAST_ID
-    targets = bus.live() if broadcast else [s for s in [bus.find(pkt.servo_id)] if s]
-    for s in targets:
-        s.heard()
+    broadcast, targets = receive(pkt, bus)
     if not pkt.ok:
-        bus.count("crc_errors_received")
         if broadcast or not targets or not dialect.answer_bad_checksum:
             return []
         return _maybe(targets[0], pkt.inst, CRC, b"", dialect)

@@ -15,7 +15,7 @@ the packet so far).
 
 from __future__ import annotations
 
-from .protocol_base import BROADCAST_ID, BusView, Instruction, Reply, return_delay_s, status_level
+from .protocol_base import BROADCAST_ID, BusView, Instruction, Reply, receive, return_delay_s, status_level
 from .servo import ACCESS, INSTRUCTION, LENGTH, LIMIT, RANGE, RESULT_FAIL, EmulatedServo
 
 HEADER = b"\xff\xff\xfd\x00"
@@ -135,12 +135,8 @@ def _u16(b: bytes, i: int) -> int:
 def handle(pkt: Instruction, bus: BusView) -> list[Reply]:
     """Execute one instruction on the bus's servos; the status packets it produces, in wire order."""
     bus.count(NAMES.get(pkt.inst, "unknown_instruction"))
-    broadcast = pkt.servo_id == BROADCAST_ID
-    targets = bus.live() if broadcast else [s for s in [bus.find(pkt.servo_id)] if s]
-    for s in targets:
-        s.heard()
+    broadcast, targets = receive(pkt, bus)
     if not pkt.ok:
-        bus.count("crc_errors_received")
         return [_status(s, CRC) for s in targets if not broadcast and _answers(s, pkt.inst)]
     p = pkt.params
     if broadcast:
