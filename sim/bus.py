@@ -252,7 +252,8 @@ def parse_servos(specs: list[str]) -> dict[int, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m poda_hw.sim.bus", description="Serve an emulated servo bus on a pty.")
+    parser = argparse.ArgumentParser(prog="python -m poda_hw.sim.bus",
+                                     description="Serve an emulated servo bus on a pty.")
     parser.add_argument("--protocol", default="2.0", choices=sorted(PROTOCOLS))
     parser.add_argument("--servos", action="append", required=True, metavar="ID[-ID]:MODEL")
     parser.add_argument("--faults", default=None, metavar="SPEC")

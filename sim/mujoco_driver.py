@@ -36,10 +36,11 @@ class _World:
     def __init__(self, rig: Rig):
         # MuJoCo is imported when a driver opens (as the SDKs are), so the driver loads without the extra
         from .mjfigure import MjFigure
-        from .twin import servo_profile_of
+        from .twin import servo_profile_of, ticks_per_rad
         self.rig = rig
         self.mjf = MjFigure(rig.figure, ModelOptions(servo=servo_profile_of(rig)))
         act = self.mjf.layout.actuators
+        self.ticks_per_rad = ticks_per_rad(rig)  # per bus, (n_servos,)
         self.kp = self.mjf.model.actuator_gainprm[act, 0].copy()
         self.stall = self.mjf.model.actuator_forcerange[act, 1].copy()
         self.torque_on = np.zeros(rig.n_joints, dtype=bool)
@@ -104,8 +105,6 @@ class MujocoDriver(Driver):
             raise PodaError(f"bus '{self.bus.name}': rig {rig.path} has no bus of that name with these servos")
         self.index = rig.bus_joint_index(b)
         self.b = b
-        n = rig.n_joints
-        self.ticks_per_rad = (rig.to_ticks(np.full(n, 100.0))[b] - rig.to_ticks(np.zeros(n))[b]) / 100.0
 
     def scan(self, ids) -> list[ServoInfo]:
         wanted = set(ids)
@@ -153,7 +152,7 @@ class MujocoDriver(Driver):
         """(n_servos,) simulated joint velocities in ticks/s."""
         w = self.world
         with w.lock:
-            return w.mjf.data.qvel[w.mjf.layout.qvel][self.index] * self.ticks_per_rad
+            return w.mjf.data.qvel[w.mjf.layout.qvel][self.index] * w.ticks_per_rad[self.b]
 
     def close(self) -> list[BusFault]:
         w = getattr(self, "world", None)

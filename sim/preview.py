@@ -118,10 +118,10 @@ def _mean_angle(a: np.ndarray) -> float:
 def report_of(mode: str, path: BodyPath, body_in_world: np.ndarray, commanded_in_world: np.ndarray,
               period_s: float, rate_hz: float, height_m: float, max_slip_m: float) -> Report:
     """The Report of a run: `body_in_world` (m, 4, 4) the root's poses at `rate_hz`,
-    `commanded_in_world` (m', 4, 4) the engine's body poses over the same run. Headings are circular means over the last gait period:
-    the heading error is the root's against the engine's body heading where the engine's body was at
-    the same place on the path (it may lead or lag the tangent in a turn, by the engine's own
-    dynamics); `path_heading_error_deg` is against the path's tangent there."""
+    `commanded_in_world` (m', 4, 4) the engine's body poses over the same run. Headings are circular
+    means over the last gait period: the heading error is the root's against the engine's body heading
+    where the engine's body was at the same place on the path (it may lead or lag the tangent in a turn,
+    by the engine's own dynamics); `path_heading_error_deg` is against the path's tangent there."""
     B, C = np.asarray(body_in_world), np.asarray(commanded_in_world)
     s, lat = project_on_path(path, B[:, :2, 3])
     s_cmd, _ = project_on_path(path, C[:, :2, 3])
