@@ -161,5 +161,5 @@ class MujocoDriver(Driver):
                 w.torque_on[self.index] = False
                 w._apply_torque()
             w.release()
-            self.world = None
+            del self.world  # a second close finds none
         return []

@@ -24,6 +24,7 @@ from ..bridge.rig import Rig
 from .mjcf import SERVOS, ModelOptions
 from .mjfigure import MjFigure
 from .preview import SlipMeter
+from .servo import EmulatedServo
 
 #: real-time thread: physics advanced in slices of this many seconds (goals read and present positions
 #: written once a slice; a servo-side update costs ~0.2 ms of Python per servo)
@@ -55,7 +56,8 @@ class Twin:
         self._act = self.mjf.layout.actuators
         self._kp = m.actuator_gainprm[self._act, 0].copy()
         self._stall = m.actuator_forcerange[self._act, 1].copy()
-        self._servos = []        # per rig bus: the EmulatedServo list in bus order (None: not emulated)
+        # per rig bus: the EmulatedServo list in bus order (None: not emulated)
+        self._servos: list[list[EmulatedServo] | None] = []
         for bus in rig.buses:
             eb = buses.get(bus.name)
             if eb is None:
