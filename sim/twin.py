@@ -24,6 +24,7 @@ from ..bridge.rig import Rig
 from .mjcf import SERVOS, ModelOptions
 from .mjfigure import MjFigure
 from .preview import SlipMeter
+from .servo import EmulatedServo
 
 #: real-time thread: physics advanced in slices of this many seconds (goals read and present positions
 #: written once a slice; a servo-side update costs ~0.2 ms of Python per servo)
@@ -34,6 +35,12 @@ def servo_profile_of(rig: Rig) -> str:
     """The MJCF servo profile for a rig: its most common servo model that has one (default XL430)."""
     names = Counter(j.model.name for j in rig.joints if j.model.name in SERVOS)
     return names.most_common(1)[0][0] if names else next(iter(SERVOS))
+
+
+def ticks_per_rad(rig: Rig) -> list[np.ndarray]:
+    """Per bus, (n_servos,) each servo's signed ticks per radian, read off the rig's own tick map."""
+    n = rig.n_joints
+    return [(a - z) / 100.0 for a, z in zip(rig.to_ticks(np.full(n, 100.0)), rig.to_ticks(np.zeros(n)))]
 
 
 class Twin:
@@ -49,7 +56,8 @@ class Twin:
         self._act = self.mjf.layout.actuators
         self._kp = m.actuator_gainprm[self._act, 0].copy()
         self._stall = m.actuator_forcerange[self._act, 1].copy()
-        self._servos = []        # per rig bus: the EmulatedServo list in bus order (None: not emulated)
+        # per rig bus: the EmulatedServo list in bus order (None: not emulated)
+        self._servos: list[list[EmulatedServo] | None] = []
         for bus in rig.buses:
             eb = buses.get(bus.name)
             if eb is None:
@@ -59,8 +67,7 @@ class Twin:
             for s in servos:
                 s.external = True
             self._servos.append(servos)
-        n = rig.n_joints   # signed ticks per radian of each servo, per bus
-        self._ticks_per_rad = [(a - z) / 100.0 for a, z in zip(rig.to_ticks(np.full(n, 100.0)), rig.to_ticks(np.zeros(n)))]
+        self._ticks_per_rad = ticks_per_rad(rig)
         self.q_goal = rig.figure.reference_q.copy()
         self.t_s = 0.0
         self.lock = threading.RLock()

@@ -18,8 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bridge.rig import Rig, load_rig
+from ..drivers.base import BusFault, Driver, Health, ServoInfo
 from ..errors import PodaError
-from .base import BusFault, Driver, Health, ServoInfo
+from .mjcf import ModelOptions
 
 #: a pause longer than this between writes is simulated as this long (s)
 MAX_CATCH_UP_S = 0.1
@@ -31,13 +33,14 @@ class _World:
     _open: dict[str, _World] = {}
     _lock = threading.Lock()
 
-    def __init__(self, rig):
-        from ..sim.mjcf import ModelOptions
-        from ..sim.mjfigure import MjFigure
-        from ..sim.twin import servo_profile_of
+    def __init__(self, rig: Rig):
+        # MuJoCo is imported when a driver opens (as the SDKs are), so the driver loads without the extra
+        from .mjfigure import MjFigure
+        from .twin import servo_profile_of, ticks_per_rad
         self.rig = rig
         self.mjf = MjFigure(rig.figure, ModelOptions(servo=servo_profile_of(rig)))
         act = self.mjf.layout.actuators
+        self.ticks_per_rad = ticks_per_rad(rig)  # per bus, (n_servos,)
         self.kp = self.mjf.model.actuator_gainprm[act, 0].copy()
         self.stall = self.mjf.model.actuator_forcerange[act, 1].copy()
         self.torque_on = np.zeros(rig.n_joints, dtype=bool)
@@ -55,7 +58,6 @@ class _World:
 
     @classmethod
     def acquire(cls, rig_spec: str) -> _World:
-        from ..bridge.rig import load_rig
         rig = load_rig(rig_spec)
         key = str(Path(rig.path).resolve())
         with cls._lock:
@@ -103,8 +105,6 @@ class MujocoDriver(Driver):
             raise PodaError(f"bus '{self.bus.name}': rig {rig.path} has no bus of that name with these servos")
         self.index = rig.bus_joint_index(b)
         self.b = b
-        n = rig.n_joints
-        self.ticks_per_rad = (rig.to_ticks(np.full(n, 100.0))[b] - rig.to_ticks(np.zeros(n))[b]) / 100.0
 
     def scan(self, ids) -> list[ServoInfo]:
         wanted = set(ids)
@@ -152,7 +152,7 @@ class MujocoDriver(Driver):
         """(n_servos,) simulated joint velocities in ticks/s."""
         w = self.world
         with w.lock:
-            return w.mjf.data.qvel[w.mjf.layout.qvel][self.index] * self.ticks_per_rad
+            return w.mjf.data.qvel[w.mjf.layout.qvel][self.index] * w.ticks_per_rad[self.b]
 
     def close(self) -> list[BusFault]:
         w = getattr(self, "world", None)
@@ -161,5 +161,5 @@ class MujocoDriver(Driver):
                 w.torque_on[self.index] = False
                 w._apply_torque()
             w.release()
-            self.world = None
+            del self.world  # a second close finds none
         return []
