@@ -9,10 +9,14 @@ PODA animal's front and rear sections are joined by its 18-joint spine (paper fi
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..limb.kinematics import Chain
+
+if TYPE_CHECKING:
+    from ..locomotion.dynamics import Dynamics
 
 
 @dataclass
@@ -39,10 +43,18 @@ class Locomotion:
     max_foot_speed_mps: float | None = None
 
 
+def _default_dynamics() -> Dynamics:
+    """The default dynamic parameters, for a figure built without a file. Imported here, not at the
+    top: the figure model sits below locomotion (docs/architecture.md)."""
+    from ..locomotion.dynamics import Dynamics
+    return Dynamics()
+
+
 @dataclass
 class Figure:
     """Sections, chains in file order, and the standing pose `reference_q` (n_joints,) that puts every
-    leg's foot at its reference position (joints of other chains at their centre angles)."""
+    leg's foot at its reference position (joints of other chains at their centre angles): the centre
+    angles until the loader solves it."""
 
     name: str
     sections: list[Section]
@@ -50,9 +62,9 @@ class Figure:
     source: str = ""
     text: str = ""
     description: str = ""
-    reference_q: np.ndarray = field(default=None)
+    reference_q: np.ndarray = field(init=False)
     locomotion: Locomotion = field(default_factory=Locomotion)
-    dynamics: Dynamics = None
+    dynamics: Dynamics = field(default_factory=_default_dynamics)
     gaits: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -62,14 +74,13 @@ class Figure:
         self.slices = {c.name: slice(int(starts[i]), int(starts[i + 1])) for i, c in enumerate(self.chains)}
         self.n_joints = int(starts[-1])
         self.joint_names = [f"{c.name}.{j}" for c in self.chains for j in c.joint_names]
-        cat = lambda attr: np.concatenate([getattr(c, attr) for c in self.chains]) if self.chains else np.zeros(0)
-        self.lower, self.upper, self.center, self.gain = (cat(a) for a in ("lower", "upper", "center", "gain"))
-        self.prismatic = cat("prismatic").astype(bool)
-        if self.reference_q is None:
-            self.reference_q = self.center.copy()
-        if self.dynamics is None:
-            from ..locomotion.dynamics import Dynamics
-            self.dynamics = Dynamics()
+        self.lower, self.upper, self.center, self.gain = (self._joined(a) for a in ("lower", "upper", "center", "gain"))
+        self.prismatic = self._joined("prismatic").astype(bool)
+        self.reference_q = self.center.copy()
+
+    def _joined(self, attr: str) -> np.ndarray:
+        """(n_joints,) a per-joint attribute of the chains, concatenated in file order."""
+        return np.concatenate([getattr(c, attr) for c in self.chains]) if self.chains else np.zeros(0)
 
     # -- lookup ------------------------------------------------------------------------------
     @property
@@ -98,13 +109,13 @@ class Figure:
     def section_poses(self, q) -> dict[str, np.ndarray]:
         """Each section's (4, 4) pose in the root section's frame at joint vector q."""
         poses = {self.root.name: np.eye(4)}
-        pending = [c for c in self.chains if c.child is not None]
+        pending = [(c, c.child) for c in self.chains if c.child is not None]
         while pending:
             progressed = False
-            for c in list(pending):
+            for c, child in list(pending):
                 if c.parent in poses:
-                    poses[c.child] = poses[c.parent] @ c.forward(self.q_of(q, c.name)) @ c.child_in_end
-                    pending.remove(c)
+                    poses[child] = poses[c.parent] @ c.forward(self.q_of(q, c.name)) @ c.child_in_end
+                    pending.remove((c, child))
                     progressed = True
             if not progressed:   # validated at load: cannot happen for a loaded figure
                 raise ValueError("sections are not connected to the root")
