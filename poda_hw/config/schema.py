@@ -3,8 +3,9 @@
 `Source.load(path)` parses a file; `src.root()` gives a `Table` view. A `Table` hands out typed values
 (`num`, `integer`, `text`, `flag`, `vec`, `table`, `tables`) and remembers which keys were read, so
 `done()` can report every unknown key. Problems accumulate in `src.problems`; `src.raise_if_any()`
-raises one `ConfigError` listing them all. Nothing half-loaded escapes: callers build their objects
-only after `raise_if_any()`.
+raises one `ConfigError` listing them all. A value that did not validate reads as None, its problem
+recorded; a reader builds its record only from values that did, returns None otherwise, and
+`src.valid(record)` hands it on once the whole file validated. Nothing half-loaded escapes.
 """
 
 from __future__ import annotations
@@ -13,12 +14,13 @@ import math
 import tomllib
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from ..errors import ConfigError, Problem
 from .tomlpos import format_path, key_lines, line_of
 
 _MISSING = object()
+T = TypeVar("T")
 
 
 class Source:
@@ -72,6 +74,13 @@ class Source:
     def raise_if_any(self) -> None:
         if self.problems:
             raise ConfigError(self.problems)
+
+    def valid(self, record: T | None) -> T:
+        """`record` once the file validated; raises every problem found if any. A reader returns None
+        only after recording why, so None here with no problem is a bug in that reader."""
+        self.raise_if_any()
+        assert record is not None, f"{self.name}: a reader returned None without reporting a problem"
+        return record
 
 
 def _is_num(v: Any) -> bool:

@@ -7,6 +7,7 @@ did not validate.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -56,6 +57,37 @@ def load_figure(path: str | Path) -> Figure:
 
 
 def figure_from_source(src: Source) -> Figure:
+    parts = src.valid(_read(src))
+    for s in parts.sections:
+        s.carried_by = parts.carried_by.get(s.name)
+    figure = Figure(name=parts.name, sections=parts.sections, chains=[c for c, _ in parts.chains],
+                    source=src.name, text=src.text, description=parts.description)
+    figure.reference_q = _reference_pose(src, figure, dict((c.name, path) for c, path in parts.chains))
+    src.raise_if_any()
+    figure.locomotion = parts.locomotion
+    figure.dynamics = parts.dynamics
+    figure.gaits = _gaits(parts.gaits, figure)
+    src.raise_if_any()
+    return figure
+
+
+@dataclass(frozen=True)
+class _Parts:
+    """A figure file's parts, each validated, before the standing pose is solved: the sections, the
+    chains with their key paths, which chain carries each carried section, and the tables read later."""
+
+    name: str
+    description: str
+    sections: list[Section]
+    chains: list[tuple[Chain, tuple]]
+    carried_by: dict[str, str]
+    locomotion: Locomotion
+    dynamics: Dynamics
+    gaits: Table
+
+
+def _read(src: Source) -> _Parts | None:
+    """Every part of the file, every problem reported; None when a part did not validate."""
     root = src.root()
     head = root.table("figure")
     name = head.text("name") if head else None
@@ -63,36 +95,32 @@ def figure_from_source(src: Source) -> Figure:
     if head:
         head.done()
 
-    sections = _sections(root)
-    section_names = [s.name for s in sections if s.name is not None]
-    chains, all_built = _chains(root, section_names)
+    names, sections = _sections(root)
+    section_names = [n for n in names if n is not None]
+    specs, all_placed = _chains(root, section_names)
     # whole-figure checks run only on a complete model, so that one mistake is reported once
-    complete = all_built and len(section_names) == len(sections)
+    complete = all_placed and len(section_names) == len(names)
 
     locomotion = _locomotion(root.table("locomotion", {}))
     dynamics = _dynamics(root.table("dynamics", {}))
     gait_tables = root.table("gaits", {})
     root.done()
-    if complete:
-        _connectivity(src, sections, chains)
-    if complete and not any(c.is_leg for c, _ in chains):
+    carried_by = _connectivity(src, section_names, specs) if complete else {}
+    if complete and not any(s.leg for s in specs):
         src.problem(("chain",), "the figure has no leg (a chain with kind = \"leg\")")
-    src.raise_if_any()
-
-    figure = Figure(name=name, sections=sections, chains=[c for c, _ in chains], source=src.name,
-                    text=src.text, description=description)
-    figure.reference_q = _reference_pose(src, figure, dict((c.name, path) for c, path in chains))
-    src.raise_if_any()
-    figure.locomotion = locomotion
-    figure.dynamics = dynamics
-    figure.gaits = _gaits(gait_tables, figure)
-    src.raise_if_any()
-    return figure
+    chains = [(c, s.path) for s in specs if (c := s.build()) is not None]
+    if (name is None or description is None or locomotion is None or dynamics is None or gait_tables is None
+            or not complete or len(sections) != len(names) or len(chains) != len(specs)):
+        return None
+    return _Parts(name, description, sections, chains, carried_by, locomotion, dynamics, gait_tables)
 
 
 # -- sections -----------------------------------------------------------------------------------
-def _sections(root: Table) -> list[Section]:
-    out, seen = [], set()
+def _sections(root: Table) -> tuple[list[str | None], list[Section]]:
+    """Each [[section]]'s name (None where it did not validate), and the sections that validated."""
+    names: list[str | None] = []
+    out: list[Section] = []
+    seen: set[str | None] = set()
     tables = root.tables("section", [])
     if not tables:
         root.problem("section", "at least one [[section]] (the body) is required")
@@ -100,54 +128,113 @@ def _sections(root: Table) -> list[Section]:
         name = t.text("name")
         mass = t.num("mass_kg", lo=0.0, lo_open=True)
         size = t.vec("size_m", 3, [0.1, 0.1, 0.05])
-        if size is not None and min(size) <= 0:
+        size_ok = size is not None and min(size) > 0
+        if size is not None and not size_ok:
             t.problem("size_m", f"every size must be > 0, got {size}")
         t.done()
         if name in seen:
             t.problem("name", f"duplicate section name '{name}'")
         seen.add(name)
-        out.append(Section(name=name, mass_kg=mass, size_m=np.array(size or [0.1] * 3)))
-    return out
+        names.append(name)
+        if name is not None and mass is not None and size is not None and size_ok:
+            out.append(Section(name=name, mass_kg=mass, size_m=np.array(size)))
+    return names, out
 
 
 # -- chains -------------------------------------------------------------------------------------
-_CHAIN_KEYS_COPYABLE = ("joints", "reference_from_hip_m", "kind")
+@dataclass(frozen=True)
+class _Joints:
+    """A chain's joints as validated: `dh` (n, 4) rows (a m, α rad, d m, θ rad), `kinds` one letter
+    per joint, `names` (n,), and (n,) `lower`, `upper`, `center` (rad or m), `gain`, `mass_kg`."""
+
+    dh: np.ndarray
+    kinds: str
+    names: list[str]
+    lower: np.ndarray
+    upper: np.ndarray
+    center: np.ndarray
+    gain: np.ndarray
+    mass_kg: np.ndarray
+
+    def mirrored(self) -> _Joints:
+        """The sagittal mirror image: S·A(θ, d, a, α)·S = A(−θ, d, a, −α), rotary variables change sign."""
+        rot = np.array([k != "P" for k in self.kinds], dtype=bool)
+        dh, lower, upper, center = self.dh.copy(), self.lower.copy(), self.upper.copy(), self.center.copy()
+        dh[:, 1] *= -1.0
+        dh[:, 3] *= -1.0
+        lower[rot], upper[rot], center[rot] = -self.upper[rot], -self.lower[rot], -self.center[rot]
+        return _Joints(dh, self.kinds, self.names, lower, upper, center, self.gain, self.mass_kg)
 
 
-def _chains(root: Table, section_names: list[str]) -> tuple[list[tuple[Chain, tuple]], bool]:
-    """The chains that validated, with their key paths, and whether every [[chain]] did."""
-    out: list[tuple[Chain, tuple]] = []
-    all_built = True
-    raw_by_name: dict[str, dict] = {}
+@dataclass(frozen=True)
+class _ChainSpec:
+    """A [[chain]] whose joints and place in the figure validated. `parent`, `foot_radius_m` and the
+    step keys may still have failed (each reported): None / `steps_ok` False, and no chain is built;
+    a copy (`like`, `mirror`) starts from the spec as read. `base`, `child_in_end` (4, 4);
+    `reference_in_parent` (3,) for a leg."""
+
+    name: str
+    path: tuple
+    leg: bool
+    parent: str | None
+    child: str | None
+    base: np.ndarray
+    child_in_end: np.ndarray
+    joints: _Joints
+    reference_in_parent: np.ndarray | None
+    foot_radius_m: float | None
+    step_keys: list[KeyPosition] | None
+    steps_ok: bool
+
+    def build(self) -> Chain | None:
+        """The chain, when every key validated."""
+        if self.parent is None or self.foot_radius_m is None or not self.steps_ok:
+            return None
+        j = self.joints
+        chain = Chain(j.dh, j.kinds, self.base, name=self.name, joint_names=j.names, lower=j.lower,
+                      upper=j.upper, center=j.center, gain=j.gain, parent=self.parent, child=self.child,
+                      reference_in_parent=self.reference_in_parent, child_in_end=self.child_in_end)
+        chain.link_mass_kg = np.array(j.mass_kg, dtype=float)
+        chain.foot_radius_m = self.foot_radius_m
+        chain.step_keys = self.step_keys
+        return chain
+
+
+def _chains(root: Table, section_names: list[str]) -> tuple[list[_ChainSpec], bool]:
+    """The chains whose joints and place validated, and whether every [[chain]]'s did."""
+    out: list[_ChainSpec] = []
+    all_placed = True
+    by_name: dict[str | None, _ChainSpec | None] = {}
     for t in root.tables("chain"):
         name = t.text("name")
-        if name in raw_by_name:
+        if name in by_name:
             t.problem("name", f"duplicate chain name '{name}'")
         like = t.text("like", None)
         mirror = t.text("mirror", None)
         if like and mirror:
             t.problem("mirror", "give either 'like' or 'mirror', not both")
         proto = like or mirror
-        if proto is not None and proto not in raw_by_name:
+        spec: _ChainSpec | None
+        if proto is not None and proto not in by_name:
             t.problem("mirror" if mirror else "like", f"no earlier chain named '{proto}' to copy")
-            chain = None
-        elif proto is not None and raw_by_name[proto]["chain"] is None:
-            chain = None   # the prototype's own problems are reported where it is defined
+            spec = None
+        elif proto is not None and by_name[proto] is None:
+            spec = None   # the prototype's own problems are reported where it is defined
         else:
-            chain = _chain(t, name, section_names, raw_by_name.get(proto), mirrored=bool(mirror))
-        raw_by_name[name] = {"table": t, "chain": chain}
-        if chain is not None:
-            out.append((chain, t.path))
+            spec = _chain(t, name, section_names, by_name[proto] if proto is not None else None,
+                          mirrored=bool(mirror))
+        by_name[name] = spec
+        if spec is not None:
+            out.append(spec)
         else:
-            all_built = False
-    return out, all_built
+            all_placed = False
+    return out, all_placed
 
 
-def _chain(t: Table, name: str, section_names: list[str], proto: dict | None, mirrored: bool) -> Chain | None:
-    base_chain: Chain | None = proto["chain"] if proto else None
-    kind = t.text("kind", base_chain and ("leg" if base_chain.is_leg else "chain") or "chain",
-                  choices=("leg", "chain"))
-    parent = t.text("parent", base_chain.parent if base_chain is not None
+def _chain(t: Table, name: str | None, section_names: list[str], proto: _ChainSpec | None,
+           mirrored: bool) -> _ChainSpec | None:
+    kind = t.text("kind", proto and ("leg" if proto.leg else "chain") or "chain", choices=("leg", "chain"))
+    parent = t.text("parent", proto.parent if proto is not None
                     else section_names[0] if section_names else "body")
     ok_place = kind is not None
     if parent is not None and section_names and parent not in section_names:
@@ -163,7 +250,7 @@ def _chain(t: Table, name: str, section_names: list[str], proto: dict | None, mi
                         np.radians(t.vec("child_rpy_deg", 3, [0.0, 0.0, 0.0]) or [0.0] * 3))
     # a copy starts from the prototype's mount (mirrored for a mirror); hip keys it gives replace the
     # position or the rotation, as written
-    base = np.eye(4) if base_chain is None else (_S @ base_chain.base @ _S if mirrored else base_chain.base.copy())
+    base = np.eye(4) if proto is None else (_S @ proto.base @ _S if mirrored else proto.base.copy())
     xyz = t.vec("hip_xyz_m", 3, None)
     rpy = t.vec("hip_rpy_deg", 3, None)
     if xyz is not None:
@@ -171,82 +258,81 @@ def _chain(t: Table, name: str, section_names: list[str], proto: dict | None, mi
     if rpy is not None:
         base[:3, :3] = pose((0.0, 0.0, 0.0), np.radians(rpy))[:3, :3]
 
-    if base_chain is not None and "joints" not in t:
-        dh, kinds, names = base_chain.dh.copy(), base_chain.kinds, list(base_chain.joint_names)
-        lower, upper, center, gain = (base_chain.lower.copy(), base_chain.upper.copy(),
-                                      base_chain.center.copy(), base_chain.gain.copy())
-        masses = list(base_chain.link_mass_kg)
-        if mirrored:   # S·A(θ, d, a, α)·S = A(−θ, d, a, −α): rotary variables change sign
-            rot = ~base_chain.prismatic
-            dh[:, 1] *= -1.0
-            dh[:, 3] *= -1.0
-            lower[rot], upper[rot], center[rot] = -upper[rot], -lower[rot], -center[rot]
-        ok = True
+    joints: _Joints | None
+    if proto is not None and "joints" not in t:
+        joints = proto.joints.mirrored() if mirrored else proto.joints
     else:
-        dh, kinds, names, lower, upper, center, gain, masses, ok = _joints(t)
+        joints = _joints(t)
     t.used.add("joints")
 
     ref = None
     if kind == "leg":
         default_ref = None
-        if base_chain is not None and base_chain.is_leg:
-            r = base_chain.reference_in_parent - base_chain.base[:3, 3]
+        if proto is not None and proto.reference_in_parent is not None:
+            r = proto.reference_in_parent - proto.base[:3, 3]
             default_ref = list(r * [1.0, -1.0, 1.0] if mirrored else r)
         if default_ref is None and "reference_from_hip_m" not in t:
             t.problem(None, "missing required key 'reference_from_hip_m' (a leg's mid-stance foot position)")
-        r = t.vec("reference_from_hip_m", 3, default_ref)
-        ref = None if r is None else base[:3, 3] + np.array(r)
+        given = t.vec("reference_from_hip_m", 3, default_ref)
+        ref = None if given is None else base[:3, 3] + np.array(given)
     elif kind is not None and "reference_from_hip_m" in t:
         t.problem("reference_from_hip_m", "only a leg (kind = \"leg\") has a reference position")
         ok_place = False
     t.used.add("reference_from_hip_m")
-    foot_radius = t.num("foot_radius_m", base_chain.foot_radius_m if base_chain is not None else 0.01, lo=0.0)
-    step_keys = _step_keys(t, dh.shape[0] if ok else 0, kinds if ok else "",
-                           base_chain.step_keys if base_chain is not None else None, mirrored)
+    foot_radius = t.num("foot_radius_m", proto.foot_radius_m if proto is not None else 0.01, lo=0.0)
+    step_keys, steps_ok = _step_keys(t, joints, proto.step_keys if proto is not None else None, mirrored)
     t.done()
-    if not ok or not ok_place or name is None:
+    if joints is None or not ok_place or name is None or kind is None:
         return None
     if kind == "leg" and ref is None:
         return None
-    chain = Chain(dh, kinds, base, name=name, joint_names=names, lower=lower, upper=upper, center=center,
-                  gain=gain, parent=parent, child=child, reference_in_parent=ref, child_in_end=child_in_end)
-    chain.link_mass_kg = np.array(masses, dtype=float)
-    chain.foot_radius_m = foot_radius
-    chain.step_keys = step_keys
-    return chain
+    return _ChainSpec(name, t.path, kind == "leg", parent, child, base, child_in_end, joints, ref,
+                      foot_radius, step_keys, steps_ok)
 
 
-def _step_keys(t: Table, n: int, kinds: str, inherited, mirrored: bool):
-    """Key leg positions of the chain's step (`step = [{foot_m = [...], ...}, ...]`), or None for the
-    default step. Copied chains inherit them (mirrored in y)."""
+def _step_keys(t: Table, joints: _Joints | None, inherited: list[KeyPosition] | None,
+               mirrored: bool) -> tuple[list[KeyPosition] | None, bool]:
+    """Key leg positions of the chain's step (`step = [{foot_m = [...], ...}, ...]`), None for the
+    default step, and whether they validated. Copied chains inherit them (mirrored in y)."""
+    kinds = joints.kinds if joints is not None else ""
     if "step" not in t:
         t.used.add("step")
         if inherited is None or not mirrored:
-            return inherited
+            return inherited, True
         flip = np.where(np.array([k == "R" for k in kinds]), -1.0, 1.0)
         return [KeyPosition(k.foot_m * [1.0, -1.0, 1.0], None if k.centers is None else k.centers * flip,
-                            k.gains) for k in inherited]
+                            k.gains) for k in inherited], True
     keys = []
     tables = t.tables("step")
     if len(tables) < 2:
         t.problem("step", f"a step needs at least 2 key positions, got {len(tables)}")
     for k in tables:
         foot = k.vec("foot_m", 3)
-        centers = k.vec("centers", n, None)
-        gains = k.vec("gains", n, None)
+        centers = k.vec("centers", len(kinds), None)
+        gains = k.vec("gains", len(kinds), None)
         k.done()
-        if centers is not None:
-            centers = np.array([np.radians(c) if kind == "R" else c for c, kind in zip(centers, kinds)])
+        centers_q = None if centers is None else np.array(
+            [np.radians(c) if kind == "R" else c for c, kind in zip(centers, kinds)])
         if gains is not None and not all(0.0 <= g <= 1.0 for g in gains):
             k.problem("gains", f"every gain must be in [0, 1], got {gains}")
             gains = None
         if foot is not None:
-            keys.append(KeyPosition(np.array(foot), centers, None if gains is None else np.array(gains)))
-    return keys if len(keys) == len(tables) and len(keys) >= 2 else None
+            keys.append(KeyPosition(np.array(foot), centers_q, None if gains is None else np.array(gains)))
+    if len(keys) == len(tables) and len(keys) >= 2:
+        return keys, True
+    return None, False
 
 
-def _joints(t: Table):
-    rows, kinds, names, lower, upper, center, gain, masses = [], "", [], [], [], [], [], []
+def _joints(t: Table) -> _Joints | None:
+    """The chain's [[joints]], None unless every one validated."""
+    rows: list[list[float]] = []
+    kinds = ""
+    names: list[str] = []
+    lower: list[float] = []
+    upper: list[float] = []
+    center: list[float] = []
+    gain: list[float] = []
+    masses: list[float] = []
     joints = t.tables("joints")
     if not joints and "joints" in t:
         t.problem("joints", "a chain needs at least one joint")
@@ -258,7 +344,7 @@ def _joints(t: Table):
         alpha = j.num("alpha_deg", 0.0)
         d = j.num("d_m", 0.0)
         theta = j.num("theta_deg", 0.0)
-        unit, conv = ("deg", np.radians) if jtype != "P" else ("m", lambda v: v)
+        unit, conv = ("deg", np.radians) if jtype != "P" else ("m", _metres)
         other = "m" if unit == "deg" else "deg"
         for k in (f"limits_{other}", f"center_{other}"):
             if k in j:
@@ -284,7 +370,8 @@ def _joints(t: Table):
         if jname in names:
             j.problem("name", f"duplicate joint name '{jname}' in this chain")
             ok = False
-        if None in (jname, jtype, a, alpha, d, theta, lim, c, g, mass):
+        if (jname is None or jtype is None or a is None or alpha is None or d is None or theta is None
+                or lim is None or c is None or g is None or mass is None):
             ok = False
             continue
         rows.append([a, np.radians(alpha), d, np.radians(theta)])
@@ -295,44 +382,56 @@ def _joints(t: Table):
         center.append(conv(c))
         gain.append(g)
         masses.append(mass)
-    return (np.array(rows).reshape(-1, 4), kinds, names, np.array(lower), np.array(upper),
-            np.array(center), np.array(gain), masses, ok)
+    if not ok:
+        return None
+    return _Joints(np.array(rows).reshape(-1, 4), kinds, names, np.array(lower), np.array(upper),
+                   np.array(center), np.array(gain), np.array(masses, dtype=float))
+
+
+def _metres(v: float) -> float:
+    """A prismatic joint's values stay in metres."""
+    return v
 
 
 # -- locomotion defaults and custom gaits -------------------------------------------------------
-def _locomotion(t: Table) -> Locomotion:
+def _locomotion(t: Table | None) -> Locomotion | None:
     """`[locomotion]`: the walk a figure does when the command line does not say otherwise."""
+    if t is None:
+        return None
     d = Locomotion()
-    out = Locomotion(
-        gait=t.text("gait", d.gait),
-        path=t.text("path", d.path),
-        speed_mps=t.num("speed_mps", d.speed_mps, lo=0.0),
-        period_s=t.num("period_s", d.period_s, lo=0.0, lo_open=True),
-        stroke_m=t.num("stroke_m", d.stroke_m, lo=0.0, lo_open=True),
-        step_height_m=t.num("step_height_m", d.step_height_m, lo=0.0),
-        max_foot_speed_mps=t.num("max_foot_speed_mps", d.max_foot_speed_mps, lo=0.0, lo_open=True),
-    )
-    if out.speed_mps is not None and out.period_s is not None:
+    gait = t.text("gait", d.gait)
+    path = t.text("path", d.path)
+    speed = t.num("speed_mps", d.speed_mps, lo=0.0)
+    period = t.num("period_s", d.period_s, lo=0.0, lo_open=True)
+    stroke = t.num("stroke_m", d.stroke_m, lo=0.0, lo_open=True)
+    height = t.num("step_height_m", d.step_height_m, lo=0.0)
+    foot_speed = t.num("max_foot_speed_mps", d.max_foot_speed_mps, lo=0.0, lo_open=True)
+    if speed is not None and period is not None:
         t.problem("period_s", "give speed_mps or period_s, not both (the stroke and duty fix the other)")
     t.done()
-    return out
+    if gait is None or path is None:
+        return None
+    return Locomotion(gait=gait, path=path, speed_mps=speed, period_s=period, stroke_m=stroke,
+                      step_height_m=height, max_foot_speed_mps=foot_speed)
 
 
-def _dynamics(t: Table) -> Dynamics:
+def _dynamics(t: Table | None) -> Dynamics | None:
     """`[dynamics]`: mass, gravity and leg forces of PODA's dynamics (poda_hw.locomotion.dynamics)."""
+    if t is None:
+        return None
     d = Dynamics()
-    out = Dynamics(
-        gravity_mps2=t.num("gravity_mps2", d.gravity_mps2, lo=0.0, lo_open=True),
-        mass_kg=t.num("mass_kg", d.mass_kg, lo=0.0, lo_open=True),
-        vertical_force_n=t.num("vertical_force_n", d.vertical_force_n, lo=0.0, lo_open=True),
-        max_force_n=t.num("max_force_n", d.max_force_n, lo=0.0, lo_open=True),
-        max_force_of_weight=t.num("max_force_of_weight", d.max_force_of_weight, lo=0.0, lo_open=True),
-        surge_fraction=t.num("surge_fraction", d.surge_fraction, lo=0.0, hi=1.0),
-        path_gain_per_s=t.num("path_gain_per_s", d.path_gain_per_s, lo=0.0),
-    )
+    gravity = t.num("gravity_mps2", d.gravity_mps2, lo=0.0, lo_open=True)
+    mass = t.num("mass_kg", d.mass_kg, lo=0.0, lo_open=True)
+    vertical = t.num("vertical_force_n", d.vertical_force_n, lo=0.0, lo_open=True)
+    max_force = t.num("max_force_n", d.max_force_n, lo=0.0, lo_open=True)
+    of_weight = t.num("max_force_of_weight", d.max_force_of_weight, lo=0.0, lo_open=True)
+    surge = t.num("surge_fraction", d.surge_fraction, lo=0.0, hi=1.0)
+    path_gain = t.num("path_gain_per_s", d.path_gain_per_s, lo=0.0)
     t.done()
-    return out if None not in (out.gravity_mps2, out.max_force_of_weight, out.surge_fraction,
-                               out.path_gain_per_s) else d
+    if gravity is None or of_weight is None or surge is None or path_gain is None:
+        return None
+    return Dynamics(gravity_mps2=gravity, mass_kg=mass, vertical_force_n=vertical, max_force_n=max_force,
+                    max_force_of_weight=of_weight, surge_fraction=surge, path_gain_per_s=path_gain)
 
 
 def _gaits(t: Table, figure: Figure) -> dict:
@@ -351,18 +450,21 @@ def _gaits(t: Table, figure: Figure) -> dict:
 
 
 # -- whole-figure checks ------------------------------------------------------------------------
-def _connectivity(src: Source, sections: list[Section], chains: list[tuple[Chain, tuple]]) -> None:
-    carriers: dict[str, Chain] = {}
-    for c, path in chains:
+def _connectivity(src: Source, section_names: list[str], chains: list[_ChainSpec]) -> dict[str, str]:
+    """Check that each section but the root is carried by one chain joined to the root; returns the
+    carrying chain's name of each carried section."""
+    carriers: dict[str, _ChainSpec] = {}
+    for c in chains:
         if c.child is None:
             continue
         if c.child in carriers:
-            src.problem(path + ("child",), f"section '{c.child}' is already carried by chain '{carriers[c.child].name}'")
-        elif sections and c.child == sections[0].name:
-            src.problem(path + ("child",), f"section '{c.child}' is the root and cannot be carried")
+            src.problem(c.path + ("child",),
+                        f"section '{c.child}' is already carried by chain '{carriers[c.child].name}'")
+        elif section_names and c.child == section_names[0]:
+            src.problem(c.path + ("child",), f"section '{c.child}' is the root and cannot be carried")
         else:
             carriers[c.child] = c
-    reached = {sections[0].name} if sections else set()
+    reached = {section_names[0]} if section_names else set()
     changed = True
     while changed:
         changed = False
@@ -370,11 +472,12 @@ def _connectivity(src: Source, sections: list[Section], chains: list[tuple[Chain
             if child not in reached and c.parent in reached:
                 reached.add(child)
                 changed = True
-    for i, s in enumerate(sections):
-        s.carried_by = carriers[s.name].name if s.name in carriers else None
-        if s.name not in reached and s.name is not None:
-            src.problem(("section", i, "name"), f"section '{s.name}' is not joined to the root "
-                                                 f"'{sections[0].name}' by any chain (give a chain child = \"{s.name}\")")
+    for i, name in enumerate(section_names):
+        if name not in reached:
+            src.problem(("section", i, "name"), f"section '{name}' is not joined to the root "
+                                                 f"'{section_names[0]}' by any chain "
+                                                 f"(give a chain child = \"{name}\")")
+    return {child: c.name for child, c in carriers.items()}
 
 
 def _reference_pose(src: Source, figure: Figure, paths: dict[str, tuple]) -> np.ndarray:
