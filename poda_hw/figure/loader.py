@@ -57,6 +57,8 @@ def load_figure(path: str | Path) -> Figure:
 
 
 def figure_from_source(src: Source) -> Figure:
+    """The figure of a parsed file: its validated parts, the standing pose solved, then its gaits; raises
+    ConfigError listing every problem of the stage that found one."""
     parts = src.valid(_read(src))
     for s in parts.sections:
         s.carried_by = parts.carried_by.get(s.name)
