@@ -1,6 +1,10 @@
 """The body's motion, computed ahead of the legs (paper fig. 13: body dynamics come first, then the
 footholds that need the body's future poses).
 
+`BodyModel` is what the engine asks of a body, whichever model it is: poses, progress along the path,
+the sections' height offsets (and their range over a cycle), the gait's timing under the model, and
+the live changes (`shift_vertical`, `retime`, `restart`, `rewind`, `forget_before`).
+
 `KinematicBody` follows the path at the commanded speed, facing its tangent, at the standing height
 (the kinematic model of the paper's locomotion section). It answers `pose(k)` for any frame k, and
 `poses(k0, n)` for a block: frames are computed on demand in blocks (`body_kernels`, compiled) and
@@ -10,10 +14,19 @@ always been walking (so legs start mid-stride without a jolt).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, Protocol
+
 import numpy as np
 
 from ..compiled import body_kernels as bk
 from .path import BodyPath
+
+if TYPE_CHECKING:
+    from ..figure.model import Figure
+    from .dynamics import Dynamics
+    from .gait import Gait
+    from .schedule import Schedule
 
 #: frames computed at a time when a body model runs ahead
 CHUNK = 64
@@ -87,10 +100,71 @@ class FrameStore:
         self.n = b - a
 
 
-class PosedBody:
+class BodyModel(Protocol):
+    """What the engine asks of a body model (`KinematicBody`, `dynamics.DynamicBody`)."""
+
+    path: BodyPath
+
+    @classmethod
+    def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,
+                 height_m: float) -> BodyModel:
+        """The model for `figure` walking `path` on `schedule`, `dt_s` per frame, standing at height_m."""
+        ...
+
+    @staticmethod
+    def timing(gait: Gait, figure: Figure, dynamics: Dynamics) -> Gait:
+        """`gait` with the timing this model imposes on it (the dynamics' eq. 13), else unchanged."""
+        ...
+
+    def pose(self, k: int) -> np.ndarray: ...
+
+    def poses(self, k0: int, n: int) -> np.ndarray: ...
+
+    def progress(self, k0: int, n: int) -> np.ndarray: ...
+
+    def section_heights(self, t_s: np.ndarray | float) -> np.ndarray: ...
+
+    def vertical_range(self, t0_s: float, period_s: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None: ...
+
+    def retime(self, k: int, path: BodyPath) -> None: ...
+
+    def restart(self, k: int, path: BodyPath) -> None: ...
+
+    def rewind(self, k: int) -> None: ...
+
+    def forget_before(self, k: int) -> None: ...
+
+
+class PosedBody(ABC):
     """What both body models share: `pose(k)` and `poses(k0, n)` from the stored poses of frames ≥ 0
     (`_poses`, filled by `_ensure_poses`) and, for frames before 0, `_pose_at_negative(k)` kept in
-    `_before`."""
+    `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range` from `section_heights`."""
+
+    path: BodyPath
+    _poses: FrameStore
+    _before: dict[int, np.ndarray]
+
+    @abstractmethod
+    def _ensure_poses(self, k_end: int) -> None:
+        """Store the poses of frames up to k_end - 1."""
+
+    @abstractmethod
+    def _pose_at_negative(self, k: int) -> np.ndarray:
+        """(4, 4) the pose at frame k < 0 (as if the figure had always walked)."""
+
+    @abstractmethod
+    def _progress_rows(self, k0: int, k1: int) -> np.ndarray:
+        """(k1 - k0,) the progress along the path (m, ≥ 0) of frames k0 .. k1 - 1, all ≥ 0."""
+
+    @abstractmethod
+    def section_heights(self, t_s: np.ndarray | float) -> np.ndarray:
+        """(S,) each section's height offset from standing (m) at time t_s, or (n, S) at times (n,)."""
+
+    @abstractmethod
+    def rewind(self, k: int) -> None:
+        """Forget every prediction from frame k on (computed again on demand)."""
 
     def _pose_before(self, k: int) -> np.ndarray:
         T = self._before.get(k)
@@ -118,15 +192,35 @@ class PosedBody:
             out[m:] = self._poses.rows("T", k0 + m, k0 + n)
         return out
 
+    def progress(self, k0: int, n: int) -> np.ndarray:
+        """(n,) `progress_m` of frames k0 .. k0 + n - 1 (0 before frame 0)."""
+        k0, n = int(k0), int(n)
+        out = np.zeros(n)
+        m = min(max(-k0, 0), n)
+        if m < n:
+            out[m:] = self._progress_rows(k0 + m, k0 + n)
+        return out
+
+    def vertical_range(self, t0_s: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(S,), (S,): the lowest and highest height offsets of each section over the period_s from t0_s."""
+        z = self.section_heights(t0_s + np.linspace(0.0, period_s, 200, endpoint=False))     # (200, S)
+        return z.min(axis=0), z.max(axis=0)
+
+    def retime(self, k: int, path: BodyPath) -> None:
+        """From frame k on walk `path`, the same path at a new speed (a live change of speed)."""
+        self.path = path
+        self.rewind(k)
+
 
 class KinematicBody(PosedBody):
     """Body poses along `path` at `height_m`, `dt_s` per frame: `pose(k)` (4, 4), `poses(k0, n)`
-    (n, 4, 4), `s_m(k)`, `progress(k0, n)`."""
+    (n, 4, 4), `s_m(k)`, `progress(k0, n)`; its n_sections sections stay at their standing heights."""
 
-    def __init__(self, path: BodyPath, dt_s: float, height_m: float):
+    def __init__(self, path: BodyPath, dt_s: float, height_m: float, n_sections: int = 1):
         self.path = path
         self.dt = dt_s
         self.height = height_m
+        self.n_sections = int(n_sections)
         self._s = FrameStore(0, s=())        # arclength of frames 0 .. ; kept from `forget_before` on
         self._s.append(1)["s"][0] = 0.0
         self._poses = FrameStore(0, T=(4, 4))
@@ -135,6 +229,23 @@ class KinematicBody(PosedBody):
         self._t0 = np.asarray(path.tangent(0.0), dtype=float)
         self._yaw0 = float(path.heading(0.0))
         self._v0 = float(path.speed(0.0))
+
+    @classmethod
+    def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,
+                 height_m: float) -> KinematicBody:
+        return cls(path, dt_s, height_m, len(figure.sections))
+
+    @staticmethod
+    def timing(gait: Gait, figure: Figure, dynamics: Dynamics) -> Gait:
+        """The kinematic model takes the gait's timing as it is."""
+        return gait
+
+    def section_heights(self, t_s: np.ndarray | float) -> np.ndarray:
+        """(S,) or (n, S) zeros: the sections do not bob."""
+        return np.zeros(np.shape(t_s) + (self.n_sections,))
+
+    def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None:
+        """Nothing to cross-fade: the sections do not bob."""
 
     def _ensure_s(self, k_end: int) -> None:
         top = self._s.top
@@ -196,12 +307,6 @@ class KinematicBody(PosedBody):
         """Arclength along the path at frame k (0 before the start)."""
         return max(self.s_m(k), 0.0)
 
-    def progress(self, k0: int, n: int) -> np.ndarray:
-        """(n,) `progress_m` of frames k0 .. k0 + n - 1."""
-        k0, n = int(k0), int(n)
-        out = np.zeros(n)
-        m = min(max(-k0, 0), n)
-        if m < n:
-            self._ensure_s(k0 + n)
-            out[m:] = np.maximum(self._s.rows("s", k0 + m, k0 + n), 0.0)
-        return out
+    def _progress_rows(self, k0: int, k1: int) -> np.ndarray:
+        self._ensure_s(k1)
+        return np.maximum(self._s.rows("s", k0, k1), 0.0)

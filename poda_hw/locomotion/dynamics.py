@@ -10,9 +10,9 @@ acceleration a_i = F_i/m_s − g/N_s in support and −g/N_s in transfer; from i
 (support/2), falls (transfer) and restores (support/2), returning to the same height with zero
 velocity at the next mid-stance when transfer = (a_i / (g/N_s)) · support (eq. 13, per leg share).
 The accelerations follow from each cycle's timing; for a regular cycle F_i = m_s g / (N_s · duty),
-and an animator's F_i sets the transfer through eq. 13 (Engine). Each section's height is its standing height plus the superposition of
-its legs' contributions (each centred on its cycle mean); two sections (the PODA animal's front and
-rear) give the body its pitch.
+and an animator's F_i sets the transfer through eq. 13 (`DynamicBody.timing`). Each section's height
+is its standing height plus the superposition of its legs' contributions (each centred on its cycle
+mean); two sections (the PODA animal's front and rear) give the body its pitch.
 
 Horizontal (eq. 14–15). The desired velocity is the path's velocity at the body's progress along it
 (with a cross-track term that steers back onto the path); the acceleration is the velocity error per
@@ -35,7 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..compiled import body_kernels as bk
+from ..errors import PodaError
+from ..figure.model import Figure
 from .body import CHUNK, FrameStore, PosedBody
+from .gait import Gait
 from .path import BodyPath
 from .schedule import Schedule
 
@@ -86,8 +89,8 @@ class DynamicBody(PosedBody):
         off = sections_in_root[1][:3, 3] if len(sections_in_root) > 1 else np.zeros(3)
         self._rear = np.array([np.hypot(off[0], off[1]), 1.0 if off[0] < 0 else -1.0])   # for the pitch
         weight_share = self.section_mass[self.legs_section] * self.g / self.n_on[self.legs_section]  # (L,) N
-        self.f_max = np.full(L, dyn.max_force_n) if dyn.max_force_n is not None else dyn.max_force_of_weight * weight_share
-        self.f_max = np.ascontiguousarray(self.f_max, dtype=float)
+        f_max = np.full(L, dyn.max_force_n) if dyn.max_force_n is not None else dyn.max_force_of_weight * weight_share
+        self.f_max = np.ascontiguousarray(f_max, dtype=float)
         self._vertical_tables()
         self._prm = np.array([dt_s, self.mass, dyn.path_gain_per_s, dyn.surge_fraction], dtype=float)
         # horizontal: per frame the state before its step; _tstate the state at the store's top
@@ -102,6 +105,37 @@ class DynamicBody(PosedBody):
         self._poses = FrameStore(0, T=(4, 4))
         self._before: dict[int, np.ndarray] = {}                   # poses of frames before 0
 
+    @classmethod
+    def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,
+                 height_m: float) -> DynamicBody:
+        """The dynamics of `figure` walking `path` on `schedule`: its sections' masses and centre poses."""
+        names = [s.name for s in figure.sections]
+        in_root = figure.section_poses(figure.reference_q)
+        return cls(path, schedule, dt_s, height_m, dynamics, np.array([names.index(c.parent) for c in figure.legs]),
+                   np.array([s.mass_kg for s in figure.sections]), [in_root[n] for n in names])
+
+    @staticmethod
+    def timing(gait: Gait, figure: Figure, dynamics: Dynamics) -> Gait:
+        """With the animator's vertical leg force F, eq. 13 fixes the transfer: a leg's net upward
+        acceleration in support, a = F/m_s − g/N_s, must carry the body through its fall, so
+        transfer = (a / (g/N_s)) · support. The support (eq. 7) and speed are kept; the period follows."""
+        F = dynamics.vertical_force_n
+        if F is None:
+            return gait
+        sections, legs = figure.sections, figure.legs
+        names = [s.name for s in sections]
+        total = dynamics.mass_kg if dynamics.mass_kg is not None else sum(s.mass_kg for s in sections)
+        share = [s.mass_kg / sum(x.mass_kg for x in sections) for s in sections]
+        sec = names.index(legs[0].parent)
+        n_on = sum(1 for c in legs if c.parent == legs[0].parent)
+        m_s, gs = total * share[sec], dynamics.gravity_mps2 / n_on
+        a = F / m_s - gs                                                   # eq. 12, this leg's share
+        if a <= 0:
+            raise PodaError(f"--vertical-force {F:g} N cannot lift the body: each of the {n_on} legs on "
+                            f"section {names[sec]} must push more than its share of the weight, "
+                            f"{m_s * gs:.3g} N (eq. 12)")
+        return gait.with_(support_s=gait.support_s, transfer_s=a / gs * gait.support_s)
+
     # -- vertical: closed form per leg and cycle ----------------------------------------------
     def _vertical_tables(self) -> None:
         self.share_g = np.ascontiguousarray(self.g / self.n_on[self.legs_section], dtype=float)  # (L,) g / N_s
@@ -112,7 +146,7 @@ class DynamicBody(PosedBody):
         # vertical regimes: (t0, t1, regular schedule, means); a gait change cross-fades to the next
         self._regimes = [(-np.inf, -np.inf, Schedule(g0), self._mean)]
 
-    def _cycle_means(self, g) -> np.ndarray:
+    def _cycle_means(self, g: Gait) -> np.ndarray:
         """(L,) each leg's mean contribution over a regular cycle of gait g (trapezoid, 2001 samples)."""
         L = len(self.share_g)
         tau = np.linspace(0.0, g.period_s, 2001)
@@ -121,13 +155,13 @@ class DynamicBody(PosedBody):
         bk.backend().vertical(cyc, np.ones(L, np.int64), tau, self.share_g, np.zeros(L), np.arange(L), z)
         return np.trapezoid(z, tau, axis=0) / g.period_s
 
-    def shift_vertical(self, gait, anchor: float, t0: float, t1: float) -> None:
+    def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None:
         """A gait change: over [t0, t1] the body's height cross-fades (smoothstep) from the old gait's
         superposition to the new one's (each leg's regular ballistic contribution in the new rhythm)
         — while the legs shift phase their contributions do not cancel, and the body would be thrown."""
         self._regimes.append((t0, t1, Schedule(gait, anchor), self._cycle_means(gait)))
 
-    def section_heights(self, t_s):
+    def section_heights(self, t_s: np.ndarray | float) -> np.ndarray:
         """(S,) each section's height offset from standing (m) at time t, or (n, S) for times t (n,):
         the superposition of its legs' ballistic contributions (eq. 12–13: from rest at mid-stance a
         leg pushes, falls at −g/N and restores, back to rest at its next mid-stance; for the cycles in
@@ -135,19 +169,17 @@ class DynamicBody(PosedBody):
         (smoothstep) across gait changes."""
         t = np.asarray(t_s, dtype=float)
         flat = np.ascontiguousarray(t.reshape(-1))
-        out = None
-        for t0, t1, sched, mean in self._regimes:
+        (_, _, sched0, mean0), *later = self._regimes
+        out = self._superposition(sched0, mean0, flat)
+        for t0, t1, sched, mean in later:
             z = self._superposition(sched, mean, flat)
-            if out is None:
-                out = z
-                continue
             x = (flat - t0) / (t1 - t0)
             w = (x * x * (3.0 - 2.0 * x))[:, None]
             fade = ((flat > t0) & (flat < t1))[:, None]
             out = np.where((flat >= t1)[:, None], z, np.where(fade, (1.0 - w) * out + w * z, out))
         return out[0] if t.ndim == 0 else out.reshape(t.shape + (out.shape[-1],))
 
-    def _superposition(self, sched, mean, times: np.ndarray) -> np.ndarray:
+    def _superposition(self, sched: Schedule, mean: np.ndarray, times: np.ndarray) -> np.ndarray:
         out = np.empty((len(times), len(self.section_mass)))
         cyc, cnt = sched.cycles_window(float(times.min()), float(times.max()))
         bk.backend().vertical(cyc, cnt, times, self.share_g, mean, self.legs_section, out)
@@ -185,15 +217,9 @@ class DynamicBody(PosedBody):
         self._ensure_translation(k + 1)
         return float(self._trans.row("s", k))
 
-    def progress(self, k0: int, n: int) -> np.ndarray:
-        """(n,) `progress_m` of frames k0 .. k0 + n - 1."""
-        k0, n = int(k0), int(n)
-        out = np.zeros(n)
-        m = min(max(-k0, 0), n)
-        if m < n:
-            self._ensure_translation(k0 + n)
-            out[m:] = self._trans.rows("s", k0 + m, k0 + n)
-        return out
+    def _progress_rows(self, k0: int, k1: int) -> np.ndarray:
+        self._ensure_translation(k1)
+        return self._trans.rows("s", k0, k1)
 
     def velocity(self, k: int) -> np.ndarray:
         """(2,) body velocity at frame k (m/s)."""
