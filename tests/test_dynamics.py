@@ -205,7 +205,7 @@ def test_the_spine_bends_with_the_turn_and_joins_the_sections_by_ik(kinematic):
     for frame in eng.run(2.0):
         rec.add(frame)
         got = spine.forward(fig.q_of(frame.q, "spine")) @ spine.child_in_end
-        want = eng._offset(frame.index, "rear")            # where the rear section (and its legs) are
+        want = eng.bend.offset(frame.index, "rear")          # where the rear section (and its legs) are
         worst = max(worst, np.linalg.norm(got[:3, 3] - want[:3, 3]))
     a = rec.arrays()
     assert worst <= 1e-3 and eng.connector_residual_m["spine"] <= 1e-3

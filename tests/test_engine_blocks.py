@@ -1,13 +1,13 @@
-"""The engine computes frames in blocks (poda_hw.locomotion.engine.BLOCK_FRAMES ahead, one compiled IK call per
+"""The engine computes frames in blocks (Engine's block_frames ahead, one compiled IK call per
 block): the frames must not depend on the block size, also across live commands that land inside a
 block (the block's leg plans are undone from the command's frame on)."""
 
 import numpy as np
 import pytest
 
-import poda_hw.locomotion.engine as engine_mod
 from poda_hw import load_figure
-from poda_hw.locomotion.engine import Engine
+from poda_hw.locomotion.engine import BLOCK_FRAMES, Engine
+from poda_hw.locomotion.footholds import Swinging
 
 #: (figure, engine keywords, command at frame: (frame, keywords) or None)
 CASES = [
@@ -19,24 +19,20 @@ CASES = [
 
 
 def frames(name, kw, command, block, n=260):
-    old = engine_mod.BLOCK_FRAMES
-    engine_mod.BLOCK_FRAMES = block
-    try:
-        eng = Engine(load_figure(name), **kw)
-        out = []
-        for k in range(n):
-            if command is not None and k == command[0]:
-                eng.command(**command[1])
-            f = eng.step()
-            out.append((f.q.copy(), f.feet_in_world.copy(), f.body_in_world.copy(), f.contact.copy()))
-        return out, list(eng.events)
-    finally:
-        engine_mod.BLOCK_FRAMES = old
+    eng = Engine(load_figure(name), **kw, block_frames=block)
+    out = []
+    for k in range(n):
+        if command is not None and k == command[0]:
+            eng.command(**command[1])
+        f = eng.step()
+        out.append((f.q, f.feet_in_world, f.body_in_world, f.contact))
+    return out, list(eng.events)
 
 
 @pytest.mark.parametrize("name,kw,command", CASES, ids=[c[0] for c in CASES])
 def test_frames_do_not_depend_on_the_block_size(name, kw, command):
-    (one, ev1), (many, ev64) = frames(name, kw, command, 1), frames(name, kw, command, 64)
+    assert BLOCK_FRAMES == 64
+    (one, ev1), (many, ev64) = frames(name, kw, command, 1), frames(name, kw, command, BLOCK_FRAMES)
     for k, (a, b) in enumerate(zip(one, many)):
         for x, y, what in zip(a, b, ("q", "feet", "body", "contact")):
             assert np.allclose(x, y, rtol=0, atol=1e-9), f"frame {k}: {what} differs by {np.abs(x - y).max()}"
@@ -58,16 +54,16 @@ def test_after_construction_the_schedule_still_answers_for_the_past(name):
 
 @pytest.mark.parametrize("name,kw", [("hexapod", dict(gait="tripod", period=0.5)), ("insect14", {}),
                                      ("servo_quadruped", dict(gait="trot", period=0.73))])
-def test_each_transfer_is_planned_from_its_lift_off_to_the_frame_the_foot_lands(name, kw, monkeypatch):
-    monkeypatch.setattr(engine_mod, "BLOCK_FRAMES", 1)
-    eng = Engine(load_figure(name), **kw)
+def test_each_transfer_is_planned_from_its_lift_off_to_the_frame_the_foot_lands(name, kw):
+    eng = Engine(load_figure(name), **kw, block_frames=1)
     contact, plans = [], {}
     for k in range(300):
         f = eng.step()
-        contact.append(f.contact.copy())
-        for i, leg in enumerate(eng._legs):
+        contact.append(f.contact)
+        for i, state in enumerate(eng.footholds.states):
             if k and contact[-2][i] and not f.contact[i]:
-                plans[(i, k)] = (leg.k_lift, leg.k_touch)
+                assert isinstance(state, Swinging)
+                plans[(i, k)] = (state.k_lift, state.k_touch)
     contact = np.array(contact)
     checked = 0
     for (i, k), (k_lift, k_touch) in plans.items():
@@ -79,12 +75,16 @@ def test_each_transfer_is_planned_from_its_lift_off_to_the_frame_the_foot_lands(
 
 
 def test_what_a_caller_does_to_a_frame_does_not_reach_the_engine():
-    a, b = Engine(load_figure("servo_quadruped")), Engine(load_figure("servo_quadruped"))
-    for k in range(200):
+    a, b = Engine(load_figure("poda_quadruped")), Engine(load_figure("poda_quadruped"))
+    for _ in range(200):
         fa, fb = a.step(), b.step()
         np.testing.assert_array_equal(fa.q, fb.q)
-        fa.q[:] = 0.0                      # e.g. a consumer clamping in place
-        fa.feet_in_world[:] = 0.0
+        np.testing.assert_array_equal(fa.feet_in_world, fb.feet_in_world)
+        for name in ("q", "body_in_world", "feet_in_world", "contact", "residual_m"):
+            with pytest.raises(ValueError, match="read-only"):
+                getattr(fa, name)[...] = 0          # e.g. a consumer clamping in place
+        with pytest.raises(ValueError, match="read-only"):
+            a.q[:] = 0.0
 
 
 @pytest.mark.parametrize("kinematic", [True, False], ids=["kinematic", "dynamics"])

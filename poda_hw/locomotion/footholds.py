@@ -1,0 +1,243 @@
+"""Where each foot goes: the legs' states (planted or swinging), their footholds and targets.
+
+A planted foot stays where it was placed in the world (eq. 10); at lift-off a leg plans its foothold
+(eq. 11) — the reference leg position carried to the world at the predicted body pose at
+f1 = touchdown + support/2 — and adapts its step's Catmull-Rom trajectory from the lift-off point to it
+(`poda_hw.locomotion.step`); at touchdown the foot is planted where its transfer ends. Every change is
+recorded (`LegChange`) so that a live command can undo the changes made for frames not yet shown.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..figure.model import Figure
+from ..limb.ik import rotation_log
+from .bend import ConnectorBend
+from .body import BodyModel
+from .schedule import EPS_S as SCHEDULE_EPS
+from .schedule import Schedule
+from .step import Step, Transfer, transfers_at
+
+
+@dataclass(frozen=True)
+class Planted:
+    """A supporting leg: its foot stays at `foot_w` (3,) in the world (eq. 10)."""
+
+    foot_w: np.ndarray
+
+
+@dataclass(frozen=True)
+class Swinging:
+    """A leg in transfer: its foot follows `transfer` from lift-off frame `k_lift` to touchdown frame
+    `k_touch`."""
+
+    transfer: Transfer
+    k_lift: int
+    k_touch: int
+
+
+LegState = Planted | Swinging
+
+
+@dataclass(frozen=True)
+class LegChange:
+    """Leg `leg` touched down or lifted off at frame `k`; `before` its state until then."""
+
+    k: int
+    leg: int
+    before: LegState
+
+
+#: per leg, the states that drive it over a block: (first frame in the block, state), in order
+Segments = list[list[tuple[int, LegState]]]
+
+
+def pose_between(body: BodyModel, kf: float) -> np.ndarray:
+    """(4, 4) the body pose at a fractional frame kf, interpolated between the frames either side (the
+    rotation along the geodesic between them: Rodrigues' formula on w × the relative rotation)."""
+    k0 = math.floor(kf)
+    w = kf - k0
+    A = body.pose(k0)
+    if w < 1e-12:
+        return A
+    B = body.pose(k0 + 1)
+    out = np.eye(4)
+    out[:3, 3] = A[:3, 3] + w * (B[:3, 3] - A[:3, 3])
+    R = (B[:3, :3] @ A[:3, :3].T).tolist()
+    cos = min(max((R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0, -1.0), 1.0)
+    angle = math.acos(cos)
+    if angle > math.pi - 1e-5:                                   # the axis from the symmetric part
+        x, y, z = rotation_log(np.array(R)) / angle
+    elif angle > 1e-12:
+        f = 1.0 / (2.0 * math.sin(angle))
+        x, y, z = (R[2][1] - R[1][2]) * f, (R[0][2] - R[2][0]) * f, (R[1][0] - R[0][1]) * f
+    else:
+        out[:3, :3] = A[:3, :3]
+        return out
+    s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
+    rot = np.array([[1 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+                    [c * x * y + s * z, 1 - c * (x * x + z * z), c * y * z - s * x],
+                    [c * x * z - s * y, c * y * z + s * x, 1 - c * (x * x + y * y)]])
+    out[:3, :3] = rot @ A[:3, :3]
+    return out
+
+
+class FootholdPlanner:
+    """The legs' states of `figure` (`states`, one per leg) walking on `schedule` with `body` moving
+    and `bend` placing the carried sections, `dt_s` per frame; `steps` each leg's generic step."""
+
+    def __init__(self, figure: Figure, schedule: Schedule, body: BodyModel, bend: ConnectorBend,
+                 steps: tuple[Step, ...], dt_s: float):
+        self.figure, self.schedule, self.body, self.bend = figure, schedule, body, bend
+        self.legs = figure.legs
+        self.steps = steps
+        self.dt = dt_s
+        self.foot_radius = np.array([c.foot_radius_m for c in self.legs])
+        self.states: list[LegState] = []
+
+    @property
+    def contact(self) -> np.ndarray:
+        """(L,) bool: which legs are planted."""
+        return np.array([isinstance(s, Planted) for s in self.states])
+
+    # -- timing ------------------------------------------------------------------------------
+    def _horizon(self, i: int) -> int:
+        """Frames to search for leg i's next change: a bit over its longest cycle."""
+        return int(np.ceil(2 * self.schedule.gait_of(i).period_s / self.dt)) + 2
+
+    def _touchdown_after(self, k_lift: int, i: int) -> int:
+        """The first frame after lift-off frame k_lift where leg i supports again: the first frame at
+        or after its cycle's touchdown (support from t ≥ t_touch − ε, the schedule's convention)."""
+        edge = self.schedule.cycle_at(i, k_lift * self.dt).t_touch - SCHEDULE_EPS
+        k = max(math.ceil(edge / self.dt) - 1, k_lift + 1)
+        while k * self.dt < edge:
+            k += 1
+        return k
+
+    def _last_change(self, k: int, i: int, to_support: bool) -> int:
+        """Last frame ≤ k where leg i's support state became `to_support`."""
+        n = self._horizon(i)
+        ks = k - np.arange(n + 1)
+        sup = self.schedule.leg_support(i, ks * self.dt)
+        hit = np.nonzero((sup[:-1] == to_support) & (sup[1:] != to_support))[0]
+        return int(ks[hit[0]]) if len(hit) else k - n
+
+    # -- footholds (eq. 11) and transfers ------------------------------------------------------
+    def _section_pose(self, k: int, i: int) -> np.ndarray:
+        return self.body.pose(k) @ self.bend.offset(k, self.legs[i].parent)
+
+    def _foothold(self, i: int, k_touch: int) -> np.ndarray:
+        """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground."""
+        c = self.legs[i]
+        f1 = self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt      # the next mid-stance
+        T = pose_between(self.body, f1)
+        S = self.bend.offset(int(round(f1)), c.parent)
+        p = T[:2, :3] @ (S[:3, :3] @ c.reference_in_parent + S[:3, 3]) + T[:2, 3]
+        return np.array([p[0], p[1], self.foot_radius[i]])
+
+    def _in_section(self, k: int, i: int, p_w: np.ndarray) -> np.ndarray:
+        """(2,) the horizontal part of world point p_w (3,) in leg i's section frame at frame k."""
+        T = self._section_pose(k, i)
+        return (p_w - T[:3, 3]) @ T[:3, :2]
+
+    def _lift_off(self, i: int, k_lift: int, foot_w: np.ndarray) -> Swinging:
+        """Leg i lifting off at frame k_lift from foot_w (3,): its transfer to the eq. 11 foothold,
+        leaving and landing at rest in the world."""
+        k_touch = self._touchdown_after(k_lift, i)
+        hold = self._foothold(i, k_touch)
+        A, B = self._in_section(k_lift, i, foot_w), self._in_section(k_touch, i, hold)
+        V0 = (self._in_section(k_lift + 1, i, foot_w) - A) / self.dt            # planted foot seen from the body
+        V1 = (self._in_section(k_touch + 1, i, hold) - B) / self.dt
+        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * self.dt), k_lift, k_touch)
+
+    def _touch_down(self, i: int, k: int, swing: Swinging) -> Planted:
+        """Leg i landing at frame k: planted where its transfer puts the foot at φ = 1 with the body's
+        pose at frame k (the planned foothold when the body went where it was predicted)."""
+        H, height = swing.transfer.end()
+        T = self._section_pose(k, i)
+        p = T[:2, :2] @ H + T[:2, 3]
+        return Planted(np.array([p[0], p[1], self.foot_radius[i] + height]))
+
+    def start(self) -> None:
+        """Frame 0 mid-stride, as if the figure had always walked: planted feet where their last
+        placement put them, swinging feet on their way."""
+        support = self.schedule.in_support(0.0)
+        self.states = []
+        for i in range(len(self.legs)):
+            k_touch = self._last_change(0, i, True)
+            if support[i]:
+                self.states.append(Planted(self._foothold(i, k_touch)))
+            else:
+                k_lift = self._last_change(0, i, False)
+                prev_touch = self._last_change(k_lift - 1, i, True)
+                self.states.append(self._lift_off(i, k_lift, self._foothold(i, prev_touch)))
+
+    def advance(self, k0: int, support: np.ndarray) -> tuple[Segments, list[LegChange], list[tuple[int, int]]]:
+        """Touchdowns and lift-offs in frame order over the block of frames k0 … with the gait's
+        support (n, L): the legs' segments, the changes made (to undo them), and the landings
+        (frame in the block, leg)."""
+        segments: Segments = [[(0, s)] for s in self.states]
+        changes: list[LegChange] = []
+        landed: list[tuple[int, int]] = []
+        before = np.vstack([self.contact[None], support])
+        for j, i in np.argwhere(before[1:] != before[:-1]):
+            k, state = k0 + int(j), self.states[i]
+            changes.append(LegChange(k, int(i), state))
+            if isinstance(state, Swinging):
+                new: LegState = self._touch_down(i, k, state)
+                landed.append((int(j), int(i)))
+            else:
+                new = self._lift_off(i, k, state.foot_w)
+            self.states[i] = new
+            segments[i].append((int(j), new))
+        return segments, changes, landed
+
+    def undo(self, changes: list[LegChange], k: int) -> None:
+        """Undo `changes` (in the order made) at frame k and later."""
+        for change in reversed(changes):
+            if change.k < k:
+                break
+            self.states[change.leg] = change.before
+
+    # -- targets (eq. 10) ----------------------------------------------------------------------
+    def targets(self, ks: np.ndarray, T_ws: np.ndarray, segments: Segments
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every foot's target in its section frame (n, L, 3) at frames ks (n,) with the sections'
+        world poses T_ws (n, L, 4, 4), and the figure's centre angles and gains (n, N) — a swinging
+        leg's interpolated between its step's keys. A planted foot stays where it was placed in the
+        world (eq. 10); a swinging foot follows its transfer, its height above the ground in the world."""
+        fig = self.figure
+        n, L = len(ks), len(self.legs)
+        target_w = np.empty((n, L, 3))
+        centers = np.tile(fig.center, (n, 1))
+        gains = np.tile(fig.gain, (n, 1))
+        swings = []                                   # (leg, first frame, end frame, transfer, phases)
+        for i in range(L):
+            ends = [j for j, _ in segments[i][1:]] + [n]
+            for (j0, state), j1 in zip(segments[i], ends):
+                if j1 <= j0:
+                    continue
+                if isinstance(state, Planted):
+                    target_w[j0:j1, i] = state.foot_w
+                else:
+                    phase = (ks[j0:j1] - state.k_lift) / max(state.k_touch - state.k_lift, 1)
+                    swings.append((i, j0, j1, state.transfer, phase))
+        if swings:
+            H, height, lam = transfers_at([s[3] for s in swings], [s[4] for s in swings])
+            leg = np.concatenate([np.full(s[2] - s[1], s[0]) for s in swings])
+            frame = np.concatenate([np.arange(s[1], s[2]) for s in swings])
+            T = T_ws[frame, leg]
+            target_w[frame, leg, :2] = np.einsum("mij,mj->mi", T[:, :2, :2], H) + T[:, :2, 3]
+            target_w[frame, leg, 2] = self.foot_radius[leg] + height
+            start = 0
+            for i, j0, j1, transfer, _ in swings:
+                if transfer.step.keys_set_centers:
+                    sl = fig.slices[self.legs[i].name]
+                    centers[j0:j1, sl], gains[j0:j1, sl] = transfer.step.centers_gains(lam[start:start + j1 - j0])
+                start += j1 - j0
+        targets = np.einsum("nlji,nlj->nli", T_ws[..., :3, :3], target_w - T_ws[..., :3, 3])
+        return targets, centers, gains

@@ -1,0 +1,102 @@
+"""The walk plan: what the animator asks of the walk (gait, path, stroke, step height) and what follows
+from it, validated as a whole before a frame uses it. A live command builds a new plan from the
+current one and the engine swaps it in only when it passes (`WalkPlan.check`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PodaError, UnreachableError
+from ..figure.model import Figure
+from ..limb.ik import solve_ik
+from .gait import Gait, named_gait
+from .path import BodyPath
+from .reach import STROKE_MARGIN, LegReach
+from .step import Step
+
+#: a foothold farther than this from what IK reaches counts as unreachable (m)
+UNREACHABLE_M = 1e-4
+
+
+def max_curvature(path: BodyPath) -> float:
+    """The path's largest |curvature| (1/m), sampled at 400 points."""
+    return float(np.max(np.abs(path.curvature(np.linspace(0, path.length_m, 400)))))
+
+
+def plan_gait(figure: Figure, gait: str | Gait, speed: float | None, period: float | None, stroke_m: float,
+              timing: Callable[[Gait], Gait]) -> Gait:
+    """The gait `gait` (a name, a figure's custom gait, or a Gait) at `speed` m/s and/or `period` s
+    (unset: the figure's [locomotion] values) with the stroke stroke_m unless both are given (then the
+    stroke follows, eq. 7), under the body model's `timing`."""
+    loc, n_legs = figure.locomotion, len(figure.legs)
+    if isinstance(gait, Gait):
+        base = gait
+    elif gait in figure.gaits:
+        base = figure.gaits[gait]
+    else:
+        base = named_gait(str(gait), figure.hips_in_body(), figure.leg_names)
+    if base.n_legs != n_legs:
+        raise PodaError(f"gait '{base.name}' has {base.n_legs} legs, the figure {n_legs}")
+    speed = speed if speed is not None else (loc.speed_mps if period is None else None)
+    period = period if period is not None else (loc.period_s if speed is None else None)
+    if speed is not None and speed == 0.0:
+        g = base.with_(stroke_m=0.0, speed_mps=0.0, period_s=period or base.period_s)
+    elif speed is not None and period is not None:     # both given: the stroke follows (eq. 7)
+        g = base.with_(speed_mps=float(speed), period_s=float(period))
+    elif speed is not None:
+        g = base.with_(stroke_m=stroke_m, speed_mps=float(speed))
+    else:
+        g = base.with_(stroke_m=stroke_m, period_s=float(period or base.period_s))
+    return timing(g)
+
+
+@dataclass(frozen=True)
+class WalkPlan:
+    """`gait` with its timing, `path` with its speed, `stroke_m` (the stroke later gaits are built
+    with), `step_height_m`, the path's `max_curvature_per_m`, and each leg's generic `steps` (built
+    once, from the first stroke and step height)."""
+
+    gait: Gait
+    path: BodyPath
+    stroke_m: float
+    step_height_m: float
+    max_curvature_per_m: float
+    steps: tuple[Step, ...]
+
+    def with_(self, **changes) -> WalkPlan:
+        """A copy with `changes` (field: value)."""
+        return dataclasses.replace(self, **changes)
+
+    def check(self, reach: LegReach, z_lo: np.ndarray, z_hi: np.ndarray) -> None:
+        """Refuse what cannot work: strokes and steps out of reach with the sections bobbing between
+        z_lo and z_hi (S,) m, transfers faster than the figure's feet may move."""
+        g, fig = self.gait, reach.figure
+        loc = fig.locomotion
+        for c, step in zip(reach.legs, self.steps):
+            half = 0.5 * g.stroke_m * reach.turn_factor(c, self.max_curvature_per_m) * STROKE_MARGIN
+            ref = c.reference_in_parent
+            lo, hi = z_lo[reach.section_index(c)], z_hi[reach.section_index(c)]
+            for name, offset in (("rear end of the stroke", [-half, 0, -hi]),
+                                 ("front end of the stroke", [half, 0, -hi]),
+                                 ("top of the step", [0, 0, step.height_m - lo])):
+                target = ref + np.array(offset)
+                _, residual = solve_ik(c, target, fig.q_of(fig.reference_q, c.name))
+                if residual > UNREACHABLE_M:
+                    bob = (f"; the body rises {hi * 1000:.0f} mm and sinks {-lo * 1000:.0f} mm under this gait's "
+                           f"dynamics (the bounce grows with the period squared: try a shorter --period, "
+                           f"or --kinematic)" if hi - lo > 1e-4 else "")
+                    raise UnreachableError(
+                        f"leg {c.name}: the {name} ({np.round(target, 4).tolist()} m in its section) is "
+                        f"{residual * 1000:.1f} mm out of reach within the joint limits; shorten the stroke "
+                        f"(now {g.stroke_m:.3f} m) or the step height (now {step.height_m:.3f} m){bob}")
+            if loc.max_foot_speed_mps is not None and g.transfer_s > 0:
+                need = (step.arclength_m + g.speed_mps * g.transfer_s) / g.transfer_s
+                if need > loc.max_foot_speed_mps:
+                    raise UnreachableError(
+                        f"leg {c.name}: the transfer needs a mean foot speed of {need:.3f} m/s, above the "
+                        f"figure's max_foot_speed_mps = {loc.max_foot_speed_mps:.3f}; lower the speed or "
+                        f"raise the duty factor")
