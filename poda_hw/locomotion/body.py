@@ -139,16 +139,17 @@ class BodyModel(Protocol):
 
 class PosedBody(ABC):
     """What both body models share: `pose(k)` and `poses(k0, n)` from the stored poses of frames ≥ 0
-    (`_poses`, filled by `_ensure_poses`) and, for frames before 0, `_pose_at_negative(k)` kept in
-    `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range` from `section_heights`."""
+    (`_poses`, filled at least CHUNK at a time from `_new_poses`) and, for frames before 0,
+    `_pose_at_negative(k)` kept in `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range`
+    from `section_heights`."""
 
     path: BodyPath
     _poses: FrameStore
     _before: dict[int, np.ndarray]
 
     @abstractmethod
-    def _ensure_poses(self, k_end: int) -> None:
-        """Store the poses of frames up to k_end - 1."""
+    def _new_poses(self, k0: int, n: int) -> np.ndarray:
+        """(n, 4, 4) the poses of frames k0 .. k0 + n - 1 (k0 the first not stored)."""
 
     @abstractmethod
     def _pose_at_negative(self, k: int) -> np.ndarray:
@@ -165,6 +166,14 @@ class PosedBody(ABC):
     @abstractmethod
     def rewind(self, k: int) -> None:
         """Forget every prediction from frame k on (computed again on demand)."""
+
+    def _ensure_poses(self, k_end: int) -> None:
+        """Store the poses of frames up to k_end - 1."""
+        top = self._poses.top
+        if k_end > top:
+            n = max(k_end - top, CHUNK)
+            new = self._new_poses(top, n)
+            self._poses.append(n)["T"][:] = new
 
     def _pose_before(self, k: int) -> np.ndarray:
         T = self._before.get(k)
@@ -265,16 +274,13 @@ class KinematicBody(PosedBody):
         self._ensure_s(k + 1)
         return float(self._s.row("s", k))
 
-    def _ensure_poses(self, k_end: int) -> None:
-        top = self._poses.top
-        if k_end <= top:
-            return
-        n = max(k_end - top, CHUNK)
+    def _new_poses(self, top: int, n: int) -> np.ndarray:
         self._ensure_s(top + n)
         f = self.path.frames(self._s.rows("s", top, top + n))
-        out = self._poses.append(n)["T"]
+        out = np.empty((n, 4, 4))
         bk.backend().planar_poses(f[:, 0].copy(), f[:, 1].copy(), np.full(n, float(self.height)),
                                   f[:, 4].copy(), np.zeros(n), out)
+        return out
 
     def _pose_at_negative(self, k: int) -> np.ndarray:
         x, y = self._p0 + self.s_m(k) * self._t0          # the path extended back along its first tangent

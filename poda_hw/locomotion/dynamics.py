@@ -153,7 +153,7 @@ class DynamicBody(PosedBody):
         cyc = np.tile([0.0, 0.5 * g.support_s, 0.5 * g.support_s + g.transfer_s, g.period_s], (L, 1, 1))
         z = np.empty((len(tau), L))                  # each leg on its own "section"
         bk.backend().vertical(cyc, np.ones(L, np.int64), tau, self.share_g, np.zeros(L), np.arange(L), z)
-        return np.trapezoid(z, tau, axis=0) / g.period_s
+        return np.asarray(np.trapezoid(z, tau, axis=0) / g.period_s)
 
     def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None:
         """A gait change: over [t0, t1] the body's height cross-fades (smoothstep) from the old gait's
@@ -272,15 +272,13 @@ class DynamicBody(PosedBody):
                                 float(self.height), self._rear, out)
         return out
 
-    def _ensure_poses(self, k_end: int) -> None:
-        top = self._poses.top
-        if k_end <= top:
-            return
-        n = max(k_end - top, CHUNK)
+    def _new_poses(self, top: int, n: int) -> np.ndarray:
         self._ensure_yaw(top + n)
         z = self.section_heights((top + np.arange(n)) * self.dt)
+        out = np.empty((n, 4, 4))
         bk.backend().body_poses(self._trans.rows("p", top, top + n), self._yaws.rows("yaw", top, top + n), z,
-                                float(self.height), self._rear, self._poses.append(n)["T"])
+                                float(self.height), self._rear, out)
+        return out
 
     def _pose_at_negative(self, k: int) -> np.ndarray:
         x, y = np.asarray(self.path.position(0.0), float)      # at rest at the start, stepping in place

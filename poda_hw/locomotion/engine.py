@@ -260,11 +260,11 @@ class Engine:
         connector = self.bend.track(self.q, offsets, q)
         events: dict[int, list[Event]] = {}
         for name, r_c in connector.items():
-            for j in np.flatnonzero(r_c > CONNECTOR_TOL_M):
-                events.setdefault(int(j), []).append(Event("connector", k0 + int(j), name, float(r_c[j])))
-        for j, i in np.argwhere(locked.any(axis=2)):
-            events.setdefault(int(j), []).append(
-                Event("limit", k0 + int(j), self.legs[i].name, float(locked[j, i].sum())))
+            for jc in np.flatnonzero(r_c > CONNECTOR_TOL_M):
+                events.setdefault(int(jc), []).append(Event("connector", k0 + int(jc), name, float(r_c[jc])))
+        for jl, il in np.argwhere(locked.any(axis=2)):
+            events.setdefault(int(jl), []).append(
+                Event("limit", k0 + int(jl), self.legs[il].name, float(locked[jl, il].sum())))
         for j, i in landed:
             if residual[j, i] > UNREACHABLE_M:
                 events.setdefault(j, []).append(Event("unreachable", k0 + j, self.legs[i].name, float(residual[j, i])))

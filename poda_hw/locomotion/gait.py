@@ -98,8 +98,9 @@ def _propagate(known: dict, given: set) -> dict:
         for res, a, b, kind, text in _RELATIONS:
             have = {k: known.get(k) for k in (res, a, b)}
             n_have = sum(v is not None for v in have.values())
+            got = {k: v for k, v in have.items() if v is not None}
             if n_have == 3:
-                r, x, y = have[res], have[a], have[b]
+                r, x, y = got[res], got[a], got[b]
                 if not _close(r, x * y if kind == "mul" else x + y):
                     culprits = named((res, a, b))
                     vals = ", ".join(_fmt(k, known[k]) for k in culprits)
@@ -111,7 +112,7 @@ def _propagate(known: dict, given: set) -> dict:
                 continue
             missing = next(k for k, v in have.items() if v is None)
             inputs = tuple(k for k in (res, a, b) if k != missing)
-            r, x, y = have[res], have[a], have[b]
+            r, x, y = (got.get(k, math.nan) for k in (res, a, b))      # (the missing one unused)
             if missing == res:
                 value = x * y if kind == "mul" else x + y
             elif kind == "add":
@@ -318,8 +319,11 @@ def _need(gait: str, left, right, mid, names, per_side: int):
 
 
 # Footfall lags phi (fraction of the cycle after the reference footfall) of the quadruped gaits, as
-# (left fore, right fore, left hind, right hind), with their duty factors and sources.
-_QUADRUPED = {
+# (left fore, right fore, left hind, right hind), with their duty factors and sources; each table
+# name: (footfall lags, duty, source).
+_GaitTable = dict[str, tuple[tuple[float, ...], float, str]]
+
+_QUADRUPED: _GaitTable = {
     "walk": ((0.0, 0.5, 0.75, 0.25), 0.75,
              "lateral-sequence walk, evenly spaced footfalls LH, LF, RH, RF (each fore 1/4 cycle after "
              "the hind of its side); Hildebrand 1965 Science 150:701; Alexander 1984 IJRR 3(2) [paper "
@@ -343,14 +347,14 @@ _QUADRUPED = {
               "pronk (stott): all feet together; Alexander 1984 [20]"),
 }
 
-_BIPED = {
+_BIPED: _GaitTable = {
     "walk": ((0.0, 0.5), 0.6, "biped walk: legs in antiphase, duty > 0.5 (double support); paper, "
                               "'Gait Design in PODA'; Alexander 1984 [20]"),
     "run": ((0.0, 0.5), 0.35, "biped run: legs in antiphase, duty < 0.5 (flight phases); paper, "
                               "'Gait Design in PODA'; Alexander 1984 [20]"),
 }
 
-_HEXAPOD = {
+_HEXAPOD: _GaitTable = {
     # (L1, L2, L3, R1, R2, R3) footfall lags, front to back.
     "tripod": ((0.0, 0.5, 0.0, 0.5, 0.0, 0.5), 0.5,
                "alternating tripod (L1, R2, L3) / (R1, L2, R3); Wilson 1966 Annu. Rev. Entomol. 11:103"),

@@ -46,7 +46,7 @@ class BodyPath:
         self.arc = ArcLength(spline)
         self.name = name
         self._last = None  # (s, u) of the last scalar lookup
-        self._tables = None
+        self._tables: tuple | None = None
         if self.arc.length <= 0.0:
             raise PodaError("body path has zero length")
         if speed_mps is not None and speed_keys is not None:
@@ -323,6 +323,7 @@ def load_path_file(file) -> BodyPath:
     if speed_const is not None and rows:
         root.problem("speed", "give speed_mps or [[speed]] keys, not both")
     src.raise_if_any()
+    assert kind is not None and closed is not None          # (raise_if_any raised on a problem)
     try:
         spline = Spline(pts, kind, closed=closed)
         if anchor == "start":
@@ -331,12 +332,12 @@ def load_path_file(file) -> BodyPath:
     except PodaError as e:
         src.problem(("points",), str(e))
         src.raise_if_any()
-    keys = None
+    keys: list[tuple[float, float | None]] | None = None
     if rows:
         keys = []
         for i, s_m, s_end, v in rows:
             where = ("speed", i, "s_m" if s_m is not None else "from_end_m")
-            s_key = s_m if s_m is not None else length - s_end
+            s_key = s_m if s_m is not None else length - (s_end or 0.0)
             if s_key < 0 or s_key > length or (closed and s_key >= length):
                 src.problem(where, f"outside the path, whose length is {length:.6g} m")
             elif keys and s_key <= keys[-1][0]:

@@ -6,10 +6,10 @@ restore (from touchdown to the next mid-stance). Built from one Gait, the cycles
 as PODA does: "adjusting the related dynamic parameters for each leg's contribution independently at
 the beginning of its upward pushing phase". Each leg takes the new gait at its first mid-stance at or
 after t; its first new cycle keeps its push, takes the new gait's restore, and its transfer absorbs
-the phase shift, so no foot jumps and every leg converges on the new gait's rhythm. Each leg's fall absorbs at most MAX_SHIFT of a period
-per cycle (never falling below half the shorter of the two transfers), so a phase shift of half a
-period takes two cycles: the gait shifts by gradual phase shifts. The first leg to switch anchors the
-new gait's phases.
+the phase shift, so no foot jumps and every leg converges on the new gait's rhythm. Each leg's fall
+absorbs at most MAX_SHIFT of a period per cycle (never falling below half the shorter of the two
+transfers), so a phase shift of half a period takes two cycles: the gait shifts by gradual phase
+shifts. The first leg to switch anchors the new gait's phases.
 """
 
 from __future__ import annotations
@@ -66,11 +66,12 @@ class Schedule:
         self._cycles: list[list[Cycle]] = [[] for _ in range(L)]
         self._starts: list[list[float]] = [[] for _ in range(L)]
         self._gait = [gait] * L                      # the gait each leg extends with
-        self._pending: list[tuple | None] = [None] * L
+        self._pending: list[tuple[Gait, float, float] | None] = [None] * L   # (gait, from, anchor)
         self._anchor: list[float | None] = [None] * L            # the new rhythm a leg converges on
         self._min_fall = [0.0] * L
         self._version = 0                            # bumped when cycles are replaced or dropped
-        self._window = None                          # the last cycles_window: (version, t_lo, t_hi, cyc, cnt)
+        # the last cycles_window: (version, t_lo, t_hi, cyc, cnt)
+        self._window: tuple[int, float, float, np.ndarray, np.ndarray] | None = None
         self._forgot = -np.inf                       # the time of the last forget_before that dropped
         for i in range(L):
             self._append(i, self._regular(gait, _first_mid(gait, i, anchor)))
@@ -92,18 +93,19 @@ class Schedule:
             t_s = last.t_next
             pend = self._pending[i]
             first = pend is not None and t_s >= pend[1] - _EPS
-            if first:
+            if first and pend is not None:
                 self._min_fall[i] = 0.5 * min(self._gait[i].transfer_s, pend[0].transfer_s)
                 self._gait[i], self._anchor[i], self._pending[i] = pend[0], pend[2], None
             g = self._gait[i]
-            if not first and self._anchor[i] is None:
+            anchor = self._anchor[i]
+            if anchor is None:                   # (a leg switching gait has just taken its anchor)
                 self._append(i, self._regular(g, t_s))
                 continue
             # converging on the new gait's rhythm: the fall absorbs at most MAX_SHIFT of a period
             push = last.restore_s if first else 0.5 * g.support_s
             restore = 0.5 * g.support_s
             natural = t_s + push + g.transfer_s + restore
-            m = _first_mid(g, i, self._anchor[i])
+            m = _first_mid(g, i, anchor)
             target = m + np.round((natural - m) / g.period_s) * g.period_s
             shift = float(np.clip(target - natural, -MAX_SHIFT * g.period_s, MAX_SHIFT * g.period_s))
             fall = max(g.transfer_s + shift, self._min_fall[i])
