@@ -117,3 +117,16 @@ def test_a_path_change_out_of_reach_is_refused_and_changes_nothing():
             with pytest.raises(UnreachableError):
                 a.command(path="circle:0.02")             # the outer legs would need a far longer stroke
         np.testing.assert_array_equal(a.step().q, b.step().q)
+
+
+def test_a_refused_speed_keeps_the_walk_plan_and_the_frames():
+    from poda_hw.errors import UnreachableError
+    fig = load_figure("servo_quadruped")
+    a, b = Engine(fig, gait="trot"), Engine(fig, gait="trot")
+    for k in range(150):
+        if k == 100:
+            plan = a.plan
+            with pytest.raises(UnreachableError, match="stroke"):
+                a.command(speed=20 * a.gait.speed_mps)     # the stroke follows the speed (eq. 7): out of reach
+            assert a.plan is plan and a.stroke_m == b.stroke_m
+        np.testing.assert_array_equal(a.step().q, b.step().q)
