@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from poda_hw.compiled import body_kernels as bk
+from poda_hw.figure.model import Dynamics
 from poda_hw.locomotion.body import FrameStore, KinematicBody
-from poda_hw.locomotion.dynamics import DynamicBody, Dynamics
+from poda_hw.locomotion.dynamics import DynamicBody
 from poda_hw.locomotion.gait import named_gait
 from poda_hw.locomotion.path import parse_path
 from poda_hw.locomotion.schedule import Schedule

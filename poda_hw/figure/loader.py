@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from ..config.schema import Source, Table
+from ..figure.model import Dynamics
 from ..limb.ik import solve_ik
 from ..limb.kinematics import Chain, pose
-from ..locomotion.dynamics import Dynamics
 from ..locomotion.step import KeyPosition
 from .model import Figure, Locomotion, Section
 

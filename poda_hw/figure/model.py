@@ -9,14 +9,10 @@ PODA animal's front and rear sections are joined by its 18-joint spine (paper fi
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..limb.kinematics import Chain
-
-if TYPE_CHECKING:
-    from ..locomotion.dynamics import Dynamics
 
 
 @dataclass
@@ -43,11 +39,22 @@ class Locomotion:
     max_foot_speed_mps: float | None = None
 
 
-def _default_dynamics() -> Dynamics:
-    """The default dynamic parameters, for a figure built without a file. Imported here, not at the
-    top: the figure model sits below locomotion (docs/architecture.md)."""
-    from ..locomotion.dynamics import Dynamics
-    return Dynamics()
+@dataclass
+class Dynamics:
+    """The animator's dynamic parameters of PODA's dynamics (eq. 12–15; `[dynamics]` in a figure file,
+    CLI flags override).
+
+    `mass_kg` None: the sum of the sections' masses. `vertical_force_n` None: the force eq. 13 asks
+    for (per leg); `max_force_n` None: `max_force_of_weight` × each leg's share of the weight.
+    """
+
+    gravity_mps2: float = 9.81
+    mass_kg: float | None = None
+    vertical_force_n: float | None = None
+    max_force_n: float | None = None
+    max_force_of_weight: float = 0.5
+    surge_fraction: float = 0.1
+    path_gain_per_s: float = 2.0
 
 
 @dataclass
@@ -64,7 +71,7 @@ class Figure:
     description: str = ""
     reference_q: np.ndarray = field(init=False)
     locomotion: Locomotion = field(default_factory=Locomotion)
-    dynamics: Dynamics = field(default_factory=_default_dynamics)
+    dynamics: Dynamics = field(default_factory=Dynamics)
     gaits: dict = field(default_factory=dict)
 
     def __post_init__(self):

@@ -23,8 +23,7 @@ from ..compiled import body_kernels as bk
 from .path import BodyPath
 
 if TYPE_CHECKING:
-    from ..figure.model import Figure
-    from .dynamics import Dynamics
+    from ..figure.model import Dynamics, Figure
     from .gait import Gait
     from .schedule import Schedule
 

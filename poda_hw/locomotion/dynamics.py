@@ -30,34 +30,15 @@ the turn is done, at rest, at its next mid-stance — also in runs, where the fe
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..compiled import body_kernels as bk
 from ..errors import PodaError
-from ..figure.model import Figure
+from ..figure.model import Dynamics, Figure
 from .body import CHUNK, FrameStore, PosedBody
 from .gait import Gait
 from .path import BodyPath
 from .schedule import Schedule
-
-
-@dataclass
-class Dynamics:
-    """The animator's dynamic parameters (`[dynamics]` in a figure file; CLI flags override).
-
-    `mass_kg` None: the sum of the sections' masses. `vertical_force_n` None: the force eq. 13 asks
-    for (per leg); `max_force_n` None: `max_force_of_weight` × each leg's share of the weight.
-    """
-
-    gravity_mps2: float = 9.81
-    mass_kg: float | None = None
-    vertical_force_n: float | None = None
-    max_force_n: float | None = None
-    max_force_of_weight: float = 0.5
-    surge_fraction: float = 0.1
-    path_gain_per_s: float = 2.0
 
 
 class DynamicBody(PosedBody):

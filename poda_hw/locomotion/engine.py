@@ -28,11 +28,11 @@ import numpy as np
 
 from ..compiled.leg_kernels import LegSolver
 from ..errors import PodaError
-from ..figure.model import Figure
+from ..figure.model import Dynamics, Figure
 from ..limb.ik import solve_ik
 from .bend import ConnectorBend
 from .body import BodyModel, KinematicBody
-from .dynamics import DynamicBody, Dynamics
+from .dynamics import DynamicBody
 from .footholds import FootholdPlanner, LegChange
 from .gait import Gait
 from .path import BodyPath, parse_path
