@@ -4,7 +4,6 @@ clock, the per-bus threads, feedback, recording arrays, faults and safe stops, s
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -13,16 +12,10 @@ from poda_hw.bridge.recording import load
 from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.bridge.stream import EXIT_FAULT, Stream, StreamOptions, realtime, restore_scheduling
 from poda_hw.cli import main
-from poda_hw.drivers.registry import load_driver
 from poda_hw.locomotion.engine import Engine
-from poda_hw.sim.bus import EmulatedBus
+from tests.conftest import rig_on_emulated_buses
 
 RATE = 50.0  # the in-process emulator shares this process's CPU: a relaxed rate keeps tests steady
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return load_rig("dxl_quadruped")
 
 
 @pytest.fixture(scope="module")
@@ -31,10 +24,7 @@ def frames(rig):
 
 
 def emulated(rig, faults=None):
-    buses = [EmulatedBus(b.protocol, {s.id: s.model.name for s in b.servos}, faults=faults, capture=100_000)
-             for b in rig.buses]
-    drivers = [load_driver(b.driver)(b, serial_factory=em.serial) for b, em in zip(rig.buses, buses)]
-    return buses, drivers
+    return rig_on_emulated_buses(rig, faults=faults, capture=100_000)
 
 
 def run(rig, frames, faults=None, **kw):
@@ -47,17 +37,19 @@ def run(rig, frames, faults=None, **kw):
     return s, result, buses, armed
 
 
-def test_stream_sends_every_frame_on_absolute_deadlines(rig, frames):
+@pytest.mark.dynamixel
+def test_stream_sends_every_frame_on_absolute_deadlines(rig, frames, stream_clock):
     s, result, (bus,), armed = run(rig, frames, soft_stop_s=0.0)
     assert result.reason == "end" and result.exit_code == 0
     assert armed == [math.ceil(100 / 20)]  # the rig's watchdog_ms = 100 armed before streaming
     a = s.arrays()
-    T = len(a["frame_index"])
-    assert T + result.skipped == len(frames)
+    # on time (the stream's clock charges nothing for the work): every frame sent, none skipped
+    assert result.skipped == 0
+    assert np.array_equal(a["frame_index"], [f.index for f in frames])
     # deadlines are slot k / rate from one origin: no drift, whatever the sends cost
-    slots = s.ramp_slots + np.searchsorted([f.index for f in frames], a["frame_index"])
+    slots = s.ramp_slots + np.arange(len(frames))
     assert np.allclose(a["deadline_s"], slots / RATE, atol=1e-9)
-    assert np.all(a["sent_s"] >= a["deadline_s"])
+    assert np.all(a["sent_s"] >= a["deadline_s"]) and np.allclose(result.lateness_s, 0.0, atol=1e-9)
     # the last goal sent is what every servo holds; torque is off after the stream
     for k, sid in enumerate(a["servo_id"]):
         assert bus.servo(int(sid)).goal_ticks == a["cmd_ticks"][-1, k]
@@ -70,6 +62,30 @@ def test_stream_sends_every_frame_on_absolute_deadlines(rig, frames):
     assert a["fault_frame"].shape == (0,)
 
 
+@pytest.mark.dynamixel
+def test_overrun_skips_exactly_the_frames_whose_slot_is_a_period_past_and_keeps_the_slew_cap(
+        rig, frames, stream_clock):
+    """3.5 periods lost before frame 10: the slots of frames 10 and 11 are then more than a period past
+    (skipped), frame 12's only half a period (sent that late); the next goal is slewed from frame 9's."""
+    def frames_with_an_overrun():
+        for f in frames:
+            if f.index == frames[10].index:
+                stream_clock.lose(3.5 / RATE)
+            yield f
+
+    s, result, _, _ = run(rig, frames_with_an_overrun(), soft_stop_s=0.0)
+    assert result.reason == "end" and result.skipped == 2
+    a = s.arrays()
+    kept = [f.index for k, f in enumerate(frames) if k not in (10, 11)]
+    assert np.array_equal(a["frame_index"], kept)
+    late = result.lateness_s
+    assert late[10] == pytest.approx(0.5 / RATE, abs=1e-9)              # frame 12, half a period late
+    assert np.allclose(np.delete(late, 10), 0.0, atol=1e-9)
+    # the skipped goals were taken back: frame 12's goal is at most one slew step from frame 9's
+    assert np.all(np.abs(a["cmd_ticks"][10] - a["cmd_ticks"][9]) <= s.safety.cap)
+
+
+@pytest.mark.dynamixel
 def test_soft_start_begins_at_the_present_positions_and_soft_stop_ends_at_rest(rig, frames):
     buses, drivers = emulated(rig)
     for s_ in buses[0].servos:
@@ -86,6 +102,7 @@ def test_soft_start_begins_at_the_present_positions_and_soft_stop_ends_at_rest(r
     assert s.ramp_slots >= 2 * round(0.3 * RATE)
 
 
+@pytest.mark.dynamixel
 def test_drops_and_corrupt_replies_are_counted_per_servo_and_ridden_through(rig, frames):
     s, result, _, _ = run(rig, frames, faults="drop=0.01,corrupt=0.01,seed=3")
     assert result.reason == "end", result.message
@@ -98,6 +115,7 @@ def test_drops_and_corrupt_replies_are_counted_per_servo_and_ridden_through(rig,
     assert any(line.startswith("bus 'main': servo") for line in s.faults.summary())
 
 
+@pytest.mark.dynamixel
 def test_a_silent_servo_stops_the_stream_safely_and_the_others_lose_torque(rig, frames):
     s, result, (bus,), _ = run(rig, frames, faults="silence=5@0.5")
     assert result.reason == "fault" and result.exit_code == EXIT_FAULT
@@ -106,9 +124,12 @@ def test_a_silent_servo_stops_the_stream_safely_and_the_others_lose_torque(rig, 
     assert all(not bus.servo(i).torque_enabled for i in range(1, 13) if i != 5)
 
 
-def test_a_vanished_port_stops_within_a_second(rig, frames):
+@pytest.mark.dynamixel
+def test_a_vanished_port_stops_the_stream_at_the_next_slot(rig, frames, stream_clock):
     buses, drivers = emulated(rig)
-    with Stream(rig, drivers, StreamOptions(rate_hz=RATE, soft_start_s=0.2)) as s:
+    # no feedback reads after the soft start's first slot: frame 10's write is the first transaction on the
+    # vanished port (a read of frame 9's feedback could otherwise race the vanish)
+    with Stream(rig, drivers, StreamOptions(rate_hz=RATE, soft_start_s=0.2, feedback_every=10_000)) as s:
         s.open()
         t_vanish = []
 
@@ -116,21 +137,24 @@ def test_a_vanished_port_stops_within_a_second(rig, frames):
             for k, f in enumerate(frames):
                 if k == 10:
                     buses[0].vanish()
-                    t_vanish.append(time.perf_counter())
+                    t_vanish.append(stream_clock.perf_counter())
                 yield f
         result = s.run(frames_then_vanish())
-        t_stopped = time.perf_counter()
+        t_stopped = stream_clock.perf_counter()
     assert result.reason == "fault" and "serial port failed" in result.message
-    assert t_stopped - t_vanish[0] < 1.0
-    assert len(s.arrays()["frame_index"]) <= 11
+    # frame 10's write fails at its slot (a period after the vanish), the stream stops at the next one
+    assert t_stopped - t_vanish[0] == pytest.approx(2 / RATE, abs=1e-9)
+    assert np.array_equal(s.arrays()["frame_index"], [f.index for f in frames[:11]])
 
 
+@pytest.mark.dynamixel
 def test_a_hardware_error_stops_with_the_servo_and_its_bits(rig, frames):
     s, result, (bus,), _ = run(rig, frames, faults="error=7:0x20@0.4", health_every_s=0.2)
     assert result.reason == "fault"
     assert "servo 7 (rear_left.abduct)" in result.message and "overload" in result.message
 
 
+@pytest.mark.dynamixel
 def test_several_buses_each_have_a_thread_and_get_every_frame(tmp_path):
     text = resolve_rig("dxl_quadruped").read_text()
     text = text.replace("[buses.main]", "[buses.left]")
@@ -157,7 +181,8 @@ def test_several_buses_each_have_a_thread_and_get_every_frame(tmp_path):
         assert em.stats["sync_write"] >= len(a["frame_index"])
 
 
-def test_cli_walk_to_the_in_process_emulated_bus(tmp_path, capsys):
+@pytest.mark.dynamixel
+def test_cli_walk_to_the_in_process_emulated_bus(tmp_path, capsys, stream_clock):
     out = tmp_path / "walk.npz"
     code = main(["walk", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--seconds", "0.6",
                  "--period", "2.5", "--rate", str(RATE), "--soft-start", "0.1", "--record", str(out)])
@@ -165,7 +190,7 @@ def test_cli_walk_to_the_in_process_emulated_bus(tmp_path, capsys):
     assert code == 0, text.err
     assert "frames sent" in text.out and "bus faults: 0" in text.out
     rec = load(out)
-    assert rec.cmd_ticks.shape == (len(rec), 12) and len(rec) + rec.settings["stream"]["skipped"] == 30
+    assert rec.cmd_ticks.shape == (30, 12) and rec.settings["stream"]["skipped"] == 0
     assert rec.settings["stream"]["reason"] == "end"
 
 
@@ -177,6 +202,7 @@ def test_cli_walk_refuses_a_gait_too_fast_for_the_servos(capsys):
     assert err.count("\n") == 1
 
 
+@pytest.mark.dynamixel
 def test_cli_walk_with_faults_exits_3_with_one_message(capsys):
     code = main(["walk", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--seconds", "1",
                  "--period", "2.5", "--rate", str(RATE), "--soft-start", "0.1", "--emulate-faults", "vanish@0.5"])
@@ -185,6 +211,7 @@ def test_cli_walk_with_faults_exits_3_with_one_message(capsys):
     assert "stopped safely:" in text.err and "serial port failed" in text.err and "Traceback" not in text.err
 
 
+@pytest.mark.realtime
 def test_realtime_scheduling_is_asked_for_and_given_back():
     import os
     assert realtime(0) is None  # 0: ordinary scheduling, nothing changed
