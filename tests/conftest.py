@@ -90,11 +90,13 @@ def rig_on_emulated_buses(rig: Rig, **kw) -> tuple[list[EmulatedBus], list[Drive
     return buses, [driver_on(b, em) for b, em in zip(rig.buses, buses)]
 
 
-def sdk_bus(protocol: str, servos: dict[int, str], sdk: types.ModuleType, **kw):
-    """(EmulatedBus, the SDK's PortHandler opened on it in process)."""
+def sdk_bus(protocol: str = "2.0", servos: dict[int, str] | None = None, sdk: types.ModuleType | None = None,
+            **kw) -> tuple[EmulatedBus, object]:
+    """(EmulatedBus, the SDK's PortHandler opened on it in process); by default two XL430-W250 (ids 1, 2)
+    and dynamixel_sdk. `kw` go to EmulatedBus."""
     from poda_hw.sim.transport import sdk_port
-    bus = EmulatedBus(protocol, servos, **kw)
-    port = sdk_port(bus, sdk)
+    bus = EmulatedBus(protocol, servos or {1: "XL430-W250", 2: "XL430-W250"}, **kw)
+    port = sdk_port(bus, sdk or needs("dynamixel"))
     assert port.openPort()
     return bus, port
 

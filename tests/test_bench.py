@@ -37,6 +37,7 @@ def test_measure_reports_a_median_within_its_runs():
     assert len(calls) >= 5 * m["number"]
 
 
+@pytest.mark.dynamixel
 def test_wire_bytes_of_one_frame_are_protocol_2_sync_packets():
     """12 servos, 4-byte goal and present position: sync write 10 + 4 + 12 × 5, sync read 10 + 4 + 12,
     12 statuses of 11 + 4 bytes — as dynamixel_sdk sends them to the emulator."""

@@ -15,11 +15,15 @@ import pytest
 
 from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.cli import main
+from poda_hw.errors import ConfigError
 from poda_hw.sim.bus import EmulatedBus
 
 POD = Path(sys.executable).with_name("poda")
 BROKEN = sorted(Path(__file__).parent.joinpath("data", "broken_rigs").glob("*.toml"))
 MODEL = {"dxl_quadruped": ("2.0", "XL430-W250"), "sts_quadruped": ("sts", "STS3215")}
+#: each shipped rig with the marker of the SDK extra its driver needs
+RIGS = [pytest.param("dxl_quadruped", marks=pytest.mark.dynamixel),
+        pytest.param("sts_quadruped", marks=pytest.mark.feetech)]
 
 
 def copy_rig(name: str, tmp_path: Path) -> Path:
@@ -30,7 +34,9 @@ def copy_rig(name: str, tmp_path: Path) -> Path:
 
 # -- scan ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("protocol, model", [("2", "XL430-W250"), ("1", "AX-12A"), ("sts", "STS3215"), ("scs", "SCS0009")])
+@pytest.mark.parametrize("protocol, model", [
+    pytest.param("2", "XL430-W250", marks=pytest.mark.dynamixel), pytest.param("1", "AX-12A", marks=pytest.mark.dynamixel),
+    pytest.param("sts", "STS3215", marks=pytest.mark.feetech), pytest.param("scs", "SCS0009", marks=pytest.mark.feetech)])
 def test_scan_lists_the_emulated_servos_in_process(protocol, model, capsys):
     assert main(["scan", "--port", "emulated", "--protocol", protocol, "--ids", "0-13"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -47,13 +53,15 @@ def test_scan_reports_an_empty_bus_and_bad_ids(capsys):
     assert len(err) == 1 and "--ids" in err[0]
 
 
+@pytest.mark.dynamixel
 def test_scan_names_a_port_that_will_not_open(capsys):
     assert main(["scan", "--port", "/dev/no-such-adapter"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "/dev/no-such-adapter" in line
 
 
-@pytest.mark.parametrize("rig_name", ["dxl_quadruped", "sts_quadruped"])
+@pytest.mark.slow
+@pytest.mark.parametrize("rig_name", RIGS)
 def test_emulate_serves_a_pty_that_scan_finds_and_stops_cleanly_on_sigint(rig_name):
     proc = subprocess.Popen([str(POD), "emulate", rig_name, "--instant"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -74,7 +82,7 @@ def test_emulate_serves_a_pty_that_scan_finds_and_stops_cleanly_on_sigint(rig_na
 
 # -- calibrate ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("rig_name", ["dxl_quadruped", "sts_quadruped"])
+@pytest.mark.parametrize("rig_name", RIGS)
 @pytest.mark.parametrize("pose", ["zero", "reference"])
 def test_calibrate_a_posed_puppet_so_that_its_pose_reads_back(rig_name, pose, tmp_path, capsys):
     rig_path = copy_rig(rig_name, tmp_path)
@@ -107,6 +115,7 @@ def _torque_reg(model: str) -> tuple[int, int]:
     return MODELS[model].torque_enable
 
 
+@pytest.mark.dynamixel
 def test_calibrate_reports_joints_that_would_straddle_the_wrap(tmp_path, capsys):
     rig_path = copy_rig("dxl_quadruped", tmp_path)
     with EmulatedBus("2.0", {i: "XL430-W250" for i in range(1, 13)}, instant=True) as bus:
@@ -117,11 +126,13 @@ def test_calibrate_reports_joints_that_would_straddle_the_wrap(tmp_path, capsys)
     err = capsys.readouterr().err.strip().splitlines()
     wrap = [ln for ln in err if "straddles" in ln]
     assert len(wrap) == 1 and "front_left.knee" in wrap[0] and "id 3" in wrap[0]
-    with pytest.raises(Exception) as e:  # the rig now refuses to load until the horn is re-seated
+    # the rig now refuses to load until the horn is re-seated
+    with pytest.raises(ConfigError, match=r"front_left\.knee") as e:
         load_rig(rig_path)
-    assert "front_left.knee" in str(e.value) and "calibration" in str(e.value)
+    assert "calibration" in str(e.value)
 
 
+@pytest.mark.dynamixel
 def test_calibrate_refuses_a_model_mismatch_naming_the_id(tmp_path, capsys):
     rig_path = copy_rig("dxl_quadruped", tmp_path)
     servos = {i: "XL430-W250" for i in range(1, 13)}
@@ -152,7 +163,8 @@ def test_broken_rig_is_refused_by_the_cli(path, capsys):
     # calibrate replaces a calibration file rather than reading it: a broken one is refused by emulate
     cmd = ["emulate", str(path)] if path.stem.startswith("calibration_") else \
         ["calibrate", str(path), "--port", "emulated", "--yes"]
-    with pytest.raises(Exception):  # never serve (or calibrate) a broken rig
+    # never serve (or calibrate) a broken rig: refused naming its file and line
+    with pytest.raises(ConfigError, match=rf"{re.escape(path.stem)}\.(toml|calibration\.json):\d+: "):
         load_rig(path)
     assert main(cmd) == 1
     out = capsys.readouterr()

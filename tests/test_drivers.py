@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import time
 
-import dynamixel_sdk
 import numpy as np
 import pytest
-import scservo_sdk
 
 from poda_hw.bridge.rig import load_rig
 from poda_hw.drivers.base import BusFault, BusSpec, ServoSpec
@@ -16,6 +14,12 @@ from poda_hw.drivers.feetech import FeetechDriver
 from poda_hw.drivers.models import MODELS
 from poda_hw.errors import PodaError
 from poda_hw.sim.bus import EmulatedBus
+from tests.conftest import needs
+
+# every protocol, both SDKs: the whole file needs both extras
+pytestmark = [pytest.mark.dynamixel, pytest.mark.feetech]
+dynamixel_sdk = needs("dynamixel")
+scservo_sdk = needs("feetech")
 
 # (protocol, model, driver class, SDK module) for every protocol the drivers speak.
 KINDS = {

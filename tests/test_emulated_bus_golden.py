@@ -4,12 +4,15 @@ Examples from `protocols.md` (ROBOTIS e-manual, Feetech memory table). The reque
 are captured by the emulator and compared with the listed bytes; so are the emulator's replies.
 """
 
-import dynamixel_sdk as dxl
 import pytest
-import scservo_sdk as scs
 
 from poda_hw.sim.bus import EmulatedBus
 from poda_hw.sim.protocol_dxl2 import crc16
+from tests.conftest import needs
+
+pytestmark = [pytest.mark.dynamixel, pytest.mark.feetech]
+dxl = needs("dynamixel")
+scs = needs("feetech")
 
 
 def h(text: str) -> bytes:

@@ -4,11 +4,11 @@ import signal
 import subprocess
 import sys
 
-import dynamixel_sdk as dxl
 import pytest
 
 from poda_hw.errors import PodaError
 from poda_hw.sim.bus import parse_servos
+from tests.conftest import needs
 
 
 def test_parse_servos():
@@ -19,7 +19,9 @@ def test_parse_servos():
             parse_servos([bad])
 
 
+@pytest.mark.dynamixel
 def test_main_serves_a_pty_until_ctrl_c():
+    dxl = needs("dynamixel")
     proc = subprocess.Popen([sys.executable, "-m", "poda_hw.sim.bus", "--protocol", "2.0",
                              "--servos", "1-12:XL430-W250"], stdout=subprocess.PIPE, text=True)
     try:

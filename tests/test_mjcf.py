@@ -3,7 +3,6 @@ physical quantities are the figure's."""
 
 import xml.etree.ElementTree as ET
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -12,6 +11,10 @@ from poda_hw.errors import PodaError
 from poda_hw.figure.loader import shipped_figures
 from poda_hw.limb.kinematics import pose
 from poda_hw.sim.mjcf import SERVOS, Layout, ModelOptions, build_model, figure_mjcf, mat2quat
+from tests.conftest import needs
+
+pytestmark = pytest.mark.sim
+mujoco = needs("sim")
 
 FIGURES = [p.stem for p in shipped_figures()]
 

@@ -9,8 +9,19 @@ from poda_hw import load_figure
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.path import circle, parse_path, straight
 from poda_hw.sim.mjcf import ModelOptions
-from poda_hw.sim.mjfigure import MjFigure
-from poda_hw.sim.preview import SlipMeter, kinematic_preview, physics_preview, project_on_path, report_of
+from tests.conftest import needs
+
+pytestmark = pytest.mark.sim
+needs("sim")
+
+from poda_hw.sim.mjfigure import MjFigure  # noqa: E402  (imports MuJoCo)
+from poda_hw.sim.preview import (  # noqa: E402
+    SlipMeter,
+    kinematic_preview,
+    physics_preview,
+    project_on_path,
+    report_of,
+)
 
 
 def test_kinematic_preview_keeps_supporting_feet_still_and_follows_the_engine():

@@ -11,8 +11,8 @@ from poda_hw.bridge.rig import load_rig
 from poda_hw.bridge.stream import Stream, StreamOptions
 from poda_hw.cli import main
 from poda_hw.cli.replay import frames_of
-from poda_hw.drivers.registry import load_driver
 from poda_hw.sim.bus import EmulatedBus
+from tests.conftest import driver_on, emulated_bus
 
 RATE = 50.0
 
@@ -32,8 +32,9 @@ def sync_writes(bus: EmulatedBus, protocol: str, ids: list[int]) -> np.ndarray:
     return np.array(rows, dtype=np.int64)
 
 
-@pytest.mark.parametrize("rig_name, protocol", [("dxl_quadruped", "2.0"), ("sts_quadruped", "sts")])
-def test_replay_reproduces_the_recorded_commanded_ticks_exactly(tmp_path, capsys, rig_name, protocol):
+@pytest.mark.parametrize("rig_name, protocol", [pytest.param("dxl_quadruped", "2.0", marks=pytest.mark.dynamixel),
+                                                 pytest.param("sts_quadruped", "sts", marks=pytest.mark.feetech)])
+def test_replay_reproduces_the_recorded_commanded_ticks_exactly(tmp_path, capsys, rig_name, protocol, stream_clock):
     first = tmp_path / "walk.npz"
     assert main(["walk", "servo_quadruped", "--rig", rig_name, "--port", "emulated", "--seconds", "0.8",
                  "--period", "3", "--rate", str(RATE), "--soft-start", "0.2", "--record", str(first)]) == 0
@@ -42,8 +43,8 @@ def test_replay_reproduces_the_recorded_commanded_ticks_exactly(tmp_path, capsys
     assert len(rec) > 10 and rec.cmd_ticks.shape == (len(rec), 12)
     rig = load_rig(rig_name)
     ids = [s.id for s in rig.buses[0].servos]
-    bus = EmulatedBus(protocol, {s.id: s.model.name for s in rig.buses[0].servos}, capture=100_000)
-    drv = load_driver(rig.buses[0].driver)(rig.buses[0], serial_factory=bus.serial)
+    bus = emulated_bus(rig.buses[0], capture=100_000)
+    drv = driver_on(rig.buses[0], bus)
     with Stream(rig, [drv], StreamOptions(rate_hz=float(rec.rate_hz), soft_start_s=0.2)) as s:
         s.open()
         result = s.run(frames_of(rec))
@@ -54,7 +55,8 @@ def test_replay_reproduces_the_recorded_commanded_ticks_exactly(tmp_path, capsys
     assert np.array_equal(s.arrays()["cmd_ticks"], rec.cmd_ticks)
 
 
-def test_cli_replay_of_a_rigless_recording(tmp_path, capsys):
+@pytest.mark.dynamixel
+def test_cli_replay_of_a_rigless_recording(tmp_path, capsys, stream_clock):
     plain = tmp_path / "plain.npz"
     assert main(["walk", "servo_quadruped", "--seconds", "0.3", "--period", "3", "--rate", str(RATE),
                  "--record", str(plain)]) == 0
@@ -64,7 +66,7 @@ def test_cli_replay_of_a_rigless_recording(tmp_path, capsys):
     out = capsys.readouterr()
     assert code == 0, out.err
     rec, rep = load(plain), load(again)
-    assert len(rep) + rep.settings["stream"]["skipped"] == len(rec)
+    assert len(rep) == len(rec) and rep.settings["stream"]["skipped"] == 0  # on the exact stream clock
     assert rep.settings["replay_of"] == str(plain)
     assert np.allclose(rep.q_cmd, rep.q[:, :], atol=2 * np.pi / 4096)
 

@@ -6,25 +6,20 @@ Timeout cases cost the SDK's ~34 ms busy-poll each, so there is one per kind.
 import termios
 import time
 
-import dynamixel_sdk as dxl
 import pytest
-import scservo_sdk as scs
-import serial
 
 from poda_hw.errors import PodaError
 from poda_hw.sim import protocol_dxl2
 from poda_hw.sim.bus import EmulatedBus
 from poda_hw.sim.faults import FaultSpec
-from poda_hw.sim.transport import sdk_port
+from tests.conftest import needs, sdk_bus
+
+pytestmark = [pytest.mark.dynamixel, pytest.mark.feetech]
+dxl = needs("dynamixel")
+scs = needs("feetech")
+serial = pytest.importorskip("serial")  # pyserial, installed with either SDK extra
 
 P2 = dxl.PacketHandler(2.0)
-
-
-def open_bus(protocol="2.0", servos=None, sdk=dxl, **kw):
-    bus = EmulatedBus(protocol, servos or {1: "XL430-W250", 2: "XL430-W250"}, **kw)
-    port = sdk_port(bus, sdk)
-    assert port.openPort()
-    return bus, port
 
 
 def test_parse_the_example_spec():
@@ -61,25 +56,25 @@ def test_faults_are_seeded_and_deterministic():
 
 
 def test_dropped_reply_is_rx_timeout_but_the_write_happens():
-    bus, port = open_bus(faults="drop=1")
+    bus, port = sdk_bus(faults="drop=1")
     assert P2.write1ByteTxRx(port, 1, 65, 1)[0] == dxl.COMM_RX_TIMEOUT
     assert bus.servo(1).read(65, 1) == 1 and bus.stats["dropped"] == 1
 
 
 def test_corrupted_reply_is_rx_corrupt():
-    bus, port = open_bus(faults="corrupt=1")
+    bus, port = sdk_bus(faults="corrupt=1")
     assert P2.ping(port, 1)[1] == dxl.COMM_RX_CORRUPT
     assert bus.stats["corrupted"] == 1
 
 
 def test_corrupted_reply_feetech():
-    bus, port = open_bus("sts", {1: "STS3215"}, sdk=scs, faults="corrupt=1")
+    bus, port = sdk_bus("sts", {1: "STS3215"}, sdk=scs, faults="corrupt=1")
     ph = scs.PacketHandler(0)
     assert ph.read2ByteTxRx(port, 1, 56)[1] == scs.COMM_RX_CORRUPT
 
 
 def test_silenced_id_is_rx_timeout_and_breaks_sync_read():
-    bus, port = open_bus(faults="silence=2@1.0")
+    bus, port = sdk_bus(faults="silence=2@1.0")
     bus.step(0.5)
     gsr = dxl.GroupSyncRead(port, P2, 132, 4)
     gsr.addParam(1)
@@ -92,12 +87,12 @@ def test_silenced_id_is_rx_timeout_and_breaks_sync_read():
 
 
 def test_silenced_id_feetech_timeout():
-    bus, port = open_bus("sts", {1: "STS3215"}, sdk=scs, faults="silence=1")
+    bus, port = sdk_bus("sts", {1: "STS3215"}, sdk=scs, faults="silence=1")
     assert scs.PacketHandler(0).ping(port, 1)[1] == scs.COMM_RX_TIMEOUT
 
 
 def test_error_at_a_time_sets_the_alert_bit():
-    bus, port = open_bus(faults="error=2:0x20@1.0")
+    bus, port = sdk_bus(faults="error=2:0x20@1.0")
     P2.write1ByteTxRx(port, 2, 64, 1)
     bus.step(0.9)
     assert P2.read1ByteTxRx(port, 2, 64) == (1, dxl.COMM_SUCCESS, 0)
@@ -109,19 +104,19 @@ def test_error_at_a_time_sets_the_alert_bit():
 
 
 def test_error_bits_on_feetech_status():
-    bus, port = open_bus("sts", {1: "STS3215"}, sdk=scs, faults="error=1:0x20")
+    bus, port = sdk_bus("sts", {1: "STS3215"}, sdk=scs, faults="error=1:0x20")
     assert scs.PacketHandler(0).read1ByteTxRx(port, 1, 40) == (0, scs.COMM_SUCCESS, 0x20)
 
 
 def test_small_delay_still_arrives():
-    bus, port = open_bus(faults="delay_ms=3")
+    bus, port = sdk_bus(faults="delay_ms=3")
     t = time.monotonic()
     assert P2.ping(port, 1)[1] == dxl.COMM_SUCCESS
     assert bus.stats["delayed"] == 1 and time.monotonic() - t >= 0.003
 
 
 def test_vanish_in_process_is_a_port_error():
-    bus, port = open_bus(faults="vanish@1.0")
+    bus, port = sdk_bus(faults="vanish@1.0")
     bus.step(0.5)
     assert P2.ping(port, 1)[1] == dxl.COMM_SUCCESS
     bus.step(0.6)
@@ -150,7 +145,7 @@ def test_vanish_on_the_pty_is_a_port_error():
 
 def test_late_reply_is_read_by_the_next_scservo_transaction():
     """scservo's clearPort only flushes output: a reply later than the timeout becomes a stale value."""
-    bus, port = open_bus("sts", {1: "STS3215"}, sdk=scs, faults="delay_ms=45")
+    bus, port = sdk_bus("sts", {1: "STS3215"}, sdk=scs, faults="delay_ms=45")
     ph = scs.PacketHandler(0)
     bus.servo(1).set_present(100)
     assert ph.read2ByteTxRx(port, 1, 56)[1] == scs.COMM_RX_TIMEOUT
@@ -160,7 +155,7 @@ def test_late_reply_is_read_by_the_next_scservo_transaction():
 
 
 def test_fast_sync_read_with_a_silenced_servo_is_a_torn_packet():
-    bus, port = open_bus(servos={1: "XL430-W250", 2: "XL430-W250", 3: "XL430-W250"}, faults="silence=2")
+    bus, port = sdk_bus(servos={1: "XL430-W250", 2: "XL430-W250", 3: "XL430-W250"}, faults="silence=2")
     gsr = dxl.GroupSyncRead(port, P2, 132, 4)
     for i in (1, 2, 3):
         gsr.addParam(i)

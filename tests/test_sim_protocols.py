@@ -1,19 +1,14 @@
 """Instructions through the unmodified SDKs on the in-process transport (fast): every protocol feature."""
 
-import dynamixel_sdk as dxl
 import pytest
-import scservo_sdk as scs
 
 from poda_hw.sim import protocol_dxl1, protocol_dxl2
 from poda_hw.sim.bus import EmulatedBus
-from poda_hw.sim.transport import sdk_port
+from tests.conftest import needs, sdk_bus
 
-
-def open_bus(protocol, servos, sdk=dxl, **kw):
-    bus = EmulatedBus(protocol, servos, **kw)
-    port = sdk_port(bus, sdk)
-    assert port.openPort()
-    return bus, port
+pytestmark = [pytest.mark.dynamixel, pytest.mark.feetech]
+dxl = needs("dynamixel")
+scs = needs("feetech")
 
 
 P2 = dxl.PacketHandler(2.0)
@@ -21,7 +16,7 @@ P1 = dxl.PacketHandler(1.0)
 
 
 def test_broadcast_ping_answers_in_id_order():
-    bus, port = open_bus("2.0", {3: "XL430-W250", 1: "XM430-W350", 2: "XL330-M288"})
+    bus, port = sdk_bus("2.0", {3: "XL430-W250", 1: "XM430-W350", 2: "XL330-M288"})
     found, result = P2.broadcastPing(port)
     assert result == dxl.COMM_SUCCESS
     assert found == {1: [1020, 46], 2: [1200, 46], 3: [1060, 46]}
@@ -39,7 +34,7 @@ def test_broadcast_ping_wire_timing_spaces_replies_by_return_delay():
 
 
 def test_eeprom_write_with_torque_on_is_an_access_error():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     assert P2.write4ByteTxRx(port, 1, 48, 3000) == (dxl.COMM_SUCCESS, 0)
     assert P2.write1ByteTxRx(port, 1, 64, 1) == (dxl.COMM_SUCCESS, 0)
     assert P2.write4ByteTxRx(port, 1, 48, 3500) == (dxl.COMM_SUCCESS, 7)
@@ -49,7 +44,7 @@ def test_eeprom_write_with_torque_on_is_an_access_error():
 
 
 def test_reg_write_then_action():
-    bus, port = open_bus("2.0", {1: "XL430-W250", 2: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250", 2: "XL430-W250"})
     assert P2.regWriteTxRx(port, 1, 116, 4, [0, 4, 0, 0]) == (dxl.COMM_SUCCESS, 0)
     assert P2.regWriteTxRx(port, 2, 116, 4, [0, 8, 0, 0]) == (dxl.COMM_SUCCESS, 0)
     assert bus.servo(1).goal_ticks == 2048 and bus.servo(1).read(69, 1) == 1
@@ -63,7 +58,7 @@ def test_reg_write_then_action():
 
 
 def test_bulk_read_and_bulk_write():
-    bus, port = open_bus("2.0", {1: "XL430-W250", 2: "XM430-W350"}, instant=True)
+    bus, port = sdk_bus("2.0", {1: "XL430-W250", 2: "XM430-W350"}, instant=True)
     bw = dxl.GroupBulkWrite(port, P2)
     assert bw.addParam(1, 64, 1, [1])
     assert bw.addParam(2, 112, 8, [0, 0, 0, 0, 0x00, 0x02, 0, 0])  # profile velocity 0, goal 512
@@ -81,7 +76,7 @@ def test_bulk_read_and_bulk_write():
 
 
 def test_sync_read_of_twelve_and_fast_sync_read():
-    bus, port = open_bus("2.0", {i: "XL430-W250" for i in range(1, 13)})
+    bus, port = sdk_bus("2.0", {i: "XL430-W250" for i in range(1, 13)})
     for i in range(1, 13):
         bus.servo(i).set_present(100 * i)
     gsr = dxl.GroupSyncRead(port, P2, 132, 4)
@@ -95,7 +90,7 @@ def test_sync_read_of_twelve_and_fast_sync_read():
 
 
 def test_reboot_clears_a_hardware_error():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     P2.write1ByteTxRx(port, 1, 64, 1)
     bus.servo(1).raise_hardware_error(0x04)  # overheating
     value, result, error = P2.read1ByteTxRx(port, 1, 70)
@@ -108,7 +103,7 @@ def test_reboot_clears_a_hardware_error():
 
 
 def test_status_return_level():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     assert P2.write1ByteTxRx(port, 1, 68, 1) == (dxl.COMM_SUCCESS, 0)  # the reply still comes at level 2
     assert P2.read1ByteTxRx(port, 1, 68) == (1, dxl.COMM_SUCCESS, 0)
     assert P2.write1ByteTxRx(port, 1, 65, 1)[0] == dxl.COMM_RX_TIMEOUT  # level 1: no status for a write
@@ -120,7 +115,7 @@ def test_status_return_level():
 
 
 def test_status_packet_byte_stuffing():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     value = 0x00FDFFFF  # little-endian bytes FF FF FD 00
     bus.servo(1).write(112, 4, value)
     assert P2.read4ByteTxRx(port, 1, 112) == (value, dxl.COMM_SUCCESS, 0)
@@ -129,7 +124,7 @@ def test_status_packet_byte_stuffing():
 
 
 def test_stuffed_instruction_is_unstuffed():
-    bus, _ = open_bus("2.0", {1: "XL430-W250"})
+    bus, _ = sdk_bus("2.0", {1: "XL430-W250"})
     pkt = protocol_dxl2.packet(1, bytes([0x03, 112, 0, 0xFF, 0xFF, 0xFD, 0x00]))
     assert b"\xff\xff\xfd\xfd" in pkt
     bus.exchange(bytearray(pkt), pkt)
@@ -137,7 +132,7 @@ def test_stuffed_instruction_is_unstuffed():
 
 
 def test_crc_error_on_an_instruction_gets_error_3():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     bad = bytearray(protocol_dxl2.packet(1, b"\x01"))
     bad[-1] ^= 0x55
     port.ser.write(bytes(bad))
@@ -146,20 +141,20 @@ def test_crc_error_on_an_instruction_gets_error_3():
 
 
 def test_broadcast_write_has_no_reply_and_reaches_all():
-    bus, port = open_bus("2.0", {1: "XL430-W250", 2: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250", 2: "XL430-W250"})
     assert P2.write1ByteTxRx(port, dxl.BROADCAST_ID, 65, 1) == (dxl.COMM_SUCCESS, 0)
     assert bus.servo(1).read(65, 1) == bus.servo(2).read(65, 1) == 1 and bus.stats["replies"] == 0
 
 
 def test_id_change_reroutes():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     assert P2.write1ByteTxRx(port, 1, 7, 9) == (dxl.COMM_SUCCESS, 0)
     assert P2.ping(port, 9)[:2] == (1060, dxl.COMM_SUCCESS)
     assert bus.servo(9).id == 9
 
 
 def test_ax_features():
-    bus, port = open_bus("1.0", {1: "AX-12A"}, instant=True)
+    bus, port = sdk_bus("1.0", {1: "AX-12A"}, instant=True)
     assert P1.write1ByteTxRx(port, 1, 24, 1) == (dxl.COMM_SUCCESS, 0)
     assert P1.write2ByteTxRx(port, 1, 30, 700) == (dxl.COMM_SUCCESS, 0)
     assert P1.read2ByteTxRx(port, 1, 36) == (700, dxl.COMM_SUCCESS, 0)
@@ -174,7 +169,7 @@ def test_ax_features():
 
 
 def test_ax_bad_checksum_and_unknown_instruction():
-    bus, port = open_bus("1.0", {1: "AX-12A"})
+    bus, port = sdk_bus("1.0", {1: "AX-12A"})
     bad = bytearray(protocol_dxl1.packet(1, b"\x01"))
     bad[-1] ^= 0x01
     port.ser.write(bytes(bad))
@@ -184,7 +179,7 @@ def test_ax_bad_checksum_and_unknown_instruction():
 
 
 def test_sts_sync_read_reg_write_and_levels():
-    bus, port = open_bus("sts", {1: "STS3215", 2: "STS3215"}, sdk=scs)
+    bus, port = sdk_bus("sts", {1: "STS3215", 2: "STS3215"}, sdk=scs)
     ph = scs.PacketHandler(0)
     bus.servo(1).set_present(-300)  # multi-turn / offset frame: sign-magnitude bit 15
     bus.servo(2).set_present(3000)
@@ -216,7 +211,7 @@ def test_bus_refuses_bad_setups():
 
 
 def test_bus_watchdog_through_the_sdk():
-    bus, port = open_bus("2.0", {1: "XL430-W250"})
+    bus, port = sdk_bus("2.0", {1: "XL430-W250"})
     bus.step(0.0)
     assert P2.write1ByteTxRx(port, 1, 98, 2) == (dxl.COMM_SUCCESS, 0)  # 40 ms
     assert P2.write1ByteTxRx(port, 1, 64, 1) == (dxl.COMM_SUCCESS, 0)

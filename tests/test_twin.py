@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import dynamixel_sdk as sdk
 import numpy as np
 import pytest
 
@@ -15,7 +14,12 @@ from poda_hw.drivers.dynamixel import DynamixelDriver
 from poda_hw.drivers.registry import load_driver
 from poda_hw.errors import PodaError
 from poda_hw.sim.transport import sdk_port
-from poda_hw.sim.twin import Twin, servo_profile_of
+from tests.conftest import needs
+
+pytestmark = pytest.mark.sim
+needs("sim")
+
+from poda_hw.sim.twin import Twin, servo_profile_of  # noqa: E402  (imports MuJoCo)
 
 GOAL, PRESENT, TORQUE, LOAD = 116, 132, 64, 126   # XL430 control table
 
@@ -41,9 +45,11 @@ def test_twin_starts_standing_and_reports_the_pose_as_present_positions(twin):
     assert servo_profile_of(rig) == "XL430-W250"
 
 
+@pytest.mark.dynamixel
 def test_lock_step_goal_through_the_sdk_moves_the_simulated_joint_and_reads_back(twin):
     """A goal written with dynamixel_sdk moves the MuJoCo joint toward it; present position, read
     back through the SDK, is the simulated angle; torque off leaves the joint to gravity."""
+    sdk = needs("dynamixel")
     rig, bus = twin.rig, twin.buses["main"]
     port = sdk_port(bus, sdk)
     assert port.openPort()
@@ -79,6 +85,7 @@ def test_lock_step_goal_through_the_sdk_moves_the_simulated_joint_and_reads_back
     assert bus.now() - t == pytest.approx(0.25, abs=1e-9)   # lock-step: bus time is simulated time
 
 
+@pytest.mark.dynamixel
 def test_dynamixel_driver_streams_to_the_twin_and_the_figure_stands(twin):
     """The chain of `make demo` in lock-step: the Dynamixel driver writes the reference pose each
     frame; the twin holds the figure up and the driver's present positions follow."""
@@ -101,6 +108,7 @@ def test_dynamixel_driver_streams_to_the_twin_and_the_figure_stands(twin):
     assert not any(bus.servo(s.id).torque_enabled for s in rig.buses[0].servos)
 
 
+@pytest.mark.realtime
 def test_real_time_thread_advances_physics_with_the_wall_clock(twin):
     twin.record(50.0)
     twin.start()
@@ -110,6 +118,7 @@ def test_real_time_thread_advances_physics_with_the_wall_clock(twin):
     assert len(twin.history) >= 2 and twin.history[-1][1].shape == (twin.mjf.model.nq,)
 
 
+@pytest.mark.realtime
 def test_mujoco_driver_is_a_plugin_that_simulates_the_rig():
     cls = load_driver("mujoco")
     rig = load_rig("dxl_quadruped")
@@ -150,7 +159,9 @@ def test_emulate_twin_refuses_another_figure(capsys):
     assert "not the figure of rig" in capsys.readouterr().err
 
 
-def test_demo_streams_through_the_sdk_and_pty_to_the_twin_and_writes_its_files(tmp_path, capsys):
+@pytest.mark.slow
+@pytest.mark.dynamixel
+def test_demo_streams_through_the_sdk_and_pty_to_the_twin_and_writes_its_files(tmp_path, capsys, stream_clock):
     """`poda demo` (what `make demo` runs), shortened: the recording, gait plot, video and summary."""
     import json
 
@@ -161,6 +172,7 @@ def test_demo_streams_through_the_sdk_and_pty_to_the_twin_and_writes_its_files(t
         assert (tmp_path / name).stat().st_size > 0
         assert name in out
     s = json.loads((tmp_path / "demo_summary.json").read_text())
-    assert s["stream"]["reason"] == "end" and s["stream"]["frames"] + s["stream"]["skipped"] == 100
+    # on the exact stream clock every frame is sent on time: none skipped
+    assert s["stream"]["reason"] == "end" and (s["stream"]["frames"], s["stream"]["skipped"]) == (100, 0)
     assert s["bus"]["sync_write"] >= 50                 # the goals went over the wire as sync writes
     assert s["frames"] >= 20 and not s["fell"]
