@@ -35,8 +35,10 @@ def copy_rig(name: str, tmp_path: Path) -> Path:
 # -- scan ---------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("protocol, model", [
-    pytest.param("2", "XL430-W250", marks=pytest.mark.dynamixel), pytest.param("1", "AX-12A", marks=pytest.mark.dynamixel),
-    pytest.param("sts", "STS3215", marks=pytest.mark.feetech), pytest.param("scs", "SCS0009", marks=pytest.mark.feetech)])
+    pytest.param("2", "XL430-W250", marks=pytest.mark.dynamixel),
+    pytest.param("1", "AX-12A", marks=pytest.mark.dynamixel),
+    pytest.param("sts", "STS3215", marks=pytest.mark.feetech),
+    pytest.param("scs", "SCS0009", marks=pytest.mark.feetech)])
 def test_scan_lists_the_emulated_servos_in_process(protocol, model, capsys):
     assert main(["scan", "--port", "emulated", "--protocol", protocol, "--ids", "0-13"]) == 0
     lines = capsys.readouterr().out.splitlines()
@@ -175,8 +177,8 @@ def test_broken_rig_is_refused_by_the_cli(path, capsys):
 
 def test_a_broken_rig_gives_no_traceback_from_the_console_script():
     for cmd in ("calibrate", "emulate"):
-        r = subprocess.run([str(POD), cmd, str(BROKEN[0])] + (["--port", "emulated", "--yes"] if cmd == "calibrate" else []),
-                           capture_output=True, text=True, timeout=60)
+        extra = ["--port", "emulated", "--yes"] if cmd == "calibrate" else []
+        r = subprocess.run([str(POD), cmd, str(BROKEN[0]), *extra], capture_output=True, text=True, timeout=60)
         assert r.returncode == 1 and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and BROKEN[0].name in r.stderr
 

@@ -83,7 +83,7 @@ def test_drives_twelve_servos_with_one_sync_write_per_frame(rig_name, protocol, 
     d.torque(True)
     assert all(s.torque_enabled for s in bus.servos)
     rng = np.random.default_rng(3)
-    for frame in range(5):
+    for _ in range(5):
         q = rig.figure.reference_q + rng.uniform(-0.2, 0.2, 12)
         (ticks,) = rig.to_ticks(q)
         before = dict(bus.stats)

@@ -5,26 +5,12 @@ pitch from body sections."""
 import numpy as np
 import pytest
 
-from poda_hw import load_figure
 from poda_hw.bridge.recording import Recorder, support_slip_m
 from poda_hw.errors import UnreachableError
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.gait import named_gait
-
-_figs = {}
-
-
-def figure(name):
-    if name not in _figs:
-        _figs[name] = load_figure(name)
-    return _figs[name]
-
-
-def record(engine, seconds):
-    rec = Recorder(engine.figure.joint_names, engine.figure.leg_names, engine.rate_hz)
-    for frame in engine.run(seconds):
-        rec.add(frame)
-    return rec.arrays()
+from tests.conftest import record
+from tests.conftest import shipped_figure as figure
 
 
 def second_difference(x, dt):

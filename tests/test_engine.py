@@ -1,23 +1,19 @@
-"""Kinematic locomotion (kinematic=True: the paper's kinematic model) measured from recordings: planted feet, IK residual, mid-stance reference,
-achieved gait timing, functional dependencies, refusals before the first frame (issue 3)."""
+"""Kinematic locomotion (kinematic=True: the paper's kinematic model) measured from recordings: planted
+feet, IK residual, mid-stance reference, achieved gait timing, functional dependencies, refusals before the
+first frame (issue 3)."""
 
 import numpy as np
 import pytest
 
 from poda_hw import load_figure
-from poda_hw.bridge.recording import Recorder, achieved_timing, support_slip_m
+from poda_hw.bridge.recording import achieved_timing, support_slip_m
 from poda_hw.errors import PodaError, UnreachableError
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.gait import NAMES, gait_pattern
+from tests.conftest import record
+from tests.conftest import shipped_figure as figure
 
 FIGURES = ["servo_quadruped", "hexapod", "insect14", "biped", "poda_quadruped"]
-_figs = {}
-
-
-def figure(name):
-    if name not in _figs:
-        _figs[name] = load_figure(name)
-    return _figs[name]
 
 
 def fitting(name):
@@ -33,13 +29,6 @@ def fitting(name):
 
 
 CASES = [(f, g, p) for f in FIGURES for g in fitting(f) for p in ("straight", "circle:1.0")]
-
-
-def record(engine, seconds):
-    rec = Recorder(engine.figure.joint_names, engine.figure.leg_names, engine.rate_hz)
-    for frame in engine.run(seconds):
-        rec.add(frame)
-    return rec.arrays()
 
 
 def test_every_figure_has_fitting_gaits():

@@ -80,7 +80,7 @@ def test_each_transfer_is_planned_from_its_lift_off_to_the_frame_the_foot_lands(
 
 def test_what_a_caller_does_to_a_frame_does_not_reach_the_engine():
     a, b = Engine(load_figure("servo_quadruped")), Engine(load_figure("servo_quadruped"))
-    for k in range(200):
+    for _ in range(200):
         fa, fb = a.step(), b.step()
         np.testing.assert_array_equal(fa.q, fb.q)
         fa.q[:] = 0.0                      # e.g. a consumer clamping in place

@@ -251,8 +251,9 @@ def test_a_copy_that_gives_one_hip_key_keeps_the_prototypes_other(tmp_path):
     text = SHIPPED["servo_quadruped"].read_text()
     fl = load_figure(SHIPPED["servo_quadruped"]).chain("front_left")
     p = tmp_path / "copies.toml"
-    p.write_text(_without_gaits(text) + '\n[[chain]]\nname = "moved"\nlike = "front_left"\nhip_xyz_m = [0.0, 0.045, 0.0]\n'
-                        '\n[[chain]]\nname = "turned"\nmirror = "front_left"\nhip_rpy_deg = [0, 90, 10]\n')
+    p.write_text(_without_gaits(text)
+                 + '\n[[chain]]\nname = "moved"\nlike = "front_left"\nhip_xyz_m = [0.0, 0.045, 0.0]\n'
+                 '\n[[chain]]\nname = "turned"\nmirror = "front_left"\nhip_rpy_deg = [0, 90, 10]\n')
     fig = load_figure(p)
     moved, turned = fig.chain("moved"), fig.chain("turned")
     np.testing.assert_array_equal(moved.base[:3, :3], fl.base[:3, :3])           # rotation kept

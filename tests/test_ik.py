@@ -36,7 +36,10 @@ def test_null_space_moves_toward_centres_without_moving_the_foot():
     gains = np.full(9, 0.1)
     dq = ik_step(chain, q, np.zeros(3), centers=centers, gains=gains)
     assert np.linalg.norm(chain.jacobian(q)[:3] @ dq) < 1e-12                  # first order: no foot motion
-    H = lambda q_: np.sum(gains * (q_ - centers) ** 2)
+
+    def H(q_):
+        return np.sum(gains * (q_ - centers) ** 2)
+
     assert H(q + dq) < H(q)                                                     # toward the centres
     eps = 1e-4                                                                  # second order only
     moved = np.linalg.norm(chain.position(q + eps * dq / np.linalg.norm(dq)) - chain.position(q))

@@ -146,8 +146,8 @@ knee   = { bus = "rear", id = 6 }
     with pytest.raises(ConfigError) as e:  # same id twice on one bus
         load_rig(write_rig(tmp_path, text))
     assert [p.key for p in e.value.problems] == ["joints.rear_right.abduct.id"]
-    rig = load_rig(write_rig(tmp_path, text.replace('abduct = { bus = "rear", id = 1 }\nhip    = { bus = "rear", id = 5 }',
-                                                   'abduct = { bus = "rear", id = 4 }\nhip    = { bus = "rear", id = 5 }')))
+    clash = 'abduct = { bus = "rear", id = 1 }\nhip    = { bus = "rear", id = 5 }'
+    rig = load_rig(write_rig(tmp_path, text.replace(clash, clash.replace("id = 1", "id = 4"))))
     assert [b.name for b in rig.buses] == ["front", "rear"]
     front, rear = rig.to_ticks(np.zeros(12))
     assert len(front) == len(rear) == 6

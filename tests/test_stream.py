@@ -161,9 +161,6 @@ def test_several_buses_each_have_a_thread_and_get_every_frame(tmp_path):
     head, joints = text.split("[joints.front_left]", 1)
     right = head.split("[buses.left]", 1)[1].replace("/dev/ttyUSB0", "/dev/ttyUSB1")
     text = head + "[buses.right]" + right + "[joints.front_left]" + joints
-    for leg in ("front_right", "rear_right"):
-        for j in ("abduct", "hip", "knee"):
-            text = text.replace(f"[joints.{leg}]\n", f"[joints.{leg}]\n", 1)
     text = "\n".join(ln.replace("sign = -1 }", "sign = -1, bus = \"right\" }") if "sign = -1 }" in ln else
                      ln.replace("sign =  1 }", "sign =  1, bus = \"left\" }") for ln in text.splitlines())
     p = tmp_path / "two_buses.toml"
