@@ -201,26 +201,26 @@ def test_a_missing_servo_is_reported_by_id(opened):
 
 # -- faults give the SDK's own results -----------------------------------------------------------------
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts", "1.0"])
-def test_dropped_replies_are_timeouts(protocol, opened):
-    sdk = KINDS[protocol][2]
-    bus = emulated(protocol, n=4, faults="drop=1.0")
+def _read_fault(protocol: str, faults: str, opened) -> tuple[EmulatedBus, BusFault]:
+    """The BusFault of a present-position read on 4 servos with `faults` injected."""
+    bus = emulated(protocol, n=4, faults=faults)
     d = opened(bus, bus_spec(protocol, n=4))
     with pytest.raises(BusFault) as e:
         d.read_present()
-    f = e.value
-    assert (f.kind, f.code, f.servo_id) == ("timeout", sdk.COMM_RX_TIMEOUT, 1)
+    return bus, e.value
+
+
+@pytest.mark.parametrize("protocol", ["2.0", "sts", "1.0"])
+def test_dropped_replies_are_timeouts(protocol, opened):
+    bus, f = _read_fault(protocol, "drop=1.0", opened)
+    assert (f.kind, f.code, f.servo_id) == ("timeout", KINDS[protocol][2].COMM_RX_TIMEOUT, 1)
     assert bus.stats["dropped"] >= 1
 
 
 @pytest.mark.parametrize("protocol", ["2.0", "sts", "scs"])
 def test_corrupt_replies_are_corrupt(protocol, opened):
     sdk = KINDS[protocol][2]
-    bus = emulated(protocol, n=4, faults="corrupt=1.0")
-    d = opened(bus, bus_spec(protocol, n=4))
-    with pytest.raises(BusFault) as e:
-        d.read_present()
-    f = e.value
+    _, f = _read_fault(protocol, "corrupt=1.0", opened)
     assert (f.kind, f.code, f.servo_id) == ("corrupt", sdk.COMM_RX_CORRUPT, 1)
     assert str(sdk.COMM_RX_CORRUPT) in str(f)
 

@@ -77,6 +77,7 @@ def test_on_a_circle_the_body_faces_its_direction_of_motion(gait, period):
     assert turned > 0.5                                         # it really turned
 
 
+@pytest.mark.slow
 def test_poda_animal_bound_pitches_and_the_spine_joins_the_sections():
     fig = figure("poda_quadruped")
     eng = Engine(fig, gait="bound", path="straight", period=0.4)
@@ -92,6 +93,7 @@ def test_poda_animal_bound_pitches_and_the_spine_joins_the_sections():
     assert support_slip_m(a["feet"], a["contact"]).max() <= 1e-4
 
 
+@pytest.mark.slow
 def test_walk_in_opposed_phases_is_smooth_and_a_pronk_bounces():
     walk = record(Engine(figure("servo_quadruped"), gait="walk", period=0.5), 2.0)
     pronk = record(Engine(figure("servo_quadruped"), gait="pronk", period=0.25), 2.0)

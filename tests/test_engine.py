@@ -40,6 +40,7 @@ def test_every_figure_has_fitting_gaits():
 
 
 @pytest.mark.parametrize("fig_name,gait,path", CASES, ids=[f"{f}-{g}-{p}" for f, g, p in CASES])
+@pytest.mark.slow
 def test_planted_feet_residual_and_timing(fig_name, gait, path):
     eng = Engine(figure(fig_name), gait=gait, path=path, kinematic=True)
     g = eng.gait
@@ -60,6 +61,7 @@ def test_planted_feet_residual_and_timing(fig_name, gait, path):
 
 
 @pytest.mark.parametrize("fig_name", FIGURES)
+@pytest.mark.slow
 def test_mid_stance_foot_sits_at_the_reference_position(fig_name):
     fig = figure(fig_name)
     eng = Engine(fig, gait=fitting(fig_name)[0], path="straight", kinematic=True)
@@ -105,6 +107,7 @@ def test_body_follows_the_path_at_the_commanded_speed_facing_its_tangent():
     assert np.max(np.abs(np.angle(np.exp(1j * (heading - motion))))) < 1e-2
 
 
+@pytest.mark.slow
 def test_deterministic():
     fig = figure("hexapod")
     a = record(Engine(fig, gait="tripod", path="eight:1.0"), 1.0)
@@ -112,6 +115,7 @@ def test_deterministic():
     assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["body"], b["body"])
 
 
+@pytest.mark.slow
 def test_non_leg_chains_hold_their_centre_angles():
     fig = figure("poda_quadruped")
     a = record(Engine(fig, gait="walk"), 0.5)

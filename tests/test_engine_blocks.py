@@ -35,6 +35,7 @@ def frames(name, kw, command, block, n=260):
 
 
 @pytest.mark.parametrize("name,kw,command", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.slow
 def test_frames_do_not_depend_on_the_block_size(name, kw, command):
     (one, ev1), (many, ev64) = frames(name, kw, command, 1), frames(name, kw, command, 64)
     for k, (a, b) in enumerate(zip(one, many)):
@@ -45,6 +46,7 @@ def test_frames_do_not_depend_on_the_block_size(name, kw, command):
 
 
 @pytest.mark.parametrize("name", ["poda_quadruped", "insect14"])
+@pytest.mark.slow
 def test_after_construction_the_schedule_still_answers_for_the_past(name):
     """The engine starts mid-stride (its legs' last lift-offs and touchdowns lie before frame 0); the
     cached cycle windows must then still give eq. 9's support for every earlier time."""

@@ -7,6 +7,8 @@ import pytest
 
 from tests.golden import FIGURES, PATHS, RECORD, case_frames
 
+pytestmark = pytest.mark.slow  # ~60 s: every shipped figure, two paths
+
 
 @pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("figure", FIGURES)

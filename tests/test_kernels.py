@@ -70,6 +70,7 @@ def reference_step(fig, q, targets, centers, gains, factor):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", SHIPPED + ["mixed"])
+@pytest.mark.slow
 def test_feet_and_jacobians_equal_the_chains(name, backend):
     fig = figure(name)
     solver = LegSolver(fig, backend)
@@ -86,6 +87,7 @@ def test_feet_and_jacobians_equal_the_chains(name, backend):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("name", SHIPPED + ["mixed"])
+@pytest.mark.slow
 def test_step_equals_ik_step_leg_by_leg(name, backend):
     """Random poses and targets (some far out of reach), centres and gains; damping factors from 0.2 to 1;
     the cases include locked joints and damped (near-singular) steps, which the test checks it saw."""
@@ -226,6 +228,7 @@ print(rtsys.get_allocation_stats().alloc - before - len(args))
 
 
 @needs_numba
+@pytest.mark.slow
 def test_the_compiled_kernels_allocate_nothing():
     """100 steps, tracks and Jacobians inside one compiled call: no allocation but the unboxing of the
     call's own array arguments (one each, numba's calling convention)."""

@@ -11,7 +11,7 @@ from poda_hw.locomotion.path import circle, parse_path, straight
 from poda_hw.sim.mjcf import ModelOptions
 from tests.conftest import needs
 
-pytestmark = pytest.mark.sim
+pytestmark = [pytest.mark.sim, pytest.mark.slow]  # physics and video: seconds per test
 needs("sim")
 
 from poda_hw.sim.mjfigure import MjFigure  # noqa: E402  (imports MuJoCo)

@@ -34,6 +34,7 @@ def sync_writes(bus: EmulatedBus, protocol: str, ids: list[int]) -> np.ndarray:
 
 @pytest.mark.parametrize("rig_name, protocol", [pytest.param("dxl_quadruped", "2.0", marks=pytest.mark.dynamixel),
                                                  pytest.param("sts_quadruped", "sts", marks=pytest.mark.feetech)])
+@pytest.mark.slow
 def test_replay_reproduces_the_recorded_commanded_ticks_exactly(tmp_path, capsys, rig_name, protocol, stream_clock):
     first = tmp_path / "walk.npz"
     assert main(["walk", "servo_quadruped", "--rig", rig_name, "--port", "emulated", "--seconds", "0.8",

@@ -109,6 +109,7 @@ PATHS = ["straight:1", "circle:0.6", "circle:1.5", "eight:0.8"]
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(gait=st.sampled_from(GAITS), path=st.sampled_from(PATHS), period=st.floats(0.6, 3.0),
        noise=st.floats(0.0, 0.6), start=st.integers(0, 2**31 - 1))
+@pytest.mark.slow
 def test_every_tick_sent_is_inside_the_limits_and_under_the_slew_cap(rig, gait, path, period, noise, start):
     try:
         eng = Engine(rig.figure, gait=gait, path=path, period=period, rate_hz=RATE)
