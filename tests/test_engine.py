@@ -1,23 +1,19 @@
-"""Kinematic locomotion (kinematic=True: the paper's kinematic model) measured from recordings: planted feet, IK residual, mid-stance reference,
-achieved gait timing, functional dependencies, refusals before the first frame (issue 3)."""
+"""Kinematic locomotion (kinematic=True: the paper's kinematic model) measured from recordings: planted
+feet, IK residual, mid-stance reference, achieved gait timing, functional dependencies, refusals before the
+first frame (issue 3)."""
 
 import numpy as np
 import pytest
 
 from poda_hw import load_figure
-from poda_hw.bridge.recording import Recorder, achieved_timing, support_slip_m
+from poda_hw.bridge.recording import achieved_timing, support_slip_m
 from poda_hw.errors import PodaError, UnreachableError
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.gait import NAMES, gait_pattern
+from tests.conftest import record
+from tests.conftest import shipped_figure as figure
 
 FIGURES = ["servo_quadruped", "hexapod", "insect14", "biped", "poda_quadruped"]
-_figs = {}
-
-
-def figure(name):
-    if name not in _figs:
-        _figs[name] = load_figure(name)
-    return _figs[name]
 
 
 def fitting(name):
@@ -35,13 +31,6 @@ def fitting(name):
 CASES = [(f, g, p) for f in FIGURES for g in fitting(f) for p in ("straight", "circle:1.0")]
 
 
-def record(engine, seconds):
-    rec = Recorder(engine.figure.joint_names, engine.figure.leg_names, engine.rate_hz)
-    for frame in engine.run(seconds):
-        rec.add(frame)
-    return rec.arrays()
-
-
 def test_every_figure_has_fitting_gaits():
     assert {"walk", "trot", "pace", "canter", "gallop_transverse", "gallop_rotary", "bound", "pronk"} <= set(
         fitting("servo_quadruped"))
@@ -51,6 +40,7 @@ def test_every_figure_has_fitting_gaits():
 
 
 @pytest.mark.parametrize("fig_name,gait,path", CASES, ids=[f"{f}-{g}-{p}" for f, g, p in CASES])
+@pytest.mark.slow
 def test_planted_feet_residual_and_timing(fig_name, gait, path):
     eng = Engine(figure(fig_name), gait=gait, path=path, kinematic=True)
     g = eng.gait
@@ -71,6 +61,7 @@ def test_planted_feet_residual_and_timing(fig_name, gait, path):
 
 
 @pytest.mark.parametrize("fig_name", FIGURES)
+@pytest.mark.slow
 def test_mid_stance_foot_sits_at_the_reference_position(fig_name):
     fig = figure(fig_name)
     eng = Engine(fig, gait=fitting(fig_name)[0], path="straight", kinematic=True)
@@ -116,6 +107,7 @@ def test_body_follows_the_path_at_the_commanded_speed_facing_its_tangent():
     assert np.max(np.abs(np.angle(np.exp(1j * (heading - motion))))) < 1e-2
 
 
+@pytest.mark.slow
 def test_deterministic():
     fig = figure("hexapod")
     a = record(Engine(fig, gait="tripod", path="eight:1.0"), 1.0)
@@ -123,6 +115,7 @@ def test_deterministic():
     assert np.array_equal(a["q"], b["q"]) and np.array_equal(a["body"], b["body"])
 
 
+@pytest.mark.slow
 def test_non_leg_chains_hold_their_centre_angles():
     fig = figure("poda_quadruped")
     a = record(Engine(fig, gait="walk"), 0.5)
