@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     if unknown:
         ap.error(f"unknown sections {sorted(unknown)}; choose from {', '.join(SECTIONS)}")
     repeats = 3 if args.quick else 7
-    from poda_hw.compiled.leg_kernels import HAVE_NUMBA
+    from poda_hw.compiled.backend import HAVE_NUMBA
     results = {"machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
                            "load_average": os.getloadavg(), "numba": HAVE_NUMBA,
                            "time": time.strftime("%Y-%m-%d %H:%M:%S %Z")}, "repeats": repeats}

@@ -20,7 +20,7 @@ import importlib.util
 import numpy as np
 
 from poda_hw import ConnectorSolver, LegSolver, load_figure
-from poda_hw.compiled.leg_kernels import HAVE_NUMBA
+from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.limb.ik import solve_ik
 
 from .timing import measure
@@ -91,7 +91,7 @@ def run(repeats: int = 7, run_s: float = 0.05, log=print) -> dict:
             skipped[name] = f"failed to load: {type(e).__name__}: {e}"
             return None
 
-    from poda_hw.compiled.leg_kernels import np_dq
+    from poda_hw.limb.ik import step_batch
 
     from . import peers
     pin = build("pinocchio", lambda: peers.PinocchioLegs(fig.legs, ji))
@@ -107,7 +107,7 @@ def run(repeats: int = 7, run_s: float = 0.05, log=print) -> dict:
         def rtb_step():
             feet, J = rtb.kinematics(ql)
             out = q.copy()
-            out[ji] = ql + np_dq(J, ql, targets - feet, *arrays)[0]
+            out[ji] = ql + step_batch(J, ql, targets - feet, *arrays)[0]
             return out
         add("roboticstoolbox: jacob0 + batched NumPy solve", "step", rtb_step, None)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from poda_hw.compiled.leg_kernels import np_dq
+from poda_hw.limb.ik import step_batch
 from poda_hw.limb.kinematics import link_transform
 
 
@@ -28,7 +28,7 @@ def _rpy(R) -> np.ndarray:
 class PinocchioLegs:
     """One pinocchio tree model with every leg a branch from the universe; `step` is pinocchio's best
     Python path: one computeJointJacobians (which also places every joint), the feet frames, the
-    (3, n) blocks stacked, and one batched NumPy solve of eq. 6 (`kernels.np_dq`)."""
+    (3, n) blocks stacked, and one batched NumPy solve of eq. 6 (`ik.step_batch`)."""
 
     name = "pinocchio"
 
@@ -61,10 +61,10 @@ class PinocchioLegs:
         return feet, J
 
     def step(self, q_fig, targets, solver_arrays):
-        """Eq. 6 with ik_step's damping and limit rules (kernels.np_dq)."""
+        """Eq. 6 with ik_step's damping and limit rules (ik.step_batch)."""
         feet, J = self.kinematics(q_fig)
         ql = q_fig[self.joint_index]
-        dq = np_dq(J, ql, targets - feet, *solver_arrays)[0]
+        dq = step_batch(J, ql, targets - feet, *solver_arrays)[0]
         out = q_fig.copy()
         out[self.joint_index] = ql + dq
         return out

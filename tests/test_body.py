@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from poda_hw.compiled import body_kernels as bk
+from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.locomotion.body import FrameStore, KinematicBody
 from poda_hw.locomotion.dynamics import DynamicBody, Dynamics
 from poda_hw.locomotion.gait import named_gait
@@ -122,7 +123,7 @@ def test_forget_before_keeps_memory_flat_and_later_frames_exact(make):
     assert max(sizes[20:]) <= 1000
 
 
-@pytest.mark.skipif(not bk.HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 @pytest.mark.parametrize("make", [dynamic, kinematic])
 @pytest.mark.parametrize("path", ["circle:1.0", "configs/paths/slalom.toml"])
 def test_python_and_numba_back_ends_agree(make, path):

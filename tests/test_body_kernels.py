@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from poda_hw.compiled import body_kernels as bk
+from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.locomotion.path import parse_path
 
 SPECS = ["circle:1.0", "straight:3", "eight:0.7", "configs/paths/slalom.toml"]
@@ -11,7 +12,7 @@ SPECS = ["circle:1.0", "straight:3", "eight:0.7", "configs/paths/slalom.toml"]
 
 @pytest.fixture(params=["numba", "python"])
 def back_end(request):
-    if request.param == "numba" and not bk.HAVE_NUMBA:
+    if request.param == "numba" and not HAVE_NUMBA:
         pytest.skip("numba not installed")
     bk.use(request.param)
     yield request.param

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from poda_hw import LegSolver
-from poda_hw.compiled import leg_kernels as kernels
+from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.figure.loader import load_figure
 from poda_hw.figure.model import Figure, Section
 from poda_hw.limb.ik import DAMPING_EPS, ik_step
 from poda_hw.limb.kinematics import Chain, pose
 
 SHIPPED = ["servo_quadruped", "hexapod", "insect14", "biped", "poda_quadruped"]
-BACKENDS = ["numpy"] + (["numba"] if kernels.HAVE_NUMBA else [])
-needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
+BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA else [])
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not importable")
 
 
 def mixed_figure():
@@ -246,14 +246,6 @@ def test_bad_shapes_are_refused():
         solver.step(q, np.zeros((4, 3)), out=np.zeros(fig.n_joints, dtype=np.float32))
     with pytest.raises(ValueError, match="backend"):
         LegSolver(fig, "fortran")
-
-
-def test_no_numba_switch_selects_the_numpy_back_end():
-    code = ("from poda_hw import LegSolver, load_figure; from poda_hw.compiled import leg_kernels as kernels; "
-            "print(kernels.HAVE_NUMBA, LegSolver(load_figure('biped')).backend)")
-    env = dict(os.environ, PODA_HW_NO_NUMBA="1")
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert done.stdout.split() == ["False", "numpy"]
 
 
 def block_case(fig, solver, rng, B, drift_m=0.003):

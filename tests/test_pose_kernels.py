@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 
 from poda_hw import ConnectorSolver, load_figure
-from poda_hw.compiled import leg_kernels as kernels
 from poda_hw.compiled import pose_kernels
+from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.limb.ik import solve_ik, task_error
 from poda_hw.limb.kinematics import Chain, pose
 
-BACKENDS = ["numpy"] + (["numba"] if kernels.HAVE_NUMBA else [])
-needs_numba = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not importable")
+BACKENDS = ["numpy"] + (["numba"] if HAVE_NUMBA else [])
+needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not importable")
 Q_ATOL = 1e-9
 
 

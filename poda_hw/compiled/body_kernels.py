@@ -18,55 +18,44 @@ in time order, `cnt` (L,) how many rows of each leg are real.
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 import types
 
-HAVE_NUMBA = os.environ.get("PODA_HW_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+from . import backend as _backend
+from .backend import jit
 
 #: the schedule's tolerance on times (schedule._EPS)
 EPS = 1e-9
-_KERNELS: list[str] = []
 _py: dict = {}
+_numba = _backend.HAVE_NUMBA
 _nb: types.SimpleNamespace | None = None
-_choice: str | None = None
 
 
 def _jit(fn):
-    """Mark a kernel for numba; it stays a plain Python function until compiled."""
-    _KERNELS.append(fn.__name__)
+    """`backend.jit`, keeping the Python function for the uncompiled back end."""
     _py[fn.__name__] = fn
-    return fn
+    return jit(fn)
 
 
 def use(name: str | None) -> None:
     """Choose the back end: "numba", "python", or None (numba when available)."""
-    global _choice
-    if name not in (None, "numba", "python"):
-        raise ValueError(f"unknown back end {name!r}")
-    if name == "numba" and not HAVE_NUMBA:
-        raise ValueError("back end 'numba' asked for, but numba is not installed (or PODA_HW_NO_NUMBA=1)")
-    _choice = name
+    global _numba
+    _numba = _backend.use_numba(name, "python")
 
 
 def backend() -> types.SimpleNamespace:
     """The kernels of the chosen back end (compiled on first call when numba is used)."""
     global _nb
-    if _choice == "python" or (_choice is None and not HAVE_NUMBA):
+    if not _numba:
         return _PY
     if _nb is None:
-        import numba
-        jitted = {name: numba.njit(cache=True, nogil=True)(_py[name]) for name in _KERNELS}
-        g = globals()
-        for name, fn in jitted.items():      # kernels call each other through module globals
-            g[name] = fn
-        _nb = types.SimpleNamespace(**jitted, name="numba")
+        _backend.compile_kernels()
+        _nb = types.SimpleNamespace(**{n: globals()[n] for n in _py}, name="numba")
     return _nb
 
 
 def is_numba() -> bool:
-    return backend().name == "numba"
+    return _numba
 
 
 # -- spline and arclength ------------------------------------------------------------------------

@@ -16,42 +16,14 @@ engine's per-frame IK; `track_block` runs B frames of it, each from the one befo
 
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
 
-from ..limb.ik import DAMPING_EPS, DAMPING_MAX
-
-#: numba is used when it is installed and PODA_HW_NO_NUMBA is not "1"; it is imported (and the kernels
-#: compiled, or loaded from the on-disk cache) only when a numba LegSolver is first made
-HAVE_NUMBA = os.environ.get("PODA_HW_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+from ..limb.ik import step_batch
+from .backend import jit, use_numba
+from .eq6_kernel import ik_step
 
 #: the engine's per-frame IK defaults (engine.IK_STEPS_PER_FRAME, IK_TOL_M, DAMPING_FADE_OF_REACH)
 TRACK_STEPS, TRACK_TOL_M, TRACK_FADE_OF_REACH = 4, 1e-7, 0.01
-_JACOBI_SWEEPS = 12
-_KERNELS: list[str] = []     # compiled on demand, in definition order
-#: small helpers inlined into their callers (a call passing arrays costs more than their bodies); the
-#: large ones stay calls, which keeps the first compilation short
-_INLINE = {"_turn", "_chol3", "_div", "_leg_fk", "_leg_jacobian", "_leg_dq", "_lock_crossing", "_clip_step"}
-_compiled = False
-
-
-def _jit(fn):
-    """Mark a kernel for numba; until `_compile` it stays a plain Python function."""
-    _KERNELS.append(fn.__name__)
-    return fn
-
-
-def _compile() -> None:
-    """Replace every marked kernel in this module by its numba dispatcher (cache=True: on disk)."""
-    global _compiled
-    if not _compiled:
-        import numba
-        for name in _KERNELS:
-            inline = "always" if name in _INLINE else "never"
-            globals()[name] = numba.njit(cache=True, nogil=True, inline=inline)(globals()[name])
-        _compiled = True
 
 
 # -- numba kernels (explicit loops; one leg at a time inside one call) ------------------------------
@@ -59,14 +31,14 @@ def _compile() -> None:
 # joints jt (L, N, 8): a, d, θ, cos α, sin α, lower, upper, prismatic (1/0); legs lt (L, 3): scale,
 # reach, n. Workspaces: wn (10, max(N, 3)) vectors, wm (6 + 2L, max(N + 1, 4), 3) small matrices (6 + 2l,
 # 7 + 2l: leg leg's joint axes and origins at its last forward kinematics), wb (N,).
-@_jit
+@jit(inline=True)
 def _turn(r0, r1, r2, ct, st, ca, sa):
     """One row of R·A's rotation, A's columns n = (cθ, sθ, 0), o = (−cα sθ, cα cθ, sα),
     a = (sα sθ, −sα cθ, cα): the row's (n, o, a) from the row (r0, r1, r2) of R."""
     return r0 * ct + r1 * st, (r1 * ct - r0 * st) * ca + r2 * sa, (r0 * st - r1 * ct) * sa + r2 * ca
 
 
-@_jit
+@jit(inline=True)
 def _leg_fk(leg, q_fig, jidx, jt, base, ql, z, p):
     """Gather leg leg's joints into ql (n,); joint axes z (n, 3) and origins p (n + 1, 3) in the section
     frame, p[n] the foot (eq. 1). The running frame is kept in scalars (registers)."""
@@ -101,7 +73,7 @@ def _leg_fk(leg, q_fig, jidx, jt, base, ql, z, p):
     return nl
 
 
-@_jit
+@jit(inline=True)
 def _leg_jacobian(leg, n, jt, z, p, J):
     """J (n, 3), row i the foot's linear velocity per unit rate of joint i (eq. 3)."""
     for i in range(n):
@@ -114,228 +86,7 @@ def _leg_jacobian(leg, n, jt, z, p, J):
             J[i, 2] = z[i, 0] * dy - z[i, 1] * dx
 
 
-@_jit
-def _min_eig(G, k, W):
-    """Smallest eigenvalue of the symmetric k × k matrix G (k ≤ 3) by cyclic Jacobi rotations."""
-    for r in range(k):
-        for c in range(k):
-            W[r, c] = G[r, c]
-    for _ in range(_JACOBI_SWEEPS):
-        off = 0.0
-        diag = 0.0
-        for r in range(k):
-            diag += W[r, r] * W[r, r]
-            for c in range(r + 1, k):
-                off += W[r, c] * W[r, c]
-        if off <= 1e-34 * diag:
-            break
-        for r in range(k):
-            for c in range(r + 1, k):
-                if W[r, c] == 0.0:
-                    continue
-                th = (W[c, c] - W[r, r]) / (2.0 * W[r, c])
-                tt = (1.0 if th >= 0 else -1.0) / (abs(th) + np.sqrt(th * th + 1.0))
-                cs = 1.0 / np.sqrt(tt * tt + 1.0)
-                sn = tt * cs
-                for m in range(k):          # W ← Pᵀ W P, P the rotation in the (r, c) plane
-                    wr, wc = W[m, r], W[m, c]
-                    W[m, r] = cs * wr - sn * wc
-                    W[m, c] = sn * wr + cs * wc
-                for m in range(k):
-                    wr, wc = W[r, m], W[c, m]
-                    W[r, m] = cs * wr - sn * wc
-                    W[c, m] = sn * wr + cs * wc
-                W[r, c] = 0.0
-                W[c, r] = 0.0
-    e = W[0, 0]
-    for r in range(1, k):
-        e = min(e, W[r, r])
-    return e
-
-
-@_jit
-def _cholesky(A, k, shift, L):
-    """L (k, k) lower with L Lᵀ = A − shift·I; False if that is not positive definite (a non-positive
-    pivot is then stored as 0, so a locked joint's empty row solves to 0)."""
-    pd = True
-    for r in range(k):
-        for c in range(r + 1):
-            s = A[r, c] - (shift if r == c else 0.0)
-            for m in range(c):
-                s -= L[r, m] * L[c, m]
-            if r == c:
-                if s > 0.0:
-                    L[r, r] = np.sqrt(s)
-                else:
-                    L[r, r] = 0.0
-                    pd = False
-            else:
-                L[r, c] = s / L[c, c] if L[c, c] > 0.0 else 0.0
-    return pd
-
-
-@_jit
-def _chol_solve(L, k, b, x):
-    """x (k,) = (L Lᵀ)⁻¹ b."""
-    for r in range(k):
-        s = b[r]
-        for m in range(r):
-            s -= L[r, m] * x[m]
-        x[r] = s / L[r, r] if L[r, r] > 0.0 else 0.0
-    for r in range(k - 1, -1, -1):
-        s = x[r]
-        for m in range(r + 1, k):
-            s -= L[m, r] * x[m]
-        x[r] = s / L[r, r] if L[r, r] > 0.0 else 0.0
-
-
-@_jit
-def _chol3(g00, g10, g11, g20, g21, g22, shift):
-    """`_cholesky` of the 3 × 3 G − shift·I in scalars: (positive definite, l00, l10, l11, l20, l21, l22)."""
-    pd = True
-    s = g00 - shift
-    l00 = np.sqrt(s) if s > 0.0 else 0.0
-    pd = pd and s > 0.0
-    l10 = g10 / l00 if l00 > 0.0 else 0.0
-    s = (g11 - shift) - l10 * l10
-    l11 = np.sqrt(s) if s > 0.0 else 0.0
-    pd = pd and s > 0.0
-    l20 = g20 / l00 if l00 > 0.0 else 0.0
-    s = g21 - l20 * l10
-    l21 = s / l11 if l11 > 0.0 else 0.0
-    s = ((g22 - shift) - l20 * l20) - l21 * l21
-    l22 = np.sqrt(s) if s > 0.0 else 0.0
-    pd = pd and s > 0.0
-    return pd, l00, l10, l11, l20, l21, l22
-
-
-@_jit
-def _div(a, b):
-    return a / b if b > 0.0 else 0.0
-
-
-@_jit
-def _leg_dq(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
-    """One step of eq. 6 for leg leg (ik.ik_step): dq (n,) for the task dx (3,); free (n,) False where a
-    joint was locked at its limit. Returns λ."""
-    if n < 3:
-        return _leg_dq_short(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W,
-                             Lw, v, x, y)
-    eps = DAMPING_EPS * scale
-    lam_max = DAMPING_MAX * scale * factor
-    for i in range(n):
-        free[i] = True
-        dql[i] = 0.0
-    lam = 0.0
-    for _ in range(n + 1):
-        # z = −½∇H on the free joints; G = Jf Jfᵀ (3 × 3); v = (dx − J dq_locked) − Jf z
-        g00 = g10 = g11 = g20 = g21 = g22 = 0.0
-        v0, v1, v2 = dx[0], dx[1], dx[2]
-        for i in range(n):
-            j0, j1, j2 = J[i, 0], J[i, 1], J[i, 2]
-            zf[i] = -(gain[i] if use_gains else 0.0) * (ql[i] - cen[i]) if free[i] else 0.0
-            if free[i]:
-                g00 += j0 * j0
-                g10 += j1 * j0
-                g11 += j1 * j1
-                g20 += j2 * j0
-                g21 += j2 * j1
-                g22 += j2 * j2
-            w = dql[i] + zf[i]
-            v0 -= j0 * w
-            v1 -= j1 * w
-            v2 -= j2 * w
-        # λ from the smallest singular value σ: 0 when σ ≥ ε, which G − ε²I positive definite shows
-        if _chol3(g00, g10, g11, g20, g21, g22, eps * eps)[0]:
-            lam = 0.0
-        else:
-            G[0, 0], G[1, 1], G[2, 2] = g00, g11, g22
-            G[1, 0], G[2, 0], G[2, 1] = g10, g20, g21
-            G[0, 1], G[0, 2], G[1, 2] = g10, g20, g21
-            sigma = np.sqrt(max(_min_eig(G, 3, W), 0.0))
-            lam = 0.0 if sigma >= eps else np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max
-        _, l00, l10, l11, l20, l21, l22 = _chol3(g00, g10, g11, g20, g21, g22, -lam * lam)
-        # x = (G + λ²I)⁻¹ v by the two triangular solves; dq = dq_locked + z + Jfᵀ x
-        x0 = _div(v0, l00)
-        x1 = _div(v1 - l10 * x0, l11)
-        x2 = _div((v2 - l20 * x0) - l21 * x1, l22)
-        x2 = _div(x2, l22)
-        x1 = _div(x1 - l21 * x2, l11)
-        x0 = _div((x0 - l10 * x1) - l20 * x2, l00)
-        for i in range(n):
-            dq[i] = dql[i] + zf[i]
-            if free[i]:
-                dq[i] += J[i, 0] * x0 + J[i, 1] * x1 + J[i, 2] * x2
-        if not _lock_crossing(leg, n, jt, ql, dq, dql, free):
-            break
-    _clip_step(leg, n, jt, ql, dq)
-    return lam
-
-
-@_jit
-def _lock_crossing(leg, n, jt, ql, dq, dql, free):
-    """Lock every free joint that dq (n,) takes past a limit at that limit (dql its locked step);
-    True when one was."""
-    crossed = False
-    for i in range(n):
-        qn = ql[i] + dq[i]
-        lo, hi = jt[leg, i, 5], jt[leg, i, 6]
-        if free[i] and (qn < lo or qn > hi):
-            dql[i] = min(max(qn, lo), hi) - ql[i]
-            free[i] = False
-            crossed = True
-    return crossed
-
-
-@_jit
-def _clip_step(leg, n, jt, ql, dq):
-    """dq (n,) such that ql + dq lies within the joint limits."""
-    for i in range(n):
-        dq[i] = min(max(ql[i] + dq[i], jt[leg, i, 5]), jt[leg, i, 6]) - ql[i]
-
-
-@_jit
-def _leg_dq_short(leg, n, jt, J, ql, dx, cen, gain, scale, factor, use_gains, dq, free, dql, zf, G, W, Lw, v, x, y):
-    """`_leg_dq` for a leg of fewer than 3 joints: J⁺ = (JfᵀJf + λ²I)⁻¹Jfᵀ, n × n."""
-    eps = DAMPING_EPS * scale
-    lam_max = DAMPING_MAX * scale * factor
-    for i in range(n):
-        free[i] = True
-        dql[i] = 0.0
-    lam = 0.0
-    for _ in range(n + 1):
-        for i in range(n):                 # z = −½∇H on the free joints
-            zf[i] = -(gain[i] if use_gains else 0.0) * (ql[i] - cen[i]) if free[i] else 0.0
-        for r in range(n):                 # G = Jfᵀ Jf (n × n)
-            for c in range(r + 1):
-                s = 0.0
-                if free[r] and free[c]:
-                    s = J[r, 0] * J[c, 0] + J[r, 1] * J[c, 1] + J[r, 2] * J[c, 2]
-                G[r, c] = s
-                G[c, r] = s
-        if _cholesky(G, n, eps * eps, Lw):
-            lam = 0.0
-        else:
-            sigma = np.sqrt(max(_min_eig(G, n, W), 0.0))
-            lam = 0.0 if sigma >= eps else np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max
-        _cholesky(G, n, -lam * lam, Lw)
-        for m in range(3):                 # v = (dx − J dq_locked) − Jf z  (3,)
-            s = dx[m]
-            for i in range(n):
-                s -= J[i, m] * (dql[i] + zf[i])
-            v[m] = s
-        for i in range(n):                 # dq = dq_locked + z + (G + λ²I)⁻¹ Jfᵀ v
-            y[i] = (J[i, 0] * v[0] + J[i, 1] * v[1] + J[i, 2] * v[2]) if free[i] else 0.0
-        _chol_solve(Lw, n, y, x)
-        for i in range(n):
-            dq[i] = dql[i] + zf[i] + x[i]
-        if not _lock_crossing(leg, n, jt, ql, dq, dql, free):
-            break
-    _clip_step(leg, n, jt, ql, dq)
-    return lam
-
-
-@_jit
+@jit
 def nb_feet(q_fig, jidx, jt, base, out, wn, wm):
     """Feet out (L, 3) in their section frames."""
     for leg in range(jt.shape[0]):
@@ -343,7 +94,7 @@ def nb_feet(q_fig, jidx, jt, base, out, wn, wm):
         out[leg, 0], out[leg, 1], out[leg, 2] = wm[1, n, 0], wm[1, n, 1], wm[1, n, 2]
 
 
-@_jit
+@jit
 def nb_jacobians(q_fig, jidx, jt, base, out, wn, wm):
     """Jacobians out (L, 3, N), zero past each leg's joint count."""
     out[:] = 0.0
@@ -356,7 +107,7 @@ def nb_jacobians(q_fig, jidx, jt, base, out, wn, wm):
                 out[leg, r, i] = J[i, r]
 
 
-@_jit
+@jit
 def _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
            q_out, residual, locked, feet, wn, wm, wb, fresh):
     """nb_track; fresh False (only with fade_of_reach > 0) takes each leg's first forward kinematics
@@ -391,15 +142,15 @@ def _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach
                 break
             f = min(1.0, e / (fade_of_reach * lt[leg, 1])) if fade_of_reach > 0.0 else factors[leg]
             _leg_jacobian(leg, n, jt, z, p, J)
-            _leg_dq(leg, n, jt, J, ql, err, cen, gain, lt[leg, 0], f, it == 0 or fade_of_reach == 0.0, dq, wb,
-                    dql, zf, G, W, Lw, v, x, y)
+            ik_step(n, 3, jt[leg], J, ql, err, cen, gain, it == 0 or fade_of_reach == 0.0, lt[leg, 0], f, dq, wb,
+                    dql, zf, v, x, y, G, W, Lw)
             for i in range(n):
                 q_out[jidx[leg, i]] = ql[i] + dq[i]
                 if it == 0:
                     locked[leg, i] = not wb[i]
 
 
-@_jit
+@jit
 def nb_track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach,
              jidx, jt, lt, base, q_out, residual, locked, feet, wn, wm, wb):
     """Per leg, up to `steps` steps of eq. 6 toward its target from q_fig, stopping once the foot is
@@ -412,7 +163,7 @@ def nb_track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_rea
            q_out, residual, locked, feet, wn, wm, wb, True)
 
 
-@_jit
+@jit
 def nb_track_block(q0, targets, cen, gain, factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
                    q_out, residual, locked, feet, wn, wm, wb):
     """B chained `nb_track` calls: frame j (targets (B, L, 3), cen and gain (B, N)) starts from
@@ -451,37 +202,6 @@ def np_jacobian(prism, F):
     return np.where(prism[..., None], z, np.cross(z, pe - p)).swapaxes(1, 2)
 
 
-def np_dq(J, q, dx, lower, upper, centers, gains, scale, factor):
-    """One step of eq. 6 (ik.ik_step) for G legs of n joints: J (G, 3, n), q (G, n), dx (G, 3), limits,
-    centres and gains (G, n), scale and damping factor (G,). Returns dq (G, n), locked (G, n), λ (G,)."""
-    Gn, m, n = J.shape
-    z = -gains * (q - centers)
-    eps, lam_max = DAMPING_EPS * scale, DAMPING_MAX * scale * factor
-    free = np.ones((Gn, n), dtype=bool)
-    dq_locked = np.zeros((Gn, n))
-    for _ in range(n + 1):
-        Jf = J * free[:, None, :]
-        Gram = Jf @ Jf.swapaxes(1, 2) if m <= n else Jf.swapaxes(1, 2) @ Jf
-        sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(Gram)[:, 0], 0.0))
-        lam = np.where(sigma >= eps, 0.0, np.sqrt(np.maximum(1.0 - (sigma / eps) ** 2, 0.0)) * lam_max)
-        eye = np.eye(min(m, n)) * (lam * lam)[:, None, None]
-        if m <= n:
-            Jp = np.linalg.solve(Gram + eye, Jf).swapaxes(1, 2)            # (G, n, m)
-        else:
-            Jp = np.linalg.solve(Gram + eye, Jf.swapaxes(1, 2))
-        zf = z * free
-        task = (Jp @ (dx - (J @ dq_locked[..., None])[..., 0])[..., None])[..., 0]
-        null = zf - (Jp @ (Jf @ zf[..., None]))[..., 0]
-        dq = dq_locked + task + null
-        q_new = q + dq
-        crossing = free & ((q_new < lower) | (q_new > upper))
-        if not crossing.any():
-            break
-        dq_locked = np.where(crossing, np.clip(q_new, lower, upper) - q, dq_locked)
-        free &= ~crossing
-    return np.clip(q + dq, lower, upper) - q, ~free, lam
-
-
 _F64, _BOOL = np.dtype(np.float64), np.dtype(np.bool_)
 
 
@@ -507,15 +227,7 @@ class LegSolver:
     """
 
     def __init__(self, figure, backend: str | None = None):
-        if backend is None:
-            backend = "numba" if HAVE_NUMBA else "numpy"
-        if backend not in ("numba", "numpy"):
-            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
-        if backend == "numba" and not HAVE_NUMBA:
-            raise ValueError("backend 'numba' asked for, but numba is not installed (or PODA_HW_NO_NUMBA=1)")
-        if backend == "numba":
-            _compile()
-        self.backend = backend
+        self.backend = "numba" if use_numba(backend, "numpy") else "numpy"
         self.figure = figure
         legs = figure.legs
         self.leg_names = [c.name for c in legs]
@@ -684,8 +396,8 @@ class LegSolver:
                     break
                 f = np.minimum(1.0, e / (fade * self.reach[ls])) if fade > 0 else self._factors[ls]
                 f = np.where(active, f, 1.0)      # settled legs are not applied: keep their solve regular
-                dq, lk, _ = np_dq(np_jacobian(pr, F), ql, err, lo, hi, cen, gain if it == 0 else 0.0 * gain,
-                                  self.scale[ls], f)
+                dq, lk, _ = step_batch(np_jacobian(pr, F), ql, err, lo, hi, cen, gain if it == 0 else 0.0 * gain,
+                                       self.scale[ls], f)
                 ql = np.where(active[:, None], ql + dq, ql)
                 if it == 0:
                     locked[ls, :n] = lk & active[:, None]

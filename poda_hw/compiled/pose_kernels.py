@@ -17,28 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..limb.ik import DAMPING_EPS, DAMPING_MAX, MAX_ROTATION_STEP, MAX_STEP, solve_ik
-from .leg_kernels import HAVE_NUMBA
-
-_JACOBI_SWEEPS = 16
-_KERNELS: list[str] = []
-_compiled = False
-
-
-def _jit(fn):
-    """Mark a kernel for numba; until `_compile` it stays a plain Python function."""
-    _KERNELS.append(fn.__name__)
-    return fn
-
-
-def _compile() -> None:
-    """Replace every marked kernel in this module by its numba dispatcher (cache=True: on disk)."""
-    global _compiled
-    if not _compiled:
-        import numba
-        for name in _KERNELS:
-            globals()[name] = numba.njit(cache=True, nogil=True)(globals()[name])
-        _compiled = True
+from ..limb.ik import MAX_ROTATION_STEP, MAX_STEP, solve_ik
+from .backend import jit, use_numba
+from .eq6_kernel import ik_step
 
 
 # -- numba kernels -----------------------------------------------------------------------------
@@ -47,13 +28,13 @@ def _compile() -> None:
 # [0] joint axes z (n, 3), [1] origins p (n + 1, 3), [2] Jacobian rows J (n, 6), [3] G, [4] Jacobi
 # scratch, [5] Cholesky factor (6, 6), [6] end frame Rt (4, 3) (rotation rows 0–2, origin row 3),
 # [7] rotation error (3, 3); wb (n,) free joints.
-@_jit
+@jit
 def _turn(r0, r1, r2, ct, st, ca, sa):
     """One row of R·A's rotation (A's columns as in kinematics.link_transform) from the row of R."""
     return r0 * ct + r1 * st, (r1 * ct - r0 * st) * ca + r2 * sa, (r0 * st - r1 * ct) * sa + r2 * ca
 
 
-@_jit
+@jit
 def _fk(q, jt, base, z, p, Rt):
     """Joint axes z (n, 3), origins p (n + 1, 3) (p[n] the end) and end frame Rt of the chain (eq. 1);
     the running frame is kept in scalars (registers)."""
@@ -83,7 +64,7 @@ def _fk(q, jt, base, z, p, Rt):
     Rt[2, 0], Rt[2, 1], Rt[2, 2], Rt[3, 2] = r20, r21, r22, pz
 
 
-@_jit
+@jit
 def _task_error(target, Rt, pe, M, e):
     """e (6,): target position − end position, and rotation_log(R_target · R_endᵀ) (ik.task_error)."""
     for r in range(3):
@@ -114,7 +95,7 @@ def _task_error(target, Rt, pe, M, e):
         e[3], e[4], e[5] = f * w0, f * w1, f * w2
 
 
-@_jit
+@jit
 def _jacobian(n, jt, z, p, J):
     """J (n, 6): row i the end's linear (0–2) and angular (3–5) velocity per unit rate of joint i (eq. 3)."""
     for i in range(n):
@@ -129,157 +110,7 @@ def _jacobian(n, jt, z, p, J):
             J[i, 3], J[i, 4], J[i, 5] = z[i, 0], z[i, 1], z[i, 2]
 
 
-@_jit
-def _min_eig(G, k, W):
-    """Smallest eigenvalue of the symmetric k × k matrix G (k ≤ 6) by cyclic Jacobi rotations."""
-    for r in range(k):
-        for c in range(k):
-            W[r, c] = G[r, c]
-    for _ in range(_JACOBI_SWEEPS):
-        off = 0.0
-        diag = 0.0
-        for r in range(k):
-            diag += W[r, r] * W[r, r]
-            for c in range(r + 1, k):
-                off += W[r, c] * W[r, c]
-        if off <= 1e-34 * diag:
-            break
-        for r in range(k):
-            for c in range(r + 1, k):
-                if W[r, c] == 0.0:
-                    continue
-                th = (W[c, c] - W[r, r]) / (2.0 * W[r, c])
-                tt = (1.0 if th >= 0 else -1.0) / (abs(th) + np.sqrt(th * th + 1.0))
-                cs = 1.0 / np.sqrt(tt * tt + 1.0)
-                sn = tt * cs
-                h = tt * W[r, c]            # W ← Pᵀ W P, P the rotation in the (r, c) plane that
-                W[r, r] -= h                # zeroes W[r, c]; W stays symmetric
-                W[c, c] += h
-                W[r, c] = 0.0
-                W[c, r] = 0.0
-                for m in range(k):
-                    if m != r and m != c:
-                        wr, wc = W[m, r], W[m, c]
-                        W[m, r] = W[r, m] = cs * wr - sn * wc
-                        W[m, c] = W[c, m] = sn * wr + cs * wc
-    e = W[0, 0]
-    for r in range(1, k):
-        e = min(e, W[r, r])
-    return e
-
-
-@_jit
-def _cholesky(A, k, shift, L):
-    """L (k, k) lower with L Lᵀ = A − shift·I; False if that is not positive definite (a non-positive
-    pivot is then stored as 0, so a locked joint's empty row solves to 0)."""
-    pd = True
-    for r in range(k):
-        for c in range(r + 1):
-            s = A[r, c] - (shift if r == c else 0.0)
-            for m in range(c):
-                s -= L[r, m] * L[c, m]
-            if r == c:
-                if s > 0.0:
-                    L[r, r] = np.sqrt(s)
-                else:
-                    L[r, r] = 0.0
-                    pd = False
-            else:
-                L[r, c] = s / L[c, c] if L[c, c] > 0.0 else 0.0
-    return pd
-
-
-@_jit
-def _chol_solve(L, k, b, x):
-    """x (k,) = (L Lᵀ)⁻¹ b."""
-    for r in range(k):
-        s = b[r]
-        for m in range(r):
-            s -= L[r, m] * x[m]
-        x[r] = s / L[r, r] if L[r, r] > 0.0 else 0.0
-    for r in range(k - 1, -1, -1):
-        s = x[r]
-        for m in range(r + 1, k):
-            s -= L[m, r] * x[m]
-        x[r] = s / L[r, r] if L[r, r] > 0.0 else 0.0
-
-
-@_jit
-def _step(n, jt, J, q, dx, cen, gain, scale, factor, dq, free, dql, zf, v, x, y, G, W, Lw):
-    """One step of eq. 6 on the 6-D task dx (ik.ik_step): dq (n,) within the limits; free (n,) False
-    where a joint was locked. J⁺ = Jfᵀ(Jf Jfᵀ + λ²I)⁻¹ (n ≥ 6) or (JfᵀJf + λ²I)⁻¹Jfᵀ (n < 6)."""
-    eps = DAMPING_EPS * scale
-    lam_max = DAMPING_MAX * scale * factor
-    for i in range(n):
-        free[i] = True
-        dql[i] = 0.0
-    wide = n >= 6
-    k = 6 if wide else n
-    for _ in range(n + 1):
-        for i in range(n):                 # z = −½∇H on the free joints
-            zf[i] = -gain[i] * (q[i] - cen[i]) if free[i] else 0.0
-        if wide:                           # G = Jf Jfᵀ (6 × 6)
-            for r in range(6):
-                for c in range(r + 1):
-                    s = 0.0
-                    for i in range(n):
-                        if free[i]:
-                            s += J[i, r] * J[i, c]
-                    G[r, c] = s
-                    G[c, r] = s
-        else:                              # G = Jfᵀ Jf (n × n)
-            for r in range(n):
-                for c in range(r + 1):
-                    s = 0.0
-                    if free[r] and free[c]:
-                        for m in range(6):
-                            s += J[r, m] * J[c, m]
-                    G[r, c] = s
-                    G[c, r] = s
-        # λ from the smallest singular value σ: 0 when σ ≥ ε, which G − ε²I positive definite shows
-        if _cholesky(G, k, eps * eps, Lw):
-            lam = 0.0
-        else:
-            sigma = np.sqrt(max(_min_eig(G, k, W), 0.0))
-            lam = 0.0 if sigma >= eps else np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max
-        _cholesky(G, k, -lam * lam, Lw)
-        for m in range(6):                 # v = dx − J (dq_locked + z); dq = dq_locked + z + J⁺ v
-            s = dx[m]
-            for i in range(n):
-                s -= J[i, m] * (dql[i] + zf[i])
-            v[m] = s
-        if wide:
-            _chol_solve(Lw, 6, v, x)
-            for i in range(n):
-                dq[i] = dql[i] + zf[i]
-                if free[i]:
-                    for m in range(6):
-                        dq[i] += J[i, m] * x[m]
-        else:
-            for i in range(n):
-                s = 0.0
-                if free[i]:
-                    for m in range(6):
-                        s += J[i, m] * v[m]
-                y[i] = s
-            _chol_solve(Lw, n, y, x)
-            for i in range(n):
-                dq[i] = dql[i] + zf[i] + x[i]
-        crossed = False
-        for i in range(n):
-            qn = q[i] + dq[i]
-            lo, hi = jt[i, 5], jt[i, 6]
-            if free[i] and (qn < lo or qn > hi):
-                dql[i] = min(max(qn, lo), hi) - q[i]
-                free[i] = False
-                crossed = True
-        if not crossed:
-            break
-    for i in range(n):
-        dq[i] = min(max(q[i] + dq[i], jt[i, 5]), jt[i, 6]) - q[i]
-
-
-@_jit
+@jit
 def nb_solve(q0, target, cen, gain, tol, max_iter, jt, base, scale, q, wv, wm, wb):
     """ik.solve_ik(chain, target (4, 4), q0 (n,), tol, max_iter, restarts=0) with centres and gains
     cen, gain (n,): writes q (n,), returns the residual |task error| (m and rad)."""
@@ -304,7 +135,7 @@ def nb_solve(q0, target, cen, gain, tol, max_iter, jt, base, scale, q, wv, wm, w
         for m in range(6):
             es[m] = e[m] * shrink
         _jacobian(n, jt, z, p, J)
-        _step(n, jt, J, q, es, cen, gain, scale, factor, dq, wb, dql, zf, v, x, y, G, W, Lw)
+        ik_step(n, 6, jt, J, q, es, cen, gain, True, scale, factor, dq, wb, dql, zf, v, x, y, G, W, Lw)
         for i in range(n):
             q[i] += dq[i]
         _fk(q, jt, base, z, p, Rt)
@@ -317,7 +148,7 @@ def nb_solve(q0, target, cen, gain, tol, max_iter, jt, base, scale, q, wv, wm, w
     return r
 
 
-@_jit
+@jit
 def nb_track_block(q0, targets, cen, gain, tol, max_iter, jt, base, scale, q_out, residual, wv, wm, wb):
     """B chained `nb_solve` calls: frame j (targets (B, 4, 4)) from q_out[j − 1] (q0 for j = 0);
     q_out (B, n), residual (B,)."""
@@ -353,15 +184,7 @@ class ConnectorSolver:
     """
 
     def __init__(self, chain, backend: str | None = None):
-        if backend is None:
-            backend = "numba" if HAVE_NUMBA else "numpy"
-        if backend not in ("numba", "numpy"):
-            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
-        if backend == "numba" and not HAVE_NUMBA:
-            raise ValueError("backend 'numba' asked for, but numba is not installed (or PODA_HW_NO_NUMBA=1)")
-        if backend == "numba":
-            _compile()
-        self.backend = backend
+        self.backend = "numba" if use_numba(backend, "numpy") else "numpy"
         self.chain = chain
         self.n = n = chain.n
         self.scale = max(chain.reach(), 1e-9)

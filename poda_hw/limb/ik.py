@@ -41,19 +41,48 @@ class IKInfo:
     damping: float = 0.0
 
 
-def _damping(J: np.ndarray, eps: float, lam_max: float) -> float:
-    m, n = J.shape
-    G = J @ J.T if m <= n else J.T @ J
-    sigma = float(np.sqrt(max(np.linalg.eigvalsh(G)[0], 0.0)))
-    return 0.0 if sigma >= eps else float(np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max)
+def _damping(J: np.ndarray, eps: np.ndarray, lam_max: np.ndarray) -> np.ndarray:
+    """λ (G,) for Jacobians J (G, m, n): 0 where the smallest singular value σ ≥ ε (G,), else
+    √(1 − (σ/ε)²)·λ_max."""
+    m, n = J.shape[-2:]
+    Jt = J.swapaxes(-1, -2)
+    G = J @ Jt if m <= n else Jt @ J
+    sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(G)[:, 0], 0.0))
+    return np.where(sigma >= eps, 0.0, np.sqrt(np.maximum(1.0 - (sigma / eps) ** 2, 0.0)) * lam_max)
+
+
+def step_batch(J, q, dx, lower, upper, centers, gains, scale, factor):
+    """One step of eq. 6 for G chains of n joints at once (see module doc): Jacobians J (G, m, n),
+    joints q, limits lower/upper, centre angles and gains (G, n), task steps dx (G, m), reach scale (m)
+    and damping factor (G,). Returns dq (G, n), locked (G, n) bool, λ (G,)."""
+    Gn, m, n = J.shape
+    z = -gains * (q - centers)                      # −½∇H
+    eps, lam_max = DAMPING_EPS * scale, DAMPING_MAX * scale * factor
+    free = np.ones((Gn, n), dtype=bool)
+    dq_locked = np.zeros((Gn, n))
+    for _ in range(n + 1):
+        Jf = J * free[:, None, :]
+        lam = _damping(Jf, eps, lam_max)
+        Jp = damped_pinv(Jf, lam)                   # (G, n, m), zero rows for locked joints
+        zf = z * free
+        task = (Jp @ (dx - (J @ dq_locked[..., None])[..., 0])[..., None])[..., 0]
+        null = zf - (Jp @ (Jf @ zf[..., None]))[..., 0]     # (I − J⁺J) z on the free joints
+        dq = dq_locked + task + null
+        q_new = q + dq
+        crossing = free & ((q_new < lower) | (q_new > upper))
+        if not crossing.any():
+            break
+        dq_locked = np.where(crossing, np.clip(q_new, lower, upper) - q, dq_locked)
+        free &= ~crossing
+    return np.clip(q + dq, lower, upper) - q, ~free, lam
 
 
 def ik_step(chain: Chain, q, dx, centers=None, gains=None, *, damping_factor: float = 1.0,
             jacobian=None, return_info: bool = False):
     """One step of eq. 6: dq (n,) for a task step dx — (3,) end position or (6,) position and rotation
-    vector — in the chain's parent frame, respecting joint limits (see module doc). `damping_factor`
-    scales λ_max (solve_ik lowers it as the error vanishes, so convergence stays quadratic);
-    `jacobian` may pass chain.jacobian(q) when the caller has it."""
+    vector — in the chain's parent frame, respecting joint limits (see module doc; `step_batch` for
+    one chain). `damping_factor` scales λ_max (solve_ik lowers it as the error vanishes, so
+    convergence stays quadratic); `jacobian` may pass chain.jacobian(q) when the caller has it."""
     q = np.asarray(q, dtype=float)
     dx = np.asarray(dx, dtype=float)
     m = dx.shape[0]
@@ -62,28 +91,12 @@ def ik_step(chain: Chain, q, dx, centers=None, gains=None, *, damping_factor: fl
     J = (chain.jacobian(q) if jacobian is None else jacobian)[:m]
     centers = chain.center if centers is None else np.asarray(centers, dtype=float)
     gains = chain.gain if gains is None else np.asarray(gains, dtype=float)
-    z = -gains * (q - centers)                      # −½∇H
-    scale = max(chain.reach(), 1e-9)
-    free = np.ones(chain.n, dtype=bool)
-    dq_locked = np.zeros(chain.n)
-    lam = 0.0
-    for _ in range(chain.n + 1):
-        Jf = J * free
-        lam = _damping(Jf, DAMPING_EPS * scale, DAMPING_MAX * scale * damping_factor)
-        Jp = damped_pinv(Jf, lam)                   # (n, m), zero rows for locked joints
-        task = Jp @ (dx - J @ dq_locked)
-        null = (z * free) - Jp @ (Jf @ (z * free))  # (I − J⁺J) z on the free joints
-        dq = dq_locked + task + null
-        q_new = q + dq
-        crossing = free & ((q_new < chain.lower) | (q_new > chain.upper))
-        if not crossing.any():
-            break
-        dq_locked[crossing] = np.clip(q_new, chain.lower, chain.upper)[crossing] - q[crossing]
-        free &= ~crossing
-    dq = np.clip(q + dq, chain.lower, chain.upper) - q
+    one = np.array([max(chain.reach(), 1e-9)]), np.array([float(damping_factor)])
+    dq, locked, lam = step_batch(J[None], q[None], dx[None], chain.lower[None], chain.upper[None],
+                                 centers[None], gains[None], *one)
     if return_info:
-        return dq, IKInfo(locked=~free, damping=lam)
-    return dq
+        return dq[0], IKInfo(locked=locked[0], damping=float(lam[0]))
+    return dq[0]
 
 
 def rotation_log(R) -> np.ndarray:

@@ -5,7 +5,8 @@
 - `pinv_greville(A)`: Greville's recursion [paper ref. 4], right at any rank, column by column.
 - `pinv(A)`: right at any shape and rank, by the singular value decomposition (the geometric reading
   of [7]); this is the reference the others are tested against.
-- `damped_pinv(A, lam)`: Aᵀ(AAᵀ + λ²I)⁻¹, the damped least-squares inverse used near singularities.
+- `damped_pinv(A, lam)`: Aᵀ(AAᵀ + λ²I)⁻¹, the damped least-squares inverse used near singularities (eq. 6
+  in `ik.step_batch`), of one matrix or a stack.
 """
 
 from __future__ import annotations
@@ -52,10 +53,13 @@ def pinv_greville(A, tol: float | None = None) -> np.ndarray:
     return X
 
 
-def damped_pinv(A, lam: float) -> np.ndarray:
-    """Aᵀ(AAᵀ + λ²I)⁻¹ (n, m) by a solve; equals pinv(A) at λ = 0 for full row rank."""
+def damped_pinv(A, lam) -> np.ndarray:
+    """Aᵀ(AAᵀ + λ²I)⁻¹ (..., n, m) of A (..., m, n) by a solve, λ a scalar or (...,) one per matrix of a
+    stack; for tall A the equal (AᵀA + λ²I)⁻¹Aᵀ. Equals pinv(A) at λ = 0 for full rank."""
     A = np.asarray(A, dtype=float)
-    m, n = A.shape
+    m, n = A.shape[-2:]
+    lam2 = np.multiply(lam, lam)[..., None, None]
+    At = A.swapaxes(-1, -2)
     if m <= n:
-        return np.linalg.solve(A @ A.T + lam * lam * np.eye(m), A).T
-    return np.linalg.solve(A.T @ A + lam * lam * np.eye(n), A.T)
+        return np.linalg.solve(A @ At + lam2 * np.eye(m), A).swapaxes(-1, -2)
+    return np.linalg.solve(At @ A + lam2 * np.eye(n), At)

@@ -1,0 +1,100 @@
+"""The one numba/NumPy switch of poda_hw, and the only module that imports numba.
+
+- `HAVE_NUMBA`: numba is installed and the environment's PODA_HW_NO_NUMBA is not "1".
+- `@jit` / `@jit(inline=True)`: marks a kernel of `poda_hw.compiled`. It stays a plain Python function
+  (nothing imports numba) until `compile_kernels()` runs; `inline=True` asks numba to inline it into its
+  callers (small helpers: a call passing arrays costs more than their bodies).
+- `use_numba(name, fallback)`: every solver's back-end choice — None (numba when `HAVE_NUMBA`),
+  "numba" (refused without it) or the caller's own fallback name; compiles the kernels when numba.
+- `compile_kernels()`: imports every module of `poda_hw.compiled` (so every kernel is marked), wraps
+  each kernel in `numba.njit(cache=True, nogil=True)` and puts the dispatcher wherever a module of the
+  package held the Python function, so kernels call each other compiled, across modules too.
+
+The on-disk cache. numba checks a cached kernel against its own source file only, not against the
+functions it calls from other modules, nor the module constants it froze in (`ik.DAMPING_EPS`): an edit
+there would leave stale machine code. So `compile_kernels` points numba's cache (`numba.config.CACHE_DIR`,
+read by numba's `UserProvidedCacheLocator` when a dispatcher is made, restored right after) at
+`<base>/poda_hw-<key>`, the key a hash of every `KEYED_SOURCES` file: an edit anywhere in them moves every
+kernel to a fresh directory and recompiles it. `<base>` is NUMBA_CACHE_DIR when set, else this package's
+__pycache__. Directories of older sources are left behind (delete __pycache__ to reclaim them).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import os
+import pkgutil
+import sys
+import types
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+HAVE_NUMBA = os.environ.get("PODA_HW_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
+
+_PACKAGE = Path(__file__).resolve().parent
+#: the sources a compiled kernel depends on: this package, and `limb/ik.py` whose constants kernels read
+KEYED_SOURCES = tuple(sorted(_PACKAGE.glob("*.py"))) + (_PACKAGE.parent / "limb" / "ik.py",)
+
+F = TypeVar("F", bound=Callable[..., Any])
+_marked: list[tuple[Callable[..., Any], bool]] = []     # (kernel, inline), in definition order
+_compiled = False
+
+
+def jit(fn: F | None = None, *, inline: bool = False) -> Any:
+    """Mark `fn` as a numba kernel (see module doc); usable bare or as `@jit(inline=True)`."""
+    def mark(f: F) -> F:
+        _marked.append((f, inline))
+        return f
+    return mark if fn is None else mark(fn)
+
+
+def use_numba(name: str | None, fallback: str) -> bool:
+    """True for the numba back end: `name` None (numba when available), "numba", or `fallback` (False)."""
+    if name not in (None, "numba", fallback):
+        raise ValueError(f"backend must be 'numba' or {fallback!r}, got {name!r}")
+    if name == "numba" and not HAVE_NUMBA:
+        raise ValueError("backend 'numba' asked for, but numba is not installed (or PODA_HW_NO_NUMBA=1)")
+    numba = HAVE_NUMBA if name is None else name == "numba"
+    if numba:
+        compile_kernels()
+    return numba
+
+
+def source_key() -> str:
+    """sha256 (hex, 16 digits) of the `KEYED_SOURCES` files, names and contents."""
+    h = hashlib.sha256()
+    for path in KEYED_SOURCES:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def cache_dir(base: str = "") -> Path:
+    """The directory numba caches the kernels in: `<base or this package's __pycache__>/poda_hw-<key>`."""
+    return Path(base or _PACKAGE / "__pycache__") / f"poda_hw-{source_key()}"
+
+
+def compile_kernels() -> None:
+    """Replace every kernel of `poda_hw.compiled` by its numba dispatcher (once; see module doc)."""
+    global _compiled
+    if _compiled:
+        return
+    if not HAVE_NUMBA:
+        raise RuntimeError("numba is not installed (or PODA_HW_NO_NUMBA=1)")
+    for info in pkgutil.iter_modules([str(_PACKAGE)]):
+        importlib.import_module(f"{__package__}.{info.name}")
+    import numba
+    previous = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(cache_dir(previous))
+    try:
+        dispatchers = {id(f): numba.njit(cache=True, nogil=True, inline="always" if inline else "never")(f)
+                       for f, inline in _marked}
+    finally:
+        numba.config.CACHE_DIR = previous
+    for module in [m for name, m in sys.modules.items() if name.startswith(f"{__package__}.")]:
+        for name, value in list(vars(module).items()):
+            if isinstance(value, types.FunctionType) and id(value) in dispatchers:
+                setattr(module, name, dispatchers[id(value)])
+    _compiled = True
