@@ -30,7 +30,7 @@ import sys
 import types
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 HAVE_NUMBA = os.environ.get("PODA_HW_NO_NUMBA") != "1" and importlib.util.find_spec("numba") is not None
 
@@ -86,13 +86,14 @@ def compile_kernels() -> None:
     for info in pkgutil.iter_modules([str(_PACKAGE)]):
         importlib.import_module(f"{__package__}.{info.name}")
     import numba
-    previous = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(cache_dir(previous))
+    config = cast(Any, numba.config)        # its settings are made at run time, unseen by mypy
+    previous = config.CACHE_DIR
+    config.CACHE_DIR = str(cache_dir(previous))
     try:
         dispatchers = {id(f): numba.njit(cache=True, nogil=True, inline="always" if inline else "never")(f)
                        for f, inline in _marked}
     finally:
-        numba.config.CACHE_DIR = previous
+        config.CACHE_DIR = previous
     for module in [m for name, m in sys.modules.items() if name.startswith(f"{__package__}.")]:
         for name, value in list(vars(module).items()):
             if isinstance(value, types.FunctionType) and id(value) in dispatchers:

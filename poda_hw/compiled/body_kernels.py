@@ -2,10 +2,10 @@
 body recursions over a block of frames, per-leg cycle look-ups (support, the vertical superposition)
 and pose assembly.
 
-Each kernel is plain Python over scalars and arrays. `backend()` gives them compiled by numba
-(`cache=True`, `nogil`) when numba is installed and PODA_HW_NO_NUMBA is not "1" — numba is imported
-on first use, not with `poda_hw` — or else the same functions uncompiled: the same numbers (to libm
-rounding), slower. `use("python" | "numba" | None)` switches (tests compare the two).
+Each kernel is plain Python over scalars and arrays, marked by `backend.jit`. `backend()` gives them
+compiled (`backend.compile_kernels`, on first use, not with `poda_hw`) when numba is chosen — by default
+when `backend.HAVE_NUMBA` — or else the same functions uncompiled: the same numbers (to libm rounding),
+slower. `use("python" | "numba" | None)` chooses (tests compare the two).
 
 Packed tables (`BodyPath.tables()`):
 - `pt` (6,): closed (1/0), length_m, u_max, n_segments, n_speed_keys, Newton tolerance;
@@ -24,7 +24,7 @@ import types
 from . import backend as _backend
 from .backend import jit
 
-#: the schedule's tolerance on times (schedule._EPS)
+#: the schedule's tolerance on times (locomotion.schedule.EPS_S)
 EPS = 1e-9
 _py: dict = {}
 _numba = _backend.HAVE_NUMBA
@@ -287,7 +287,9 @@ def support(cyc, cnt, times, sup, push):
 
 @_jit
 def _z_cycle(c, t, gs):
-    """A leg's vertical contribution at t in cycle c (DynamicBody._z_cycle, eq. 12–13)."""
+    """A leg's vertical contribution at t in cycle c (eq. 12–13, locomotion.dynamics "Vertical"): from
+    rest at mid-stance it pushes with a1 for T1, falls with −gs for Tf and restores with a2 for T2,
+    back at rest and at its height at the next mid-stance."""
     T1, Tf, T2 = c[1] - c[0], c[2] - c[1], c[3] - c[2]
     a1 = gs * Tf * (Tf + T2) / max(T1 * (T1 + 2 * Tf + T2), 1e-12)
     a2 = (gs * Tf - a1 * T1) / max(T2, 1e-12)
@@ -317,7 +319,8 @@ def vertical(cyc, cnt, times, share_g, mean, section, out):
 # -- dynamic body: horizontal (eq. 14–15) and yaw ------------------------------------------------
 @_jit
 def translate(pt, co, ut, st, gl, sx, sv, state, sup, push, f_max, prm, out_p, out_v, out_s, out_h):
-    """The horizontal recursion over frames with support sup and push (n, L) (DynamicBody).
+    """The horizontal recursion (eq. 14–15, locomotion.dynamics "Horizontal") over frames with support
+    sup and push (n, L).
 
     state (6,) px, py, vx, vy, s, heading at the first frame, advanced in place; prm (4,) dt, mass,
     path gain, surge fraction. Out: each frame's state before its step, p, v (n, 2), s, heading (n,).
@@ -383,7 +386,8 @@ def translate(pt, co, ut, st, gl, sx, sv, state, sup, push, f_max, prm, out_p, o
 
 @_jit
 def _area(c, a, b, alpha):
-    """∫ over [a, b] of a leg's yaw acceleration in cycle c (dynamics._profile_area)."""
+    """∫ over [a, b] of a leg's yaw acceleration in cycle c: alpha while it pushes, none while it falls,
+    −alpha · push / restore while it restores (the σ̈ profile, locomotion.dynamics "Rotation")."""
     push = max(0.0, min(b, c[1]) - max(a, c[0]))
     restore = max(0.0, min(b, c[3]) - max(a, c[2]))
     return alpha * (push - restore * (c[1] - c[0]) / max(c[3] - c[2], 1e-12))
@@ -419,7 +423,8 @@ def _round(x):
 
 @_jit
 def _commit(cyc, i, r, vel, vbase, dt, ys, alpha, committed):
-    """Leg i at its mid-stance commits its share of the turn (DynamicBody._commit, σ̈)."""
+    """Leg i at its mid-stance commits its 1/L share of the turn: alpha[i] the σ̈ of the paper's rotation
+    equation (locomotion.dynamics "Rotation")."""
     c = cyc[i, r]
     L = cyc.shape[0]
     committed[i] = c[0]
@@ -431,7 +436,7 @@ def _commit(cyc, i, r, vel, vbase, dt, ys, alpha, committed):
 
 @_jit
 def yaw(cyc, cnt, vel, vbase, j0, dt, ys, alpha, committed, out_yaw, out_omega, out_alpha, out_comm, out_last):
-    """The yaw recursion over frames j0 .. j0 + n - 1 (DynamicBody._advance_yaw).
+    """The yaw recursion over frames j0 .. j0 + n - 1 (DynamicBody's yaw; locomotion.dynamics "Rotation").
 
     vel (m, 2) the body's velocity at frames vbase ..; ys (3,) yaw, omega, last desired yaw, alpha and
     committed (L,) each leg's push acceleration and last commit: all advanced in place. Out (n,) and

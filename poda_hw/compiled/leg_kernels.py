@@ -3,9 +3,10 @@ and one step of eq. 6 with centre angles, damping and joint-limit locking exactl
 
 Two back ends give the same numbers (to rounding, ~1e-15 relative):
 - "numba": one compiled call loops over every leg (`cache=True`: compiled once, kept on disk);
-  no allocation inside, workspaces are the solver's.
-- "numpy": legs of equal joint count batched as stacked arrays (frames by a prefix-product scan,
-  LAPACK eigvalsh and solve as in `ik.py`); used when numba is absent or PODA_HW_NO_NUMBA=1.
+  no allocation inside, workspaces are the solver's. Forward kinematics and the Jacobian are
+  `chain_kernels`', the step `eq6_kernel.ik_step` (shared with the connector kernels).
+- "numpy": legs of equal joint count batched as stacked arrays (frames by a prefix-product scan, the
+  step `ik.step_batch`); used when numba is absent or PODA_HW_NO_NUMBA=1 (`backend.use_numba`).
 
 `LegSolver(figure)` holds the legs' DH tables padded to the longest leg (`n_max`): arrays
 dh (L, n_max, 4), prismatic (L, n_max), base (L, 4, 4), lower/upper (L, n_max), joint index
@@ -20,6 +21,7 @@ import numpy as np
 
 from ..limb.ik import step_batch
 from .backend import jit, use_numba
+from .chain_kernels import forward, jacobian
 from .eq6_kernel import ik_step
 
 #: the engine's per-frame IK defaults (engine.IK_STEPS_PER_FRAME, IK_TOL_M, DAMPING_FADE_OF_REACH)
@@ -32,58 +34,15 @@ TRACK_STEPS, TRACK_TOL_M, TRACK_FADE_OF_REACH = 4, 1e-7, 0.01
 # reach, n. Workspaces: wn (10, max(N, 3)) vectors, wm (6 + 2L, max(N + 1, 4), 3) small matrices (6 + 2l,
 # 7 + 2l: leg leg's joint axes and origins at its last forward kinematics), wb (N,).
 @jit(inline=True)
-def _turn(r0, r1, r2, ct, st, ca, sa):
-    """One row of R·A's rotation, A's columns n = (cθ, sθ, 0), o = (−cα sθ, cα cθ, sα),
-    a = (sα sθ, −sα cθ, cα): the row's (n, o, a) from the row (r0, r1, r2) of R."""
-    return r0 * ct + r1 * st, (r1 * ct - r0 * st) * ca + r2 * sa, (r0 * st - r1 * ct) * sa + r2 * ca
-
-
-@jit(inline=True)
 def _leg_fk(leg, q_fig, jidx, jt, base, ql, z, p):
     """Gather leg leg's joints into ql (n,); joint axes z (n, 3) and origins p (n + 1, 3) in the section
-    frame, p[n] the foot (eq. 1). The running frame is kept in scalars (registers)."""
-    n = int(jt.shape[1])
-    r00, r01, r02, px = base[leg, 0, 0], base[leg, 0, 1], base[leg, 0, 2], base[leg, 0, 3]
-    r10, r11, r12, py = base[leg, 1, 0], base[leg, 1, 1], base[leg, 1, 2], base[leg, 1, 3]
-    r20, r21, r22, pz = base[leg, 2, 0], base[leg, 2, 1], base[leg, 2, 2], base[leg, 2, 3]
-    nl = 0
-    for i in range(n):
-        if jidx[leg, i] < 0:
-            break
-        nl += 1
-        qi = q_fig[jidx[leg, i]]
-        ql[i] = qi
-        a, d, theta, ca, sa = jt[leg, i, 0], jt[leg, i, 1], jt[leg, i, 2], jt[leg, i, 3], jt[leg, i, 4]
-        if jt[leg, i, 7] != 0.0:
-            d += qi
-        else:
-            theta += qi
-        z[i, 0], z[i, 1], z[i, 2] = r02, r12, r22
-        p[i, 0], p[i, 1], p[i, 2] = px, py, pz
-        ct, st = np.cos(theta), np.sin(theta)
-        # R·A, p ← p + R (a cθ, a sθ, d)
-        n0, o0, a0 = _turn(r00, r01, r02, ct, st, ca, sa)
-        n1, o1, a1 = _turn(r10, r11, r12, ct, st, ca, sa)
-        n2, o2, a2 = _turn(r20, r21, r22, ct, st, ca, sa)
-        px += n0 * a + r02 * d
-        py += n1 * a + r12 * d
-        pz += n2 * a + r22 * d
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = n0, o0, a0, n1, o1, a1, n2, o2, a2
-    p[nl, 0], p[nl, 1], p[nl, 2] = px, py, pz
-    return nl
-
-
-@jit(inline=True)
-def _leg_jacobian(leg, n, jt, z, p, J):
-    """J (n, 3), row i the foot's linear velocity per unit rate of joint i (eq. 3)."""
-    for i in range(n):
-        if jt[leg, i, 7] != 0.0:
-            J[i, 0], J[i, 1], J[i, 2] = z[i, 0], z[i, 1], z[i, 2]
-        else:
-            dx, dy, dz = p[n, 0] - p[i, 0], p[n, 1] - p[i, 1], p[n, 2] - p[i, 2]
-            J[i, 0] = z[i, 1] * dz - z[i, 2] * dy
-            J[i, 1] = z[i, 2] * dx - z[i, 0] * dz
-            J[i, 2] = z[i, 0] * dy - z[i, 1] * dx
+    frame, p[n] the foot (eq. 1). Returns n."""
+    n = 0
+    while n < jidx.shape[1] and jidx[leg, n] >= 0:
+        ql[n] = q_fig[jidx[leg, n]]
+        n += 1
+    forward(n, ql, jt[leg], base[leg], z, p)
+    return n
 
 
 @jit
@@ -101,7 +60,7 @@ def nb_jacobians(q_fig, jidx, jt, base, out, wn, wm):
     J = wm[2]
     for leg in range(jt.shape[0]):
         n = _leg_fk(leg, q_fig, jidx, jt, base, wn[0], wm[0], wm[1])
-        _leg_jacobian(leg, n, jt, wm[0], wm[1], J)
+        jacobian(n, jt[leg], wm[0], wm[1], J)
         for i in range(n):
             for r in range(3):
                 out[leg, r, i] = J[i, r]
@@ -141,7 +100,7 @@ def _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach
             if it == steps or e <= tol:
                 break
             f = min(1.0, e / (fade_of_reach * lt[leg, 1])) if fade_of_reach > 0.0 else factors[leg]
-            _leg_jacobian(leg, n, jt, z, p, J)
+            jacobian(n, jt[leg], z, p, J)
             ik_step(n, 3, jt[leg], J, ql, err, cen, gain, it == 0 or fade_of_reach == 0.0, lt[leg, 0], f, dq, wb,
                     dql, zf, v, x, y, G, W, Lw)
             for i in range(n):
@@ -252,8 +211,10 @@ class LegSolver:
         self.center = figure.center.astype(float).copy()
         self.gain = figure.gain.astype(float).copy()
         # legs of equal joint count, for the NumPy back end: (n, leg indices, joint indices (G, n))
-        self.groups = [(int(n), np.flatnonzero(self.nj == n)) for n in np.unique(self.nj)]
-        self.groups = [(n, ls, self.joint_index[ls, :n]) for n, ls in self.groups]
+        self.groups: list[tuple[int, np.ndarray, np.ndarray]] = []
+        for n in map(int, np.unique(self.nj)):
+            ls = np.flatnonzero(self.nj == n)
+            self.groups.append((n, ls, self.joint_index[ls, :n]))
         # packed tables for the compiled kernels (see above), preallocated results and workspaces
         self._jt = np.zeros((L, N, 8))
         self._jt[..., 0], self._jt[..., 1], self._jt[..., 2] = self.dh[..., 0], self.dh[..., 2], self.dh[..., 3]

@@ -8,9 +8,9 @@ space, damping λ from the smallest singular value and faded with the error, lim
 solve's per-iteration step bound and stopping rule, residual the norm of the 6-D error (m and rad).
 
 Back ends: "numba" (`cache=True`, no allocation inside the call) or "numpy" (`ik.solve_ik` itself,
-frame by frame), chosen as in `poda_hw.compiled.leg_kernels` (PODA_HW_NO_NUMBA=1 forces NumPy). The kernels keep
-their own small linear algebra rather than calling `kernels`' : numba's on-disk cache of a function
-is not invalidated when a function it calls from another module changes.
+frame by frame), chosen by `backend.use_numba` (PODA_HW_NO_NUMBA=1 forces NumPy). The forward
+kinematics, Jacobian and step of eq. 6 are the ones the leg kernels call (`chain_kernels`,
+`eq6_kernel`); `backend` keys numba's cache on all their sources.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 
 from ..limb.ik import MAX_ROTATION_STEP, MAX_STEP, solve_ik
 from .backend import jit, use_numba
+from .chain_kernels import forward, jacobian
 from .eq6_kernel import ik_step
 
 
@@ -28,40 +29,15 @@ from .eq6_kernel import ik_step
 # [0] joint axes z (n, 3), [1] origins p (n + 1, 3), [2] Jacobian rows J (n, 6), [3] G, [4] Jacobi
 # scratch, [5] Cholesky factor (6, 6), [6] end frame Rt (4, 3) (rotation rows 0–2, origin row 3),
 # [7] rotation error (3, 3); wb (n,) free joints.
-@jit
-def _turn(r0, r1, r2, ct, st, ca, sa):
-    """One row of R·A's rotation (A's columns as in kinematics.link_transform) from the row of R."""
-    return r0 * ct + r1 * st, (r1 * ct - r0 * st) * ca + r2 * sa, (r0 * st - r1 * ct) * sa + r2 * ca
-
-
-@jit
+@jit(inline=True)
 def _fk(q, jt, base, z, p, Rt):
-    """Joint axes z (n, 3), origins p (n + 1, 3) (p[n] the end) and end frame Rt of the chain (eq. 1);
-    the running frame is kept in scalars (registers)."""
+    """`chain_kernels.forward` of the chain at q (n,), its end frame into Rt (rotation rows 0–2, origin
+    row 3)."""
     n = jt.shape[0]
-    r00, r01, r02, px = base[0, 0], base[0, 1], base[0, 2], base[0, 3]
-    r10, r11, r12, py = base[1, 0], base[1, 1], base[1, 2], base[1, 3]
-    r20, r21, r22, pz = base[2, 0], base[2, 1], base[2, 2], base[2, 3]
-    for i in range(n):
-        a, d, theta, ca, sa = jt[i, 0], jt[i, 1], jt[i, 2], jt[i, 3], jt[i, 4]
-        if jt[i, 7] != 0.0:
-            d += q[i]
-        else:
-            theta += q[i]
-        z[i, 0], z[i, 1], z[i, 2] = r02, r12, r22
-        p[i, 0], p[i, 1], p[i, 2] = px, py, pz
-        ct, st = np.cos(theta), np.sin(theta)
-        n0, o0, a0 = _turn(r00, r01, r02, ct, st, ca, sa)
-        n1, o1, a1 = _turn(r10, r11, r12, ct, st, ca, sa)
-        n2, o2, a2 = _turn(r20, r21, r22, ct, st, ca, sa)
-        px += n0 * a + r02 * d
-        py += n1 * a + r12 * d
-        pz += n2 * a + r22 * d
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = n0, o0, a0, n1, o1, a1, n2, o2, a2
-    p[n, 0], p[n, 1], p[n, 2] = px, py, pz
-    Rt[0, 0], Rt[0, 1], Rt[0, 2], Rt[3, 0] = r00, r01, r02, px
-    Rt[1, 0], Rt[1, 1], Rt[1, 2], Rt[3, 1] = r10, r11, r12, py
-    Rt[2, 0], Rt[2, 1], Rt[2, 2], Rt[3, 2] = r20, r21, r22, pz
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = forward(n, q, jt, base, z, p)
+    Rt[0, 0], Rt[0, 1], Rt[0, 2], Rt[3, 0] = r00, r01, r02, p[n, 0]
+    Rt[1, 0], Rt[1, 1], Rt[1, 2], Rt[3, 1] = r10, r11, r12, p[n, 1]
+    Rt[2, 0], Rt[2, 1], Rt[2, 2], Rt[3, 2] = r20, r21, r22, p[n, 2]
 
 
 @jit
@@ -96,21 +72,6 @@ def _task_error(target, Rt, pe, M, e):
 
 
 @jit
-def _jacobian(n, jt, z, p, J):
-    """J (n, 6): row i the end's linear (0–2) and angular (3–5) velocity per unit rate of joint i (eq. 3)."""
-    for i in range(n):
-        if jt[i, 7] != 0.0:
-            J[i, 0], J[i, 1], J[i, 2] = z[i, 0], z[i, 1], z[i, 2]
-            J[i, 3], J[i, 4], J[i, 5] = 0.0, 0.0, 0.0
-        else:
-            dx, dy, dz = p[n, 0] - p[i, 0], p[n, 1] - p[i, 1], p[n, 2] - p[i, 2]
-            J[i, 0] = z[i, 1] * dz - z[i, 2] * dy
-            J[i, 1] = z[i, 2] * dx - z[i, 0] * dz
-            J[i, 2] = z[i, 0] * dy - z[i, 1] * dx
-            J[i, 3], J[i, 4], J[i, 5] = z[i, 0], z[i, 1], z[i, 2]
-
-
-@jit
 def nb_solve(q0, target, cen, gain, tol, max_iter, jt, base, scale, q, wv, wm, wb):
     """ik.solve_ik(chain, target (4, 4), q0 (n,), tol, max_iter, restarts=0) with centres and gains
     cen, gain (n,): writes q (n,), returns the residual |task error| (m and rad)."""
@@ -134,7 +95,7 @@ def nb_solve(q0, target, cen, gain, tol, max_iter, jt, base, scale, q, wv, wm, w
         factor = min(1.0, r / max_step)    # damping fades with the error (ik._descend)
         for m in range(6):
             es[m] = e[m] * shrink
-        _jacobian(n, jt, z, p, J)
+        jacobian(n, jt, z, p, J)
         ik_step(n, 6, jt, J, q, es, cen, gain, True, scale, factor, dq, wb, dql, zf, v, x, y, G, W, Lw)
         for i in range(n):
             q[i] += dq[i]

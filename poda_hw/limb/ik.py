@@ -138,10 +138,10 @@ def _descend(chain: Chain, target, q, centers, gains, tol: float, max_iter: int)
     stalled = it = 0
     while it < max_iter and np.linalg.norm(e) > tol:
         it += 1
-        shrink = min(1.0, max_step / max(np.linalg.norm(e[:3]), 1e-300),
-                     MAX_ROTATION_STEP / max(np.linalg.norm(e[3:]), 1e-300))
+        shrink = min(1.0, max_step / max(float(np.linalg.norm(e[:3])), 1e-300),
+                     MAX_ROTATION_STEP / max(float(np.linalg.norm(e[3:])), 1e-300))
         # damping fades with the error: bounded steps far away, quadratic convergence close in
-        factor = min(1.0, np.linalg.norm(e) / max_step)
+        factor = min(1.0, float(np.linalg.norm(e)) / max_step)
         dq, info = ik_step(chain, q, e * shrink, centers, gains, damping_factor=factor, return_info=True)
         q = q + dq
         e = task_error(chain, q, target)
