@@ -60,3 +60,16 @@ def test_damped_inverse_tends_to_pinv_and_stays_bounded():
     S = np.diag([1.0, 1e-9, 0.0]) @ np.eye(3, 5)     # nearly singular
     X = damped_pinv(S, 0.1)
     assert np.abs(X).max() <= 1.0 / (2 * 0.1) + 1e-9
+
+
+def test_damped_pinv_of_a_stack_is_each_matrix_with_its_own_damping():
+    rng = np.random.default_rng(5)
+    for shape in ((4, 3, 7), (4, 6, 2)):               # wide and tall
+        A = rng.normal(size=shape)
+        lam = np.array([0.0, 0.1, 0.5, 2.0])
+        X = damped_pinv(A, lam)
+        assert X.shape == (shape[0], shape[2], shape[1])
+        for g in range(shape[0]):
+            np.testing.assert_allclose(X[g], damped_pinv(A[g], lam[g]), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(X[0], pinv(A[0]), atol=1e-10)
+        assert not np.allclose(X[3], X[0], atol=1e-3)   # each its own λ

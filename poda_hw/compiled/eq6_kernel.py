@@ -18,6 +18,18 @@ from .small_linalg import chol_solve, cholesky, min_eig
 
 
 @jit(inline=True)
+def _damping(G, k, eps, lam_max, W, Lw):
+    """λ for the Gram matrix G (k, k) — 0 when its smallest singular value σ ≥ ε, which G − ε²I positive
+    definite shows, else √(1 − (σ/ε)²)·λ_max — and Lw (k, k) the Cholesky factor of G + λ²I."""
+    lam = 0.0
+    if not cholesky(G, k, eps * eps, Lw):
+        sigma = np.sqrt(max(min_eig(G, k, W), 0.0))
+        lam = 0.0 if sigma >= eps else np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max
+    cholesky(G, k, -lam * lam, Lw)
+    return lam
+
+
+@jit(inline=True)
 def ik_step(n, m, jt, J, q, dx, cen, gain, use_gains, scale, factor, dq, free, dql, zf, v, x, y, G, W, Lw):
     """dq (n,) for the task dx (m,) from q (n,), within the limits; free (n,) False where a joint was
     locked; gains (the null-space pull to cen) only when use_gains. scale the chain's reach (m), factor
@@ -29,30 +41,31 @@ def ik_step(n, m, jt, J, q, dx, cen, gain, use_gains, scale, factor, dq, free, d
         free[i] = True
         dql[i] = 0.0
     wide = n >= m
-    k = m if wide else n
     lam = 0.0
     for _ in range(n + 1):
         for i in range(n):                 # z = −½∇H on the free joints
             zf[i] = -(gain[i] if use_gains else 0.0) * (q[i] - cen[i]) if free[i] else 0.0
-        for r in range(k):                 # G = Jf Jfᵀ (m × m) or Jfᵀ Jf (n × n)
-            for c in range(r + 1):
-                s = 0.0
-                if wide:
+        # G = Jf Jfᵀ (m × m) or Jfᵀ Jf (n × n); each branch passes its own size on (a constant m inlined)
+        if wide:
+            for r in range(m):
+                for c in range(r + 1):
+                    s = 0.0
                     for i in range(n):
                         if free[i]:
                             s += J[i, r] * J[i, c]
-                elif free[r] and free[c]:
-                    for i in range(m):
-                        s += J[r, i] * J[c, i]
-                G[r, c] = s
-                G[c, r] = s
-        # λ from the smallest singular value σ: 0 when σ ≥ ε, which G − ε²I positive definite shows
-        if cholesky(G, k, eps * eps, Lw):
-            lam = 0.0
+                    G[r, c] = s
+                    G[c, r] = s
+            lam = _damping(G, m, eps, lam_max, W, Lw)
         else:
-            sigma = np.sqrt(max(min_eig(G, k, W), 0.0))
-            lam = 0.0 if sigma >= eps else np.sqrt(1.0 - (sigma / eps) ** 2) * lam_max
-        cholesky(G, k, -lam * lam, Lw)
+            for r in range(n):
+                for c in range(r + 1):
+                    s = 0.0
+                    if free[r] and free[c]:
+                        for i in range(m):
+                            s += J[r, i] * J[c, i]
+                    G[r, c] = s
+                    G[c, r] = s
+            lam = _damping(G, n, eps, lam_max, W, Lw)
         for r in range(m):                 # v = (dx − J dq_locked) − Jf z
             s = dx[r]
             for i in range(n):

@@ -11,7 +11,7 @@ from .backend import jit
 JACOBI_SWEEPS = 16
 
 
-@jit
+@jit(inline=True)
 def cholesky(A, k, shift, L):
     """L (k, k) lower with L Lᵀ = A − shift·I for A (k, k); False if that is not positive definite
     (a non-positive pivot is then stored as 0, so a locked joint's empty row solves to 0)."""
@@ -32,7 +32,7 @@ def cholesky(A, k, shift, L):
     return pd
 
 
-@jit
+@jit(inline=True)
 def chol_solve(L, k, b, x):
     """x (k,) = (L Lᵀ)⁻¹ b for the factor L (k, k) of `cholesky` and b (k,)."""
     for r in range(k):

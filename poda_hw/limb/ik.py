@@ -41,12 +41,9 @@ class IKInfo:
     damping: float = 0.0
 
 
-def _damping(J: np.ndarray, eps: np.ndarray, lam_max: np.ndarray) -> np.ndarray:
-    """λ (G,) for Jacobians J (G, m, n): 0 where the smallest singular value σ ≥ ε (G,), else
-    √(1 − (σ/ε)²)·λ_max."""
-    m, n = J.shape[-2:]
-    Jt = J.swapaxes(-1, -2)
-    G = J @ Jt if m <= n else Jt @ J
+def _damping(G: np.ndarray, eps: np.ndarray, lam_max: np.ndarray) -> np.ndarray:
+    """λ (G,) for Gram matrices G (G, k, k) (J Jᵀ or JᵀJ): 0 where the smallest singular value
+    σ ≥ ε (G,), else √(1 − (σ/ε)²)·λ_max."""
     sigma = np.sqrt(np.maximum(np.linalg.eigvalsh(G)[:, 0], 0.0))
     return np.where(sigma >= eps, 0.0, np.sqrt(np.maximum(1.0 - (sigma / eps) ** 2, 0.0)) * lam_max)
 
@@ -62,8 +59,10 @@ def step_batch(J, q, dx, lower, upper, centers, gains, scale, factor):
     dq_locked = np.zeros((Gn, n))
     for _ in range(n + 1):
         Jf = J * free[:, None, :]
-        lam = _damping(Jf, eps, lam_max)
-        Jp = damped_pinv(Jf, lam)                   # (G, n, m), zero rows for locked joints
+        Jft = Jf.swapaxes(1, 2)
+        gram = Jf @ Jft if m <= n else Jft @ Jf
+        lam = _damping(gram, eps, lam_max)
+        Jp = damped_pinv(Jf, lam, gram)             # (G, n, m), zero rows for locked joints
         zf = z * free
         task = (Jp @ (dx - (J @ dq_locked[..., None])[..., 0])[..., None])[..., 0]
         null = zf - (Jp @ (Jf @ zf[..., None]))[..., 0]     # (I − J⁺J) z on the free joints

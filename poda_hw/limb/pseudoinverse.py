@@ -53,13 +53,14 @@ def pinv_greville(A, tol: float | None = None) -> np.ndarray:
     return X
 
 
-def damped_pinv(A, lam) -> np.ndarray:
+def damped_pinv(A, lam, gram=None) -> np.ndarray:
     """Aᵀ(AAᵀ + λ²I)⁻¹ (..., n, m) of A (..., m, n) by a solve, λ a scalar or (...,) one per matrix of a
-    stack; for tall A the equal (AᵀA + λ²I)⁻¹Aᵀ. Equals pinv(A) at λ = 0 for full rank."""
+    stack; for tall A the equal (AᵀA + λ²I)⁻¹Aᵀ. `gram` may pass AAᵀ (wide) or AᵀA (tall) when the
+    caller has it. Equals pinv(A) at λ = 0 for full rank."""
     A = np.asarray(A, dtype=float)
     m, n = A.shape[-2:]
-    lam2 = np.multiply(lam, lam)[..., None, None]
     At = A.swapaxes(-1, -2)
-    if m <= n:
-        return np.linalg.solve(A @ At + lam2 * np.eye(m), A).swapaxes(-1, -2)
-    return np.linalg.solve(At @ A + lam2 * np.eye(n), At)
+    if gram is None:
+        gram = A @ At if m <= n else At @ A
+    damped = gram + np.multiply(lam, lam)[..., None, None] * np.eye(min(m, n))
+    return np.linalg.solve(damped, A).swapaxes(-1, -2) if m <= n else np.linalg.solve(damped, At)
