@@ -16,8 +16,8 @@ PACKAGES = {"poda_hw": ROOT / "poda_hw", "poda_hw.drivers": ROOT / "drivers", "p
 ALLOWED = {
     "errors": set(),
     "config": {"errors"},
-    "compiled": {"errors"},
-    "limb": {"errors", "compiled"},
+    "limb": {"errors"},
+    "compiled": {"errors", "limb"},
     "figure.model": {"errors", "limb"},
     "figure.loader": {"errors", "config", "limb", "locomotion", "figure.model"},
     "locomotion": {"errors", "config", "limb", "compiled", "figure.model"},
