@@ -72,6 +72,17 @@ def test_a_missing_file_is_one_line_too(capsys, tmp_path):
     assert err == [f"{tmp_path / 'nope.toml'}: no such file"]
 
 
+def test_nameless_sections_and_chains_are_reported_missing_not_duplicate(capsys, tmp_path):
+    path = tmp_path / "nameless.toml"
+    chain = '[[chain]]\nparent = "body"\nkind = "leg"\njoints = [{a = 0.1}]\n'
+    path.write_text('[figure]\nname = "x"\n[[section]]\nmass_kg = 1.0\n[[section]]\nmass_kg = 1.0\n'
+                    + chain + chain)
+    assert main(["check", str(path)]) == 1
+    err = capsys.readouterr().err
+    named = re.findall(r"(section\[\d\]|chain\[\d\]): missing required key 'name'", err)
+    assert named == ["section[0]", "section[1]", "chain[0]", "chain[1]"] and "duplicate" not in err
+
+
 # -- the shipped figures ----------------------------------------------------------------------------
 def test_all_five_figures_ship():
     assert {"poda_quadruped", "insect14", "hexapod", "biped", "servo_quadruped"} <= set(SHIPPED)

@@ -134,7 +134,7 @@ def _sections(root: Table) -> tuple[list[str | None], list[Section]]:
         if size is not None and not size_ok:
             t.problem("size_m", f"every size must be > 0, got {size}")
         t.done()
-        if name in seen:
+        if name is not None and name in seen:
             t.problem("name", f"duplicate section name '{name}'")
         seen.add(name)
         names.append(name)
@@ -209,7 +209,7 @@ def _chains(root: Table, section_names: list[str]) -> tuple[list[_ChainSpec], bo
     by_name: dict[str | None, _ChainSpec | None] = {}
     for t in root.tables("chain"):
         name = t.text("name")
-        if name in by_name:
+        if name is not None and name in by_name:
             t.problem("name", f"duplicate chain name '{name}'")
         like = t.text("like", None)
         mirror = t.text("mirror", None)
