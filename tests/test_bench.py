@@ -65,3 +65,10 @@ def test_roboticstoolbox_ets_gives_the_same_feet_and_jacobians(legs):
 def test_ikpy_chain_gives_the_same_feet(legs):
     fig, solver, q = legs
     np.testing.assert_allclose(peers.IkpyLegs(fig.legs).feet(q[solver.joint_index]), solver.feet(q), atol=1e-14)
+
+
+def test_best_of_takes_the_least_of_its_timings(monkeypatch):
+    from bench import best_of
+    ticks = iter([0.0, 3.0, 10.0, 11.0, 20.0, 22.0])            # timings of 3, 1 and 2 s
+    monkeypatch.setattr(best_of.time, "perf_counter", lambda: next(ticks))
+    assert best_of.best_s(lambda: None, 1, 3) == 1.0
