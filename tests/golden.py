@@ -1,5 +1,6 @@
 """The engine's frames on every shipped figure × its default gait × {straight, circle}, with live
-commands, kept as a regression record (tests/data/engine_golden.npz): a refactor that changes the
+commands (speed, period, path, a gait by name), under the dynamics and on the kinematic body, kept as
+a regression record (tests/data/engine_golden.npz): a refactor that changes the
 engine's numbers shows in tests/test_golden.py. After a change that is meant to alter the frames,
 write the record again and say why in the commit:
 
@@ -15,27 +16,37 @@ import numpy as np
 
 RECORD = pathlib.Path(__file__).parent / "data" / "engine_golden.npz"
 FIGURES = ("biped", "hexapod", "insect14", "poda_quadruped", "servo_quadruped")
-PATHS = ("straight:3.0", "circle:1.5")
 N_FRAMES = 420
-#: (frame, keywords of Engine.command): a new speed, a new period, then a new path
-COMMANDS = ((140, "speed"), (240, "period"), (330, "path"))
+#: another gait for each figure, commanded by name (insect14's wave again, at another period)
+OTHER_GAIT = {"biped": dict(gait="run"), "hexapod": dict(gait="ripple"), "insect14": dict(gait="wave", period=1.2),
+              "poda_quadruped": dict(gait="trot"), "servo_quadruped": dict(gait="trot")}
+#: name → (path, kinematic body?, commands: (frame, what)), what one of "speed" (0.8 × the speed),
+#: "period" (1.1 × the period), "path" (a new path from where the body is), "gait" (OTHER_GAIT)
+CASES = {
+    "straight:3.0": ("straight:3.0", False, ((140, "speed"), (240, "period"), (330, "path"))),
+    "circle:1.5": ("circle:1.5", False, ((140, "speed"), (240, "period"), (330, "path"))),
+    "gait": ("straight:3.0", False, ((100, "gait"), (250, "speed"))),
+    "kinematic": ("circle:1.5", True, ((100, "gait"), (250, "speed"), (330, "path"))),
+}
 
 
-def case_frames(figure_name: str, path: str) -> dict[str, np.ndarray]:
-    """q (n, N), body (n, 4, 4), feet (n, L, 3), contact (n, L), residual (n, L), refused (3,)."""
+def case_frames(figure_name: str, case: str) -> dict[str, np.ndarray]:
+    """q (n, N), body (n, 4, 4), feet (n, L, 3), contact (n, L), residual (n, L), refused (commands,)."""
     from poda_hw import load_figure
     from poda_hw.errors import PodaError
     from poda_hw.locomotion.engine import Engine
 
-    eng = Engine(load_figure(figure_name), path=path)
-    out = {k: [] for k in ("q", "body", "feet", "contact", "residual")}
+    path, kinematic, commands = CASES[case]
+    eng = Engine(load_figure(figure_name), path=path, kinematic=kinematic)
+    out: dict[str, list] = {k: [] for k in ("q", "body", "feet", "contact", "residual")}
     refused = []
     for k in range(N_FRAMES):
-        for at, what in COMMANDS:
+        for at, what in commands:
             if k == at:
                 kw = {"speed": dict(speed=0.8 * eng.gait.speed_mps),
                       "period": dict(period=1.1 * eng.gait.period_s),
-                      "path": dict(path="circle:2.0")}[what]
+                      "path": dict(path="circle:2.0"),
+                      "gait": OTHER_GAIT[figure_name]}[what]
                 try:
                     eng.command(**kw)
                     refused.append(False)
@@ -50,8 +61,8 @@ def case_frames(figure_name: str, path: str) -> dict[str, np.ndarray]:
 
 
 def all_cases() -> dict[str, np.ndarray]:
-    return {f"{fig}|{path}|{key}": value for fig in FIGURES for path in PATHS
-            for key, value in case_frames(fig, path).items()}
+    return {f"{fig}|{case}|{key}": value for fig in FIGURES for case in CASES
+            for key, value in case_frames(fig, case).items()}
 
 
 def main() -> None:

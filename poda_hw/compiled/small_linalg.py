@@ -7,8 +7,9 @@ import numpy as np
 
 from .backend import jit
 
-#: the Jacobi solver's sweep cap (it stops as soon as the off-diagonal part is negligible)
-JACOBI_SWEEPS = 16
+#: the Jacobi solver's sweep cap (it stops as soon as the off-diagonal part is negligible; 12, the legs'
+#: solver's before the two were one: with it every frame of tests/test_golden.py is as before)
+JACOBI_SWEEPS = 12
 
 
 @jit(inline=True)
@@ -70,16 +71,16 @@ def min_eig(G, k, W):
                 tt = (1.0 if th >= 0 else -1.0) / (abs(th) + np.sqrt(th * th + 1.0))
                 cs = 1.0 / np.sqrt(tt * tt + 1.0)
                 sn = tt * cs
-                h = tt * W[r, c]            # W ← Pᵀ W P, P the rotation in the (r, c) plane that
-                W[r, r] -= h                # zeroes W[r, c]; W stays symmetric
-                W[c, c] += h
+                for m in range(k):          # W ← Pᵀ W P, P the rotation in the (r, c) plane
+                    wr, wc = W[m, r], W[m, c]
+                    W[m, r] = cs * wr - sn * wc
+                    W[m, c] = sn * wr + cs * wc
+                for m in range(k):
+                    wr, wc = W[r, m], W[c, m]
+                    W[r, m] = cs * wr - sn * wc
+                    W[c, m] = sn * wr + cs * wc
                 W[r, c] = 0.0
                 W[c, r] = 0.0
-                for m in range(k):
-                    if m != r and m != c:
-                        wr, wc = W[m, r], W[m, c]
-                        W[m, r] = W[r, m] = cs * wr - sn * wc
-                        W[m, c] = W[c, m] = sn * wr + cs * wc
     e = W[0, 0]
     for r in range(1, k):
         e = min(e, W[r, r])
