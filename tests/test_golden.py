@@ -1,6 +1,7 @@
 """The engine's frames equal the kept record (tests/golden.py) on every shipped figure × its default
 gait × {straight, circle}, with a new speed, period and path commanded on the way, and with a gait
-commanded by name, under the dynamics and on the kinematic body: a refactor keeps the numbers. A change meant to alter them writes the record again (`python -m tests.golden --write`)."""
+commanded by name, under the dynamics and on the kinematic body: a refactor keeps the numbers. A
+change meant to alter them writes the record again (`python -m tests.golden --write`)."""
 
 import numpy as np
 import pytest
