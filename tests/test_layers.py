@@ -3,6 +3,7 @@ knows nothing of sim/ or the locomotion code, and no module imports itself round
 inside functions count; `if TYPE_CHECKING:` blocks do not)."""
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -90,27 +91,64 @@ def test_a_module_imports_only_the_layers_below_it(name):
     assert not wrong, f"{name} ({here}) imports {wrong}; {here} may import {sorted(ALLOWED[here])}"
 
 
-def test_no_import_circle():
+def find_circle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A circle of imports in `graph` (module → the modules it imports), as a path back to its start."""
     state: dict[str, int] = {}
     stack: list[str] = []
 
-    def visit(n: str) -> None:
+    def visit(n: str) -> list[str] | None:
         state[n] = 1
         stack.append(n)
-        for m in sorted(GRAPH[n]):
+        for m in sorted(graph.get(n, ())):
             if state.get(m) == 1:
-                raise AssertionError("import circle: " + " → ".join(stack[stack.index(m):] + [m]))
-            if m not in state:
-                visit(m)
+                return stack[stack.index(m):] + [m]
+            if m not in state and (found := visit(m)):
+                return found
         stack.pop()
         state[n] = 2
+        return None
 
-    for n in sorted(GRAPH):
-        if n not in state:
-            visit(n)
+    for n in sorted(graph):
+        if n not in state and (found := visit(n)):
+            return found
+    return None
 
 
-def test_the_check_sees_a_circle():
-    """The graph is real: the engine imports the gait, and the package imports the engine."""
+def test_no_import_circle():
+    circle = find_circle(GRAPH)
+    assert circle is None, "import circle: " + " → ".join(circle or [])
+
+
+def test_the_circle_check_finds_a_circle_and_reads_real_imports():
+    assert find_circle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_circle({"a": {"b"}, "b": {"c"}, "d": {"a", "c"}}) is None
     assert "poda_hw.locomotion.gait" in GRAPH["poda_hw.locomotion.engine"]
     assert "poda_hw.locomotion.engine" in GRAPH["poda_hw"]
+
+
+#: the engine's layers run on numpy alone (numba only through compiled/backend.py)
+ENGINE_LAYERS = {"errors", "config", "compiled", "limb", "figure.model", "figure.loader", "locomotion", "__init__"}
+
+
+def third_party_imports(path: Path) -> set[str]:
+    """The top-level names of what a module imports from outside poda_hw and the standard library."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names.add(node.module.split(".")[0])
+    return {n for n in names if n != "poda_hw" and n not in sys.stdlib_module_names}
+
+
+@pytest.mark.parametrize("name", sorted(n for n in GRAPH if layer(n) in ENGINE_LAYERS))
+def test_the_engine_imports_numpy_alone(name):
+    allowed = {"numpy", "numba"} if name == "poda_hw.compiled.backend" else {"numpy"}
+    extra = third_party_imports(modules()[name]) - allowed
+    assert not extra, f"{name} imports {sorted(extra)}: the engine depends on numpy (numba in compiled/backend.py)"
+
+
+def test_mujoco_is_imported_only_by_sim_and_the_cli():
+    wrong = sorted(n for n, p in modules().items() if "mujoco" in third_party_imports(p)
+                   and layer(n) not in ("sim", "cli"))
+    assert not wrong, f"{wrong} import mujoco"
