@@ -19,17 +19,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from poda_hw import load_figure  # noqa: E402
-from poda_hw.locomotion.engine import Engine  # noqa: E402
-from poda_hw.locomotion.gait import named_gait  # noqa: E402
-from poda_hw.sim.mjcf import ModelOptions  # noqa: E402
-from poda_hw.sim.preview import physics_preview  # noqa: E402
+from poda_hw import load_figure
+from poda_hw.locomotion.engine import Engine
+from poda_hw.locomotion.gait import named_gait
+from poda_hw.sim.mjcf import ModelOptions
+from poda_hw.sim.preview import physics_preview
 
 #: (figure, gait, servo profile): the servo quadruped's rig has XL430s, the hexapod's AX-12As; the
 #: insect has no rig (XL430)

@@ -9,11 +9,9 @@ import argparse
 import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-from poda_hw import load_figure  # noqa: E402
-from poda_hw.sim.mjfigure import MjFigure  # noqa: E402
-from poda_hw.sim.video import Renderer  # noqa: E402
+from poda_hw import load_figure
+from poda_hw.sim.mjfigure import MjFigure
+from poda_hw.sim.video import Renderer
 
 
 def main() -> None:

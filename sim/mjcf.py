@@ -253,7 +253,7 @@ def figure_mjcf(figure: Figure, options: ModelOptions | None = None) -> str:
 
 def build_model(figure: Figure, options: ModelOptions | None = None):
     """A compiled `mujoco.MjModel` of `figure`."""
-    import mujoco
+    from .mj import mujoco
     return mujoco.MjModel.from_xml_string(figure_mjcf(figure, options))
 
 
@@ -266,7 +266,7 @@ class Layout:
     """
 
     def __init__(self, model, figure: Figure):
-        import mujoco
+        from .mj import mujoco
         obj = mujoco.mjtObj
         jid = [mujoco.mj_name2id(model, obj.mjOBJ_JOINT, n) for n in figure.joint_names]
         self.qpos = np.array([model.jnt_qposadr[j] for j in jid], dtype=np.int64)

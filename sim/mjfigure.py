@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-import mujoco  # noqa: E402
-
-from .mjcf import Layout, ModelOptions, build_model, mat2quat  # noqa: E402
+from .mj import mujoco
+from .mjcf import Layout, ModelOptions, build_model, mat2quat
 
 
 class MjFigure:

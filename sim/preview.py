@@ -15,19 +15,16 @@ z), whether it fell, the largest foot slip while in contact and the number of fr
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-import mujoco  # noqa: E402
-
-from ..locomotion.engine import Engine, Frame  # noqa: E402
-from ..locomotion.path import BodyPath  # noqa: E402
-from .mjcf import ModelOptions  # noqa: E402
-from .mjfigure import MjFigure  # noqa: E402
+from ..locomotion.engine import Engine, Frame
+from ..locomotion.path import BodyPath
+from .mj import mujoco
+from .mjcf import ModelOptions
+from .mjfigure import MjFigure
 
 #: the figure counts as fallen below this uprightness, or with its root below this fraction of the
 #: standing height

@@ -13,10 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-import mujoco  # noqa: E402
-
-from ..errors import PodaError  # noqa: E402
+from ..errors import PodaError
+from .mj import mujoco
 
 FORMATS = (".mp4", ".gif")
 

@@ -1,6 +1,9 @@
 """Previews: the kinematic one plays the engine exactly; the physics one reports what MuJoCo did."""
 
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -139,7 +142,7 @@ def test_contact_point_velocity_is_the_rigid_body_velocity_of_the_lowest_point()
     fig = load_figure("servo_quadruped")
     mjf = MjFigure(fig)
     mjf.set_pose(np.eye(4), fig.reference_q)
-    import mujoco
+    from poda_hw.sim.mj import mujoco
     d = mjf.data
     d.qvel[:] = 0.0
     d.qvel[0] = 0.1                                       # body slides along x at 0.1 m/s
@@ -187,3 +190,44 @@ def test_preview_cli_refuses_bad_requests_in_one_line(tmp_path, capsys, monkeypa
     assert "needs a display" in err and "Traceback" not in err
     assert main(["preview", "servo_quadruped", "--servo", "MG996R"]) == 1
     assert "known profiles" in capsys.readouterr().err
+
+
+#: code paths that load MuJoCo first in a process: the demo's twin run (stopped at its first call after
+#: its imports), the preview modules, the model builder
+FIRST_MUJOCO = {
+    "demo": "import poda_hw.cli.demo as demo\n"
+            "assert 'mujoco' not in sys.modules\n"
+            "class Stop(Exception): pass\n"
+            "def stop(*a, **k): raise Stop\n"
+            "demo.load_rig = stop\n"
+            "try:\n    demo.twin_run(None, [], None)\nexcept Stop:\n    pass\n",
+    "sim.preview": "import poda_hw.sim.preview\n",
+    "sim.video": "import poda_hw.sim.video\n",
+    "sim.mjfigure": "import poda_hw.sim.mjfigure\n",
+    "sim.mjcf": "from poda_hw import load_figure\nfrom poda_hw.sim.mjcf import build_model\n"
+                "build_model(load_figure('servo_quadruped'))\n",
+}
+
+
+def first_mujoco_gl(entry: str, **env: str) -> tuple[str, str]:
+    """(MUJOCO_GL, the module of MuJoCo's GLContext — the backend MuJoCo picked at import) after
+    `entry` loaded MuJoCo in a fresh process with no display and `env` (MUJOCO_GL removed unless given,
+    and PYOPENGL_PLATFORM, which MuJoCo's import in this process set)."""
+    unset = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
+    base = {k: v for k, v in os.environ.items() if k not in unset}
+    code = ("import os, sys\n" + FIRST_MUJOCO[entry] +
+            "import mujoco\nprint(os.environ['MUJOCO_GL'], mujoco.GLContext.__module__)\n")
+    out = subprocess.run([sys.executable, "-c", code], env=base | env, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    gl, module = out.stdout.split()
+    return gl, module
+
+
+@pytest.mark.parametrize("entry", list(FIRST_MUJOCO))
+def test_mujoco_loads_headless_by_default_on_every_path(entry):
+    assert first_mujoco_gl(entry) == ("egl", "mujoco.egl")
+
+
+def test_a_given_mujoco_gl_is_kept():
+    assert first_mujoco_gl("demo", MUJOCO_GL="osmesa") == ("osmesa", "mujoco.osmesa")

@@ -62,9 +62,8 @@ def run(args) -> int:
 def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
     """Stream `frames` through the Dynamixel driver and a pty to the MuJoCo-moved emulated bus;
     render what the twin did and report it."""
-    import mujoco
-
-    from ..sim.preview import report_of  # sets MUJOCO_GL=egl unless given, before mujoco loads
+    from ..sim.mj import mujoco
+    from ..sim.preview import report_of
     from ..sim.twin import Twin
     from ..sim.video import Progress, VideoWriter
 

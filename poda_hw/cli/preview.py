@@ -70,7 +70,7 @@ def run(args) -> int:
     if args.out:
         writer = VideoWriter(args.out, mjf.model, fps=engine.rate_hz / stride, width=width, height=height)
     if args.viewer:
-        import mujoco.viewer
+        import mujoco.viewer  # after the sim imports above: MuJoCo is loaded through sim/mj.py
         viewer = mujoco.viewer.launch_passive(mjf.model, mjf.data)
     progress = Progress(n_frames, f"{engine.figure.name} {'physics' if args.physics else 'kinematic'}")
 
