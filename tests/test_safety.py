@@ -44,7 +44,7 @@ def test_limits_are_the_tighter_of_rig_and_figure_rounded_inwards(tmp_path):
 def test_a_command_beyond_a_limit_is_clamped_and_reported(rig):
     sf = Safety(rig, RATE)
     q = rig.figure.reference_q.copy()
-    sf.start(sf.limit(rig.ticks(q)).goal)
+    sf.start(np.rint(rig.ticks(q)))
     j = rig.joint_names.index("front_right.knee")  # mirrored servo, limits [-150, 0] deg
     q[j] = rig.figure.upper[j] + 0.01
     command = sf.propose(q, frame=7)
@@ -61,14 +61,16 @@ def test_slew_cap_from_the_servos_max_speed(rig):
     sf = Safety(rig, RATE)
     tpr = 4096 / (2 * math.pi)
     assert np.all(sf.cap == math.floor(57 * 2 * math.pi / 60 * tpr / RATE))  # XL430-W250: 57 rpm
-    sf.start(np.full(12, 2048))
-    target = np.full(12, 2048.0)
-    target[1] += 500  # front_left.hip: a jump far beyond one frame's move
-    command = sf.limit(target)
+    q = rig.figure.reference_q.copy()
+    start = np.rint(rig.ticks(q)).astype(np.int64)
+    sf.start(start)
+    q[rig.joint_names.index("front_left.hip")] += 0.5  # 326 ticks: a jump far beyond one frame's move
+    command = sf.propose(q, frame=0)
     sf.commit(command)
     goal = command.goal
-    assert goal[1] - 2048 == sf.cap[1] and command.slewed[1] and sf.slew_counts[1] == 1
-    assert np.all(goal[np.arange(12) != 1] == 2048)
+    i = sf.names.index("front_left.hip")  # sign +1: the goal moves up
+    assert goal[i] - start[i] == sf.cap[i] and command.slewed[i] and sf.slew_counts[i] == 1
+    assert np.array_equal(np.delete(goal, i), np.delete(start, i)) and not command.clamps
 
 
 def test_ramp_reaches_the_target_within_the_cap_every_frame(rig):

@@ -114,10 +114,6 @@ class Safety:
         step = np.clip(goal - last, -self.cap, self.cap)
         return Command(last + step, step != goal - last, clamps)
 
-    def limit(self, target: np.ndarray) -> Command:
-        """(S,) target ticks → the Command that moves towards them from `last` (nothing changes)."""
-        return self._limit(target, self._last)
-
     def propose(self, q: np.ndarray, frame: int) -> Command:
         """Frame `frame`'s joint angles q (n_joints,) rad → its Command (nothing changes). Angles beyond
         the limits are clamped and listed in the Command's `clamps`; a non-finite angle holds the last
