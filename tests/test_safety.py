@@ -141,7 +141,7 @@ def test_every_tick_sent_is_inside_the_limits_and_under_the_slew_cap(rig, gait, 
     frames = list(eng.run(0.25))
     rng = np.random.default_rng(start)
     sf = Safety(rig, RATE)
-    present = rng.integers(0, 4096, sf.n_servos)  # anywhere, even beyond the limits
+    present = rng.integers(0, 4096, rig.n_servos)  # anywhere, even beyond the limits
     sf.start(present)
     sent = [sf.last.copy()]
     for command in sf.ramp(np.rint(rig.ticks(frames[0].q)), 5):

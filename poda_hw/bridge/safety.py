@@ -92,10 +92,6 @@ class Safety:
         self.slew_counts = np.zeros(len(self.joint), dtype=np.int64)
 
     @property
-    def n_servos(self) -> int:
-        return len(self.joint)
-
-    @property
     def last(self) -> np.ndarray:
         """(S,) int64 the last goal committed (the present positions before the first)."""
         if self._last is None:

@@ -144,7 +144,7 @@ class Stream:
         self.period_s = 1.0 / o.rate_hz
         self.safety = Safety(rig, o.rate_hz)
         self.faults = FaultLog({(b.name, s.id): s.joint for b in rig.buses for s in b.servos}, o.silent_frames)
-        self.track = (np.full(self.safety.n_servos, o.track_ticks) if o.track_ticks
+        self.track = (np.full(rig.n_servos, o.track_ticks) if o.track_ticks
                       else 4 * self.safety.cap)
         ends = np.cumsum(rig.bus_sizes).tolist()
         self._slices = [slice(e - n, e) for e, n in zip(ends, rig.bus_sizes)]
@@ -397,7 +397,7 @@ class Stream:
     def arrays(self) -> dict[str, np.ndarray]:
         """Recording arrays of the frames sent (T rows) and the rig's S servos: see docs/bridge.md."""
         sf, n = self.safety, self.rig.n_joints
-        T, S = len(self._frame), sf.n_servos
+        T, S = len(self._frame), self.rig.n_servos
         cmd = np.array(self._cmd, dtype=np.int64).reshape(T, S)
         meas = np.array(self._meas, dtype=np.int64).reshape(T, S)
         q_cmd, q_meas = np.full((T, n), np.nan), np.full((T, n), np.nan)
