@@ -183,6 +183,15 @@ def test_a_broken_rig_gives_no_traceback_from_the_console_script():
         assert len(r.stderr.strip().splitlines()) == 1 and BROKEN[0].name in r.stderr
 
 
+def test_the_emulator_loads_only_for_an_emulated_port():
+    """Every command builds the whole parser; none but `--port emulated` loads the emulated bus (its
+    termios and pty server). A fresh process: this one has the emulator loaded already."""
+    code = ("import contextlib, io, sys\nfrom poda_hw.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n    assert main(['check', 'servo_quadruped']) == 0\n"
+            "print(sorted(m for m in sys.modules if m.startswith('poda_hw.sim') or m in ('termios', 'tty')))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
 
 
 @pytest.mark.parametrize("cmd", [["walk", "servo_quadruped", "--seconds", "1", "--rig", "dxl_quadruped",

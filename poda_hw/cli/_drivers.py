@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from ..bridge.rig import Rig
 from ..drivers.base import BusSpec, Driver
 from ..drivers.registry import load_driver
 from ..errors import PodaError
-from ..sim.bus import EmulatedBus
+
+if TYPE_CHECKING:  # the emulator (termios, a pty server) loads only for --port emulated
+    from ..sim.bus import EmulatedBus
 
 
 def port_overrides(rig: Rig, args: Sequence[str]) -> dict[str, str]:
@@ -32,6 +35,7 @@ def port_overrides(rig: Rig, args: Sequence[str]) -> dict[str, str]:
 def emulated_bus(bus: BusSpec, faults: str | None = None, instant: bool = False,
                  wire_timing: bool = False) -> EmulatedBus:
     """The emulated servos of `bus` (which speaks a wire protocol)."""
+    from ..sim.bus import EmulatedBus
     assert bus.protocol is not None, "the callers refuse a bus without a servo protocol"
     return EmulatedBus(bus.protocol, {s.id: s.model.name for s in bus.servos}, instant=instant,
                        wire_timing=wire_timing, faults=faults, baud=bus.baud)

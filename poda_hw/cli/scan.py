@@ -13,7 +13,6 @@ from ..bridge.rig import PROTOCOL_ALIASES
 from ..drivers.base import BusSpec
 from ..drivers.registry import driver_names, load_driver
 from ..errors import PodaError
-from ..sim.bus import EmulatedBus, parse_servos
 
 #: the model `--port emulated` uses when --servos is not given
 DEFAULT_EMULATED = {"2.0": "XL430-W250", "1.0": "AX-12A", "sts": "STS3215", "scs": "SCS0009"}
@@ -62,6 +61,7 @@ def run(args) -> int:
     name = driver_for(protocol)
     serial_factory, emulated = None, None
     if args.port == "emulated":
+        from ..sim.bus import EmulatedBus, parse_servos
         servos = parse_servos([args.servos or f"1-12:{DEFAULT_EMULATED[protocol]}"])
         emulated = EmulatedBus(protocol, servos, instant=True, baud=args.baud)
         serial_factory = emulated.serial
