@@ -1,9 +1,9 @@
 """The `record` driver: writes every goal it is sent to an .npz (the bus's `port` is the file path).
 
 The file holds `ticks` (n_frames, n_servos) int64, `ids` (n_servos,) and `torque` (n_frames,) bool
-(whether torque was on when the frame was sent); it is written on close. A write that fails (the
-directory gone, the disk full) is returned by `close()` as a `port` fault naming the file, since close
-never raises (drivers/base.py).
+(whether torque was on when the frame was sent); it is written on the first close. A write that fails
+(the directory gone, the disk full, a goal of the wrong length) is returned by `close()` as a `port`
+fault naming the file, since close never raises (drivers/base.py).
 """
 
 from __future__ import annotations
@@ -37,11 +37,21 @@ class RecordDriver(NullDriver):
         self._torque.append(self.torque_on)
 
     def close(self) -> list[BusFault]:
-        faults: list[BusFault] = []
-        if self.path is not None:
-            ticks = np.array(self._ticks, dtype=np.int64).reshape(-1, len(self.bus.servos))
-            try:
-                np.savez(self.path, ticks=ticks, ids=self.bus.ids, torque=np.array(self._torque, dtype=bool))
-            except OSError as e:
-                faults.append(BusFault(self.bus.name, None, "port", None, 0, f"cannot write {self.path}: {e}"))
+        path, self.path = self.path, None  # written once: closing again writes nothing
+        faults = self._save(path) if path is not None else []
         return faults + super().close()
+
+    def _save(self, path: Path) -> list[BusFault]:
+        """Write the goals to `path`; what stops it is returned as a `port` fault naming the file."""
+        n = len(self.bus.servos)
+        wrong = [k for k, t in enumerate(self._ticks) if t.shape != (n,)]
+        if wrong:
+            why = f"goal {wrong[0]} has {self._ticks[wrong[0]].size} ticks for the bus's {n} servos"
+        else:
+            try:
+                np.savez(path, ticks=np.array(self._ticks, dtype=np.int64).reshape(-1, n), ids=self.bus.ids,
+                         torque=np.array(self._torque, dtype=bool))
+                return []
+            except OSError as e:
+                why = str(e)
+        return [BusFault(self.bus.name, None, "port", None, 0, f"cannot write {path}: {why}")]

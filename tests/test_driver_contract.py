@@ -150,3 +150,34 @@ def test_close_never_raises_when_the_port_has_failed(made):
     made.break_port()
     faults = made.driver.close()
     assert isinstance(faults, list) and all(isinstance(f, BusFault) for f in faults)
+
+
+# -- the record driver's file ----------------------------------------------------------------------------
+
+def _opened_record(tmp_path) -> tuple[Driver, Setup]:
+    (ep,) = [ep for ep in entry_points(group=GROUP) if ep.name == "record"]
+    s = _record(ep.load(), tmp_path)
+    s.driver.open()
+    s.driver.torque(True)
+    return s.driver, s
+
+
+def test_record_writes_its_file_once(tmp_path):
+    d, _ = _opened_record(tmp_path)
+    d.write_goal(np.arange(12))
+    assert d.close() == []
+    path = tmp_path / "rec" / "r.npz"
+    with np.load(path) as f:
+        assert f["ticks"].tolist() == [list(range(12))] and f["torque"].tolist() == [True]
+    path.unlink()
+    assert d.close() == [] and not path.exists()    # a second close rewrites nothing
+
+
+def test_record_close_reports_a_goal_of_the_wrong_length_without_raising(tmp_path):
+    d, made = _opened_record(tmp_path)
+    d.write_goal(np.arange(12))
+    d.write_goal(np.arange(11))
+    (fault,) = d.close()
+    assert isinstance(fault, BusFault) and fault.kind == "port"
+    assert "r.npz" in str(fault) and "goal 1 has 11 ticks" in str(fault)
+    assert not made.torque().any()
