@@ -36,11 +36,11 @@ class _World:
     def __init__(self, rig: Rig):
         # MuJoCo is imported when a driver opens (as the SDKs are), so the driver loads without the extra
         from .mjfigure import MjFigure
-        from .twin import servo_profile_of, ticks_per_rad
+        from .twin import servo_profile_of
         self.rig = rig
         self.mjf = MjFigure(rig.figure, ModelOptions(servo=servo_profile_of(rig)))
         act = self.mjf.layout.actuators
-        self.ticks_per_rad = ticks_per_rad(rig)  # per bus, (n_servos,)
+        self.ticks_per_rad = rig.split(rig.servo_ticks_per_rad)  # per bus, (n_servos,) signed
         self.kp = self.mjf.model.actuator_gainprm[act, 0].copy()
         self.stall = self.mjf.model.actuator_forcerange[act, 1].copy()
         self.torque_on = np.zeros(rig.n_joints, dtype=bool)

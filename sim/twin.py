@@ -37,12 +37,6 @@ def servo_profile_of(rig: Rig) -> str:
     return names.most_common(1)[0][0] if names else next(iter(SERVOS))
 
 
-def ticks_per_rad(rig: Rig) -> list[np.ndarray]:
-    """Per bus, (n_servos,) each servo's signed ticks per radian, read off the rig's own tick map."""
-    n = rig.n_joints
-    return [(a - z) / 100.0 for a, z in zip(rig.to_ticks(np.full(n, 100.0)), rig.to_ticks(np.zeros(n)))]
-
-
 class Twin:
     """MuJoCo physics behind `buses` ({bus name: EmulatedBus}) of `rig`. Start the figure standing at
     its reference pose, feet on the ground (`place()`); `mjf` is the MuJoCo state (MjFigure)."""
@@ -67,7 +61,7 @@ class Twin:
             for s in servos:
                 s.external = True
             self._servos.append(servos)
-        self._ticks_per_rad = ticks_per_rad(rig)
+        self._ticks_per_rad = rig.split(rig.servo_ticks_per_rad)  # per bus, (n_servos,) signed
         self.q_goal = rig.figure.reference_q.copy()
         self.t_s = 0.0
         self.lock = threading.RLock()
