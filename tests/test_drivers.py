@@ -16,18 +16,25 @@ from poda_hw.errors import PodaError
 from poda_hw.sim.bus import EmulatedBus
 from tests.conftest import needs
 
-# every protocol, both SDKs: the whole file needs both extras
-pytestmark = [pytest.mark.dynamixel, pytest.mark.feetech]
-dynamixel_sdk = needs("dynamixel")
-scservo_sdk = needs("feetech")
-
-# (protocol, model, driver class, SDK module) for every protocol the drivers speak.
+# protocol -> (model, driver class, marker of its SDK's extra) for every protocol the drivers speak; each
+# test is marked with the extras it needs, so one SDK missing skips only its own tests
 KINDS = {
-    "2.0": ("XL430-W250", DynamixelDriver, dynamixel_sdk),
-    "1.0": ("AX-12A", DynamixelDriver, dynamixel_sdk),
-    "sts": ("STS3215", FeetechDriver, scservo_sdk),
-    "scs": ("SCS0009", FeetechDriver, scservo_sdk),
+    "2.0": ("XL430-W250", DynamixelDriver, "dynamixel"),
+    "1.0": ("AX-12A", DynamixelDriver, "dynamixel"),
+    "sts": ("STS3215", FeetechDriver, "feetech"),
+    "scs": ("SCS0009", FeetechDriver, "feetech"),
 }
+
+
+def sdk(protocol: str):
+    """The SDK module `protocol`'s driver runs on (the test is marked with its extra)."""
+    return needs(KINDS[protocol][2])
+
+
+def with_sdk(*values):
+    """pytest.param(*values) marked with the extra of the protocol among them."""
+    (protocol,) = [v for v in values if isinstance(v, str) and v in KINDS]
+    return pytest.param(*values, marks=getattr(pytest.mark, KINDS[protocol][2]))
 
 
 def bus_spec(protocol: str, n: int = 12, watchdog_ms: int = 0, models: dict[int, str] | None = None) -> BusSpec:
@@ -71,7 +78,7 @@ def opened():
 
 # -- driving 12 servos ---------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("rig_name, protocol", [("dxl_quadruped", "2.0"), ("sts_quadruped", "sts")])
+@pytest.mark.parametrize("rig_name, protocol", [with_sdk("dxl_quadruped", "2.0"), with_sdk("sts_quadruped", "sts")])
 def test_drives_twelve_servos_with_one_sync_write_per_frame(rig_name, protocol, opened):
     rig = load_rig(rig_name)
     bus = emulated(protocol)
@@ -100,7 +107,7 @@ def test_drives_twelve_servos_with_one_sync_write_per_frame(rig_name, protocol, 
     assert not any(s.torque_enabled for s in bus.servos)
 
 
-@pytest.mark.parametrize("protocol", ["1.0", "scs"])
+@pytest.mark.parametrize("protocol", [with_sdk("1.0"), with_sdk("scs")])
 def test_protocols_without_sync_read_read_servo_by_servo(protocol, opened):
     spec = bus_spec(protocol)
     bus = emulated(protocol)
@@ -121,7 +128,7 @@ def test_protocols_without_sync_read_read_servo_by_servo(protocol, opened):
     assert not any(s.torque_enabled for s in bus.servos)
 
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts"])
+@pytest.mark.parametrize("protocol", [with_sdk("2.0"), with_sdk("sts")])
 def test_sync_read_is_one_packet(protocol, opened):
     bus = emulated(protocol)
     d = opened(bus, bus_spec(protocol))
@@ -131,7 +138,7 @@ def test_sync_read_is_one_packet(protocol, opened):
     assert bus.stats["packets"] - before.get("packets", 0) == 1
 
 
-@pytest.mark.parametrize("protocol", list(KINDS))
+@pytest.mark.parametrize("protocol", [with_sdk(p) for p in KINDS])
 def test_configure_writes_limits_mode_and_return_delay(protocol, opened):
     spec = bus_spec(protocol, n=3, watchdog_ms=100 if protocol == "2.0" else 0)
     bus = emulated(protocol, n=3)
@@ -154,6 +161,7 @@ def _reg(protocol: str, name: str) -> tuple[int, int]:
     return getattr(MODELS[KINDS[protocol][0]], name)
 
 
+@pytest.mark.dynamixel
 def test_watchdog_stops_a_servo_when_the_stream_stops(opened):
     bus = emulated("2.0", n=2)
     d = opened(bus, bus_spec("2.0", n=2, watchdog_ms=100))
@@ -173,7 +181,7 @@ def test_watchdog_stops_a_servo_when_the_stream_stops(opened):
 
 # -- refusing the wrong servo ------------------------------------------------------------------------
 
-@pytest.mark.parametrize("protocol, other", [("2.0", "XM430-W350"), ("sts", None)])
+@pytest.mark.parametrize("protocol, other", [with_sdk("2.0", "XM430-W350"), with_sdk("sts", None)])
 def test_model_mismatch_is_refused_naming_the_id(protocol, other, opened):
     if other is None:  # STS bus: a servo answering with a different model number
         bus = emulated(protocol)
@@ -190,13 +198,14 @@ def test_model_mismatch_is_refused_naming_the_id(protocol, other, opened):
     assert "\n" not in msg
 
 
+@pytest.mark.dynamixel
 def test_a_missing_servo_is_reported_by_id(opened):
     bus = emulated("2.0", n=11)
     d = opened(bus, bus_spec("2.0"))
     with pytest.raises(BusFault) as e:
         d.identify()
     assert e.value.servo_id == 12 and e.value.kind == "timeout"
-    assert e.value.code == dynamixel_sdk.COMM_RX_TIMEOUT
+    assert e.value.code == sdk("2.0").COMM_RX_TIMEOUT
 
 
 # -- faults give the SDK's own results -----------------------------------------------------------------
@@ -210,34 +219,34 @@ def _read_fault(protocol: str, faults: str, opened) -> tuple[EmulatedBus, BusFau
     return bus, e.value
 
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts", "1.0"])
+@pytest.mark.parametrize("protocol", [with_sdk("2.0"), with_sdk("sts"), with_sdk("1.0")])
 def test_dropped_replies_are_timeouts(protocol, opened):
     bus, f = _read_fault(protocol, "drop=1.0", opened)
-    assert (f.kind, f.code, f.servo_id) == ("timeout", KINDS[protocol][2].COMM_RX_TIMEOUT, 1)
+    assert (f.kind, f.code, f.servo_id) == ("timeout", sdk(protocol).COMM_RX_TIMEOUT, 1)
     assert bus.stats["dropped"] >= 1
 
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts", "scs"])
+@pytest.mark.parametrize("protocol", [with_sdk("2.0"), with_sdk("sts"), with_sdk("scs")])
 def test_corrupt_replies_are_corrupt(protocol, opened):
-    sdk = KINDS[protocol][2]
+    module = sdk(protocol)
     _, f = _read_fault(protocol, "corrupt=1.0", opened)
-    assert (f.kind, f.code, f.servo_id) == ("corrupt", sdk.COMM_RX_CORRUPT, 1)
-    assert str(sdk.COMM_RX_CORRUPT) in str(f)
+    assert (f.kind, f.code, f.servo_id) == ("corrupt", module.COMM_RX_CORRUPT, 1)
+    assert str(module.COMM_RX_CORRUPT) in str(f)
 
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts", "1.0"])
+@pytest.mark.parametrize("protocol", [with_sdk("2.0"), with_sdk("sts"), with_sdk("1.0")])
 def test_a_silenced_id_is_named(protocol, opened):
-    sdk = KINDS[protocol][2]
+    module = sdk(protocol)
     bus = emulated(protocol, n=6, faults="silence=4")
     d = opened(bus, bus_spec(protocol, n=6))
     with pytest.raises(BusFault) as e:
         d.read_present()
-    assert (e.value.kind, e.value.code, e.value.servo_id) == ("timeout", sdk.COMM_RX_TIMEOUT, 4)
+    assert (e.value.kind, e.value.code, e.value.servo_id) == ("timeout", module.COMM_RX_TIMEOUT, 4)
     # the servos before and after it still answer on their own
     assert d.scan([3, 4, 5])[0].id == 3 and [i.id for i in d.scan([3, 4, 5])] == [3, 5]
 
 
-@pytest.mark.parametrize("protocol, status_bit", [("2.0", 0x80), ("sts", 0x20), ("1.0", 0x20)])
+@pytest.mark.parametrize("protocol, status_bit", [with_sdk("2.0", 0x80), with_sdk("sts", 0x20), with_sdk("1.0", 0x20)])
 def test_a_hardware_error_shows_in_health_and_refuses_torque(protocol, status_bit, opened):
     bus = emulated(protocol, n=4)
     d = opened(bus, bus_spec(protocol, n=4))
@@ -254,7 +263,7 @@ def test_a_hardware_error_shows_in_health_and_refuses_torque(protocol, status_bi
     assert [s.torque_enabled for s in bus.servos] == [True, True, False, True]
 
 
-@pytest.mark.parametrize("protocol", ["2.0", "sts"])
+@pytest.mark.parametrize("protocol", [with_sdk("2.0"), with_sdk("sts")])
 @pytest.mark.parametrize("transport", ["in-process", "pty"])
 def test_a_vanished_port_is_a_port_fault_and_close_still_returns(protocol, transport, opened):
     import dataclasses
@@ -284,7 +293,7 @@ def test_a_vanished_port_is_a_port_fault_and_close_still_returns(protocol, trans
 
 # -- the pty: the SDKs open /dev/pts/N unmodified -----------------------------------------------------
 
-@pytest.mark.parametrize("rig_name, protocol", [("dxl_quadruped", "2.0"), ("sts_quadruped", "sts")])
+@pytest.mark.parametrize("rig_name, protocol", [with_sdk("dxl_quadruped", "2.0"), with_sdk("sts_quadruped", "sts")])
 def test_over_a_pty(rig_name, protocol):
     import dataclasses
     rig = load_rig(rig_name)
@@ -305,6 +314,7 @@ def test_over_a_pty(rig_name, protocol):
         assert not any(s.torque_enabled for s in bus.servos)
 
 
+@pytest.mark.dynamixel
 def test_over_a_pty_replies_that_come_later_are_waited_for_not_missed():
     # statuses held back 3 ms and spaced by their wire time: the port waits in select() for the
     # missing bytes up to the SDK's packet timeout, so every one of them is read
@@ -327,6 +337,7 @@ def test_over_a_pty_replies_that_come_later_are_waited_for_not_missed():
     assert bus.stats["delayed"] >= 36
 
 
+@pytest.mark.dynamixel
 def test_a_port_that_will_not_open_is_named():
     d = DynamixelDriver(BusSpec("main", "dynamixel", "/dev/no-such-adapter", 1_000_000, "2.0"))
     with pytest.raises(PodaError) as e:
@@ -336,6 +347,7 @@ def test_a_port_that_will_not_open_is_named():
 
 # -- Feetech byte order is process-global ------------------------------------------------------------
 
+@pytest.mark.feetech
 def test_feetech_refuses_sts_and_scs_in_one_process(opened):
     sts = emulated("sts", n=2)
     scs = emulated("scs", n=2)
@@ -355,7 +367,7 @@ def test_feetech_refuses_sts_and_scs_in_one_process(opened):
 
 # -- scan ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("protocol", list(KINDS))
+@pytest.mark.parametrize("protocol", [with_sdk(p) for p in KINDS])
 def test_scan_finds_the_servos(protocol):
     bus = emulated(protocol, n=12)
     d = driver_on(bus, BusSpec("scan", "x", "emulated", 1_000_000, protocol))
@@ -370,8 +382,10 @@ def test_scan_finds_the_servos(protocol):
     assert {i.firmware for i in found} == {SIM[KINDS[protocol][0]].firmware}
 
 
+@pytest.mark.dynamixel
+@pytest.mark.feetech
 def test_sdk_baud_lists_match_the_drivers():
     candidates = sorted(set(DynamixelDriver.bauds) | set(FeetechDriver.bauds) | {1234, 76800, 4500000})
-    for cls, sdk in ((DynamixelDriver, dynamixel_sdk), (FeetechDriver, scservo_sdk)):
-        port = sdk.PortHandler("unused")
+    for cls, protocol in ((DynamixelDriver, "2.0"), (FeetechDriver, "sts")):
+        port = sdk(protocol).PortHandler("unused")
         assert [b for b in candidates if port.getCFlagBaud(b) > 0] == list(cls.bauds)
