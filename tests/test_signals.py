@@ -1,7 +1,10 @@
 """SIGINT and SIGTERM mid-stream: `poda walk --rig --port <pty>` in a subprocess, the emulated bus served
-by this test. Torque goes off on every servo soon after the signal, the exit status is 128 + signal, and
-the recording holds every frame up to the last one sent. How soon torque goes off is bench/'s to measure:
-here a generous bound only guards against a hang."""
+by this test. The signal is sent while the bus answers a feedback read (so the stream is between two
+sends, and every byte it wrote before is on the bus): at most one more goal reaches the bus after it
+(a slot already past its signal check), then torque goes off on every servo before the process ends;
+the exit status is 128 + signal and the recording holds every frame up to the last one sent. No wall
+clock decides: the bus's own order of writes does. How soon torque goes off in seconds is bench/'s to
+measure."""
 
 from __future__ import annotations
 
@@ -20,6 +23,29 @@ from poda_hw.bridge.shutdown import Interrupted, Signals, exit_code
 from tests.conftest import emulated_bus
 
 POD = Path(sys.executable).with_name("poda")
+
+
+def signal_on_a_feedback_read(servo, proc: subprocess.Popen, signum: int, armed) -> list[str]:
+    """Log, in the bus's order, what `servo` is sent: "goal" for a goal write, "torque 0|1" for a
+    torque write; and "signal" when, `armed()` once, the first present-position read arrives — in
+    which the signal is sent to `proc` before the read is answered."""
+    log: list[str] = []
+    goal, torque = servo.model.reg("goal_position").addr, servo.model.reg("torque_enable").addr
+    present = servo.model.reg("present_position").addr
+    write, read = servo.bus_write, servo.bus_read
+
+    def bus_write(addr: int, data: bytes):
+        log.append("goal" if addr == goal else f"torque {data[0]}" if addr == torque else f"write {addr}")
+        return write(addr, data)
+
+    def bus_read(addr: int, length: int):
+        if addr == present and "signal" not in log and armed():
+            proc.send_signal(signum)
+            log.append("signal")
+        return read(addr, length)
+
+    servo.bus_write, servo.bus_read = bus_write, bus_read
+    return log
 
 
 def wait_for(cond, timeout_s: float, step_s: float = 0.0005) -> float | None:
@@ -46,20 +72,25 @@ def test_signal_mid_stream_turns_torque_off_and_keeps_the_recording(tmp_path, si
                                  "--seconds", "0", "--preflight", "3", "--period", "2.5", "--rate", "50",
                                  "--soft-start", "0.1", "--feedback-every", "5", "--record", str(out)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        streaming = []
+        log = signal_on_a_feedback_read(bus.servo(ids[0]), proc, signum, lambda: bool(streaming))
         try:
             assert wait_for(lambda: all(bus.servo(i).torque_enabled for i in ids), 30.0) is not None, \
                 proc.stderr.read() if proc.poll() is not None else "torque never came on"
             time.sleep(0.6)  # streaming frames now
-            proc.send_signal(signum)
-            off = wait_for(lambda: not any(bus.servo(i).torque_enabled for i in ids), 10.0)  # hang guard
-            rc = proc.wait(10)
+            streaming.append(True)
+            rc = proc.wait(30)  # a hang guard only
+            torque_at_exit = [bus.servo(i).torque_enabled for i in ids]
         finally:
             if proc.poll() is None:
                 proc.kill()
         err = proc.stderr.read()
         last_goal = np.array([bus.servo(i).goal_ticks for i in ids])
-    assert off is not None, "torque still on 10 s after the signal"
     assert rc == code, err
+    after = log[log.index("signal") + 1:]
+    assert after.count("goal") <= 1, after                     # at most the one slot already sending
+    assert "torque 0" in after and "goal" not in after[after.index("torque 0"):]
+    assert not any(torque_at_exit)                              # off on the bus before the process ended
     assert "Traceback" not in err
     rec = load(out)
     assert rec.settings["stream"]["reason"] == signal.Signals(signum).name
