@@ -92,10 +92,6 @@ class Safety:
         self.slew_counts = np.zeros(len(self.joint), dtype=np.int64)
 
     @property
-    def n_servos(self) -> int:
-        return len(self.joint)
-
-    @property
     def last(self) -> np.ndarray:
         """(S,) int64 the last goal committed (the present positions before the first)."""
         if self._last is None:
@@ -113,10 +109,6 @@ class Safety:
             return Command(goal, np.zeros(len(goal), dtype=bool), clamps)
         step = np.clip(goal - last, -self.cap, self.cap)
         return Command(last + step, step != goal - last, clamps)
-
-    def limit(self, target: np.ndarray) -> Command:
-        """(S,) target ticks → the Command that moves towards them from `last` (nothing changes)."""
-        return self._limit(target, self._last)
 
     def propose(self, q: np.ndarray, frame: int) -> Command:
         """Frame `frame`'s joint angles q (n_joints,) rad → its Command (nothing changes). Angles beyond
