@@ -50,7 +50,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=60)
     args = ap.parse_args(argv)
-    print(f"back end: {bk.backend().name}; block = {BLOCK} frames; budget {BUDGET_US:g} µs/frame\n")
+    print(f"back end: {bk.kernels().name}; block = {BLOCK} frames; budget {BUDGET_US:g} µs/frame\n")
     print("| figure | path | body | poses(k0, 64) µs/frame (median) | min | pose(k) µs (median) |")
     print("|---|---|---|---:|---:|---:|")
     for figure in FIGURES:

@@ -22,10 +22,10 @@ def test_no_numba_switch_selects_every_fallback_and_never_imports_numba():
     code = ("import sys; from poda_hw import ConnectorSolver, LegSolver, load_figure; "
             "from poda_hw.compiled import backend, body_kernels as bk; f = load_figure('biped'); "
             "print(backend.HAVE_NUMBA, LegSolver(f).backend, ConnectorSolver(f.legs[0]).backend, "
-            "bk.backend().name, 'numba' in sys.modules)")
+            "bk.kernels().name, 'numba' in sys.modules)")
     env = dict(os.environ, PODA_HW_NO_NUMBA="1")
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    assert done.stdout.split() == ["False", "numpy", "numpy", "python", "False"]
+    assert done.stdout.split() == ["False", "numpy", "numpy", "numpy", "False"]
 
 
 def test_only_the_backend_imports_numba():
@@ -36,7 +36,7 @@ def test_only_the_backend_imports_numba():
 
 def test_a_refused_back_end_names_the_choices():
     with pytest.raises(ValueError, match="'numba' or 'numpy'"):
-        backend.use_numba("fortran", "numpy")
+        backend.use_numba("fortran")
 
 
 def test_the_cache_key_follows_every_kernel_source(tmp_path):

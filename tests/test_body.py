@@ -4,7 +4,6 @@ forget, both kernel back ends, and the kinematic body on its path."""
 import numpy as np
 import pytest
 
-from poda_hw.compiled import body_kernels as bk
 from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.figure.model import Dynamics
 from poda_hw.locomotion.body import FrameStore, KinematicBody
@@ -25,15 +24,15 @@ def _rear(x=-0.3):
     return T
 
 
-def dynamic(path="circle:1.0", gait="walk", speed=0.2, legs=QUAD, names=QUAD_NAMES):
+def dynamic(path="circle:1.0", gait="walk", speed=0.2, legs=QUAD, names=QUAD_NAMES, backend=None):
     g = named_gait(gait, legs, names, speed_mps=speed, stroke_m=0.08)
     sections = np.array([0 if x > 0 else 1 for x in legs[:, 0]])
-    return DynamicBody(parse_path(path, speed), Schedule(g), DT, 0.2, Dynamics(), sections,
-                       [3.0, 2.0], [np.eye(4), _rear()])
+    return DynamicBody(parse_path(path, speed).with_backend(backend), Schedule(g, backend=backend), DT, 0.2,
+                       Dynamics(), sections, [3.0, 2.0], [np.eye(4), _rear()], backend=backend)
 
 
-def kinematic(path="circle:1.0", speed=0.2):
-    return KinematicBody(parse_path(path, speed), DT, 0.2)
+def kinematic(path="circle:1.0", speed=0.2, backend=None):
+    return KinematicBody(parse_path(path, speed).with_backend(backend), DT, 0.2, backend=backend)
 
 
 def insect():
@@ -127,16 +126,12 @@ def test_forget_before_keeps_memory_flat_and_later_frames_exact(make):
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 @pytest.mark.parametrize("make", [dynamic, kinematic])
 @pytest.mark.parametrize("path", ["circle:1.0", "configs/paths/slalom.toml"])
-def test_python_and_numba_back_ends_agree(make, path):
-    bk.use("numba")
-    try:
-        fast = make(path)
-        expect = fast.poses(-10, 260), fast.progress(-10, 260)
-        bk.use("python")
-        slow = make(path)
-        got = slow.poses(-10, 260), slow.progress(-10, 260)
-    finally:
-        bk.use(None)
+def test_numpy_and_numba_back_ends_agree(make, path):
+    fast, slow = make(path, backend="numba"), make(path, backend="numpy")
+    assert (fast.kernels.name, fast.path.kernels.name, slow.kernels.name, slow.path.kernels.name) == \
+        ("numba", "numba", "numpy", "numpy")
+    expect = fast.poses(-10, 260), fast.progress(-10, 260)
+    got = slow.poses(-10, 260), slow.progress(-10, 260)
     for a, b in zip(got, expect):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 

@@ -4,8 +4,8 @@
 - `@jit` / `@jit(inline=True)`: marks a kernel of `poda_hw.compiled`. It stays a plain Python function
   (nothing imports numba) until `compile_kernels()` runs; `inline=True` asks numba to inline it into its
   callers (small helpers: a call passing arrays costs more than their bodies).
-- `use_numba(name, fallback)`: every solver's back-end choice — None (numba when `HAVE_NUMBA`),
-  "numba" (refused without it) or the caller's own fallback name; compiles the kernels when numba.
+- `use_numba(name)`: every back-end choice of poda_hw (the solvers', the body kernels') — None (numba
+  when `HAVE_NUMBA`), "numba" (refused without it) or "numpy"; compiles the kernels when numba.
 - `compile_kernels()`: imports every module of `poda_hw.compiled` (so every kernel is marked), wraps
   each kernel in `numba.njit(cache=True, nogil=True)` and puts the dispatcher wherever a module of the
   package held the Python function, so kernels call each other compiled, across modules too.
@@ -51,10 +51,10 @@ def jit(fn: F | None = None, *, inline: bool = False) -> Any:
     return mark if fn is None else mark(fn)
 
 
-def use_numba(name: str | None, fallback: str) -> bool:
-    """True for the numba back end: `name` None (numba when available), "numba", or `fallback` (False)."""
-    if name not in (None, "numba", fallback):
-        raise ValueError(f"backend must be 'numba' or {fallback!r}, got {name!r}")
+def use_numba(name: str | None) -> bool:
+    """True for the numba back end: `name` None (numba when available), "numba", or "numpy" (False)."""
+    if name not in (None, "numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {name!r}")
     if name == "numba" and not HAVE_NUMBA:
         raise ValueError("backend 'numba' asked for, but numba is not installed (or PODA_HW_NO_NUMBA=1)")
     numba = HAVE_NUMBA if name is None else name == "numba"

@@ -2,10 +2,11 @@
 body recursions over a block of frames, per-leg cycle look-ups (support, the vertical superposition)
 and pose assembly.
 
-Each kernel is plain Python over scalars and arrays, marked by `backend.jit`. `backend()` gives them
-compiled (`backend.compile_kernels`, on first use, not with `poda_hw`) when numba is chosen — by default
-when `backend.HAVE_NUMBA` — or else the same functions uncompiled: the same numbers (to libm rounding),
-slower. `use("python" | "numba" | None)` chooses (tests compare the two).
+Each kernel is plain Python over scalars and arrays, marked by `backend.jit`. `kernels(backend)` gives
+them compiled (`backend.compile_kernels`, on first use, not with `poda_hw`) for "numba" — the default
+when `backend.HAVE_NUMBA` — or, for "numpy", the same functions uncompiled over the same NumPy arrays:
+the same numbers (to libm rounding), slower. Each body-model object (`BodyPath`, `Schedule`, the body
+models) takes its kernels once, from its own `backend` argument, as `LegSolver` does (tests compare the two).
 
 Packed tables (`BodyPath.tables()`):
 - `pt` (6,): closed (1/0), length_m, u_max, n_segments, n_speed_keys, Newton tolerance;
@@ -26,9 +27,7 @@ from .backend import jit
 
 #: the schedule's tolerance on times (locomotion.schedule.EPS_S)
 EPS = 1e-9
-_py: dict = {}
-_numba = _backend.HAVE_NUMBA
-_nb: types.SimpleNamespace | None = None
+_py: dict = {}           # kernel name -> its Python function (the registry of `_jit`, filled at import)
 
 
 def _jit(fn):
@@ -37,25 +36,12 @@ def _jit(fn):
     return jit(fn)
 
 
-def use(name: str | None) -> None:
-    """Choose the back end: "numba", "python", or None (numba when available)."""
-    global _numba
-    _numba = _backend.use_numba(name, "python")
-
-
-def backend() -> types.SimpleNamespace:
-    """The kernels of the chosen back end (compiled on first call when numba is used)."""
-    global _nb
-    if not _numba:
+def kernels(backend: str | None = None) -> types.SimpleNamespace:
+    """The kernels of `backend` ("numba", "numpy", or None: numba when available; `backend.use_numba`),
+    by name, and `name` the back end's; compiled on first use of numba."""
+    if not _backend.use_numba(backend):
         return _PY
-    if _nb is None:
-        _backend.compile_kernels()
-        _nb = types.SimpleNamespace(**{n: globals()[n] for n in _py}, name="numba")
-    return _nb
-
-
-def is_numba() -> bool:
-    return _numba
+    return types.SimpleNamespace(**{n: globals()[n] for n in _py}, name="numba")
 
 
 # -- spline and arclength ------------------------------------------------------------------------
@@ -470,5 +456,5 @@ def yaw(cyc, cnt, vel, vbase, j0, dt, ys, alpha, committed, out_yaw, out_omega, 
 # the uncompiled back end: copies of the kernels that call each other uncompiled, whatever numba did
 _py_globals = dict(globals())
 _PY = types.SimpleNamespace(**{n: types.FunctionType(f.__code__, _py_globals, n, f.__defaults__)
-                               for n, f in _py.items()}, name="python")
+                               for n, f in _py.items()}, name="numpy")
 _py_globals.update({n: getattr(_PY, n) for n in _py})

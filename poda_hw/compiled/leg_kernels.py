@@ -186,7 +186,7 @@ class LegSolver:
     """
 
     def __init__(self, figure, backend: str | None = None):
-        self.backend = "numba" if use_numba(backend, "numpy") else "numpy"
+        self.backend = "numba" if use_numba(backend) else "numpy"
         self.figure = figure
         legs = figure.legs
         self.leg_names = [c.name for c in legs]

@@ -145,7 +145,7 @@ class ConnectorSolver:
     """
 
     def __init__(self, chain, backend: str | None = None):
-        self.backend = "numba" if use_numba(backend, "numpy") else "numpy"
+        self.backend = "numba" if use_numba(backend) else "numpy"
         self.chain = chain
         self.n = n = chain.n
         self.scale = max(chain.reach(), 1e-9)

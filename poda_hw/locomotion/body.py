@@ -37,16 +37,6 @@ def planar_pose(x: float, y: float, z: float, yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
 
 
-def planar_poses(x, y, z, yaw, pitch=None) -> np.ndarray:
-    """(n, 4, 4) poses: rotation yaw about world z, then pitch about the rotated y; translation
-    (x, y, z); all (n,)."""
-    x, y, z, yaw = (np.ascontiguousarray(a, dtype=float).reshape(-1) for a in (x, y, z, yaw))
-    pitch = np.zeros(len(x)) if pitch is None else np.ascontiguousarray(pitch, dtype=float).reshape(-1)
-    out = np.empty((len(x), 4, 4))
-    bk.backend().planar_poses(x, y, z, yaw, pitch, out)
-    return out
-
-
 class FrameStore:
     """Per-frame rows for frames base .. top - 1: `fields` name -> row shape. Rows are appended at the
     top; growing, truncating and compacting make new arrays, so views handed out keep their values."""
@@ -222,10 +212,13 @@ class PosedBody(ABC):
 
 class KinematicBody(PosedBody):
     """Body poses along `path` at `height_m`, `dt_s` per frame: `pose(k)` (4, 4), `poses(k0, n)`
-    (n, 4, 4), `s_m(k)`, `progress(k0, n)`; its n_sections sections stay at their standing heights."""
+    (n, 4, 4), `s_m(k)`, `progress(k0, n)`; its n_sections sections stay at their standing heights.
+    `backend` ("numba", "numpy", None: numba when available) chooses its kernels (`body_kernels.kernels`)."""
 
-    def __init__(self, path: BodyPath, dt_s: float, height_m: float, n_sections: int = 1):
+    def __init__(self, path: BodyPath, dt_s: float, height_m: float, n_sections: int = 1,
+                 backend: str | None = None):
         self.path = path
+        self.kernels = bk.kernels(backend)               # "numba", "numpy" or None (body_kernels.kernels)
         self.dt = dt_s
         self.height = height_m
         self.n_sections = int(n_sections)
@@ -264,7 +257,7 @@ class KinematicBody(PosedBody):
             self.path.speed(0.0)                 # raises: the path has no speed
         s0 = float(self._s.row("s", top - 1))
         out = self._s.append(max(k_end - top, CHUNK))["s"]
-        bk.backend().kin_advance(tb[0], tb[5], tb[6], s0, float(self.dt), out)
+        self.kernels.kin_advance(tb[0], tb[5], tb[6], s0, float(self.dt), out)
 
     def s_m(self, k: int) -> float:
         """Arclength travelled at frame k (negative before frame 0)."""
@@ -277,7 +270,7 @@ class KinematicBody(PosedBody):
         self._ensure_s(top + n)
         f = self.path.frames(self._s.rows("s", top, top + n))
         out = np.empty((n, 4, 4))
-        bk.backend().planar_poses(f[:, 0].copy(), f[:, 1].copy(), np.full(n, float(self.height)),
+        self.kernels.planar_poses(f[:, 0].copy(), f[:, 1].copy(), np.full(n, float(self.height)),
                                   f[:, 4].copy(), np.zeros(n), out)
         return out
 

@@ -50,12 +50,15 @@ class DynamicBody(PosedBody):
 
     The recursions run in compiled blocks (`body_kernels`) and their per-frame states are kept
     (`FrameStore`): translation first, ahead of the yaw, whose commits look up the desired yaw a cycle
-    later; then the poses, with the sections' heights vectorised over the block's times.
+    later; then the poses, with the sections' heights vectorised over the block's times. `backend`
+    ("numba", "numpy", None: numba when available) chooses those kernels (`body_kernels.kernels`).
     """
 
     def __init__(self, path: BodyPath, schedule: Schedule, dt_s: float, height_m: float, dyn: Dynamics,
-                 legs_section: np.ndarray, section_mass: np.ndarray, sections_in_root: list[np.ndarray]):
+                 legs_section: np.ndarray, section_mass: np.ndarray, sections_in_root: list[np.ndarray],
+                 backend: str | None = None):
         self.path, self.schedule, self.dt, self.height = path, schedule, dt_s, height_m
+        self.kernels = bk.kernels(backend)               # "numba", "numpy" or None (body_kernels.kernels)
         self.dyn = dyn
         self.g = dyn.gravity_mps2
         self.legs_section = np.asarray(legs_section, dtype=np.int64)
@@ -125,7 +128,7 @@ class DynamicBody(PosedBody):
         g0 = self.schedule.gait0
         self._mean = self._cycle_means(g0)
         # vertical regimes: (t0, t1, regular schedule, means); a gait change cross-fades to the next
-        self._regimes = [(-np.inf, -np.inf, Schedule(g0), self._mean)]
+        self._regimes = [(-np.inf, -np.inf, Schedule(g0, backend=self.kernels.name), self._mean)]
 
     def _cycle_means(self, g: Gait) -> np.ndarray:
         """(L,) each leg's mean contribution over a regular cycle of gait g (trapezoid, 2001 samples)."""
@@ -133,14 +136,14 @@ class DynamicBody(PosedBody):
         tau = np.linspace(0.0, g.period_s, 2001)
         cyc = np.tile([0.0, 0.5 * g.support_s, 0.5 * g.support_s + g.transfer_s, g.period_s], (L, 1, 1))
         z = np.empty((len(tau), L))                  # each leg on its own "section"
-        bk.backend().vertical(cyc, np.ones(L, np.int64), tau, self.share_g, np.zeros(L), np.arange(L), z)
+        self.kernels.vertical(cyc, np.ones(L, np.int64), tau, self.share_g, np.zeros(L), np.arange(L), z)
         return np.asarray(np.trapezoid(z, tau, axis=0) / g.period_s)
 
     def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None:
         """A gait change: over [t0, t1] the body's height cross-fades (smoothstep) from the old gait's
         superposition to the new one's (each leg's regular ballistic contribution in the new rhythm)
         — while the legs shift phase their contributions do not cancel, and the body would be thrown."""
-        self._regimes.append((t0, t1, Schedule(gait, anchor), self._cycle_means(gait)))
+        self._regimes.append((t0, t1, Schedule(gait, anchor, self.kernels.name), self._cycle_means(gait)))
 
     def section_heights(self, t_s: np.ndarray | float) -> np.ndarray:
         """(S,) each section's height offset from standing (m) at time t, or (n, S) for times t (n,):
@@ -163,7 +166,7 @@ class DynamicBody(PosedBody):
     def _superposition(self, sched: Schedule, mean: np.ndarray, times: np.ndarray) -> np.ndarray:
         out = np.empty((len(times), len(self.section_mass)))
         cyc, cnt = sched.cycles_window(float(times.min()), float(times.max()))
-        bk.backend().vertical(cyc, cnt, times, self.share_g, mean, self.legs_section, out)
+        self.kernels.vertical(cyc, cnt, times, self.share_g, mean, self.legs_section, out)
         return out
 
     # -- horizontal (eq. 14–15) ---------------------------------------------------------------
@@ -188,7 +191,7 @@ class DynamicBody(PosedBody):
         push = np.empty((n, len(self.f_max)), dtype=bool)
         sup = self.schedule.support_block(times, push_out=push)
         rows = self._trans.append(n)
-        bk.backend().translate(*tb, self._tstate, sup, push, self.f_max, self._prm,
+        self.kernels.translate(*tb, self._tstate, sup, push, self.f_max, self._prm,
                                rows["p"], rows["v"], rows["s"], rows["h"])
 
     def progress_m(self, k: int) -> float:
@@ -232,7 +235,7 @@ class DynamicBody(PosedBody):
         self._ensure_translation(int(np.ceil(reach / self.dt)) + 2)
         vel = self._trans.rows("v", self._trans.base, self._trans.top)
         rows = self._yaws.append(n)
-        bk.backend().yaw(cyc, cnt, vel, self._trans.base, top, float(self.dt), self._ys, self._alpha_legs,
+        self.kernels.yaw(cyc, cnt, vel, self._trans.base, top, float(self.dt), self._ys, self._alpha_legs,
                          self._committed, rows["yaw"], rows["omega"], rows["alpha"], rows["committed"],
                          rows["last"])
 
@@ -249,7 +252,7 @@ class DynamicBody(PosedBody):
         behind the root, rises by L·sin(pitch) when the body pitches nose-down)."""
         z = self.section_heights(times)
         out = np.empty((len(times), 4, 4))
-        bk.backend().body_poses(np.ascontiguousarray(p), np.ascontiguousarray(yaw, dtype=float), z,
+        self.kernels.body_poses(np.ascontiguousarray(p), np.ascontiguousarray(yaw, dtype=float), z,
                                 float(self.height), self._rear, out)
         return out
 
@@ -257,7 +260,7 @@ class DynamicBody(PosedBody):
         self._ensure_yaw(top + n)
         z = self.section_heights((top + np.arange(n)) * self.dt)
         out = np.empty((n, 4, 4))
-        bk.backend().body_poses(self._trans.rows("p", top, top + n), self._yaws.rows("yaw", top, top + n), z,
+        self.kernels.body_poses(self._trans.rows("p", top, top + n), self._yaws.rows("yaw", top, top + n), z,
                                 float(self.height), self._rear, out)
         return out
 

@@ -37,14 +37,18 @@ class BodyPath:
     `position(s)` (2,) or (m, 2); `tangent(s)` unit (2,) or (m, 2); `heading(s)` rad in (-pi, pi];
     `curvature(s)` 1/m, positive turning left; `speed(s)` m/s. `speed_keys` (k, 2) rows (s_m, v_mps) or
     `speed_mps` a constant; with neither the path has no speed (`has_speed` False) until `with_speed`.
+    `backend` ("numba", "numpy", None: numba when available) chooses compiled arclength and frame kernels
+    or the NumPy spline code (`kernels`, `body_kernels.kernels`); `with_backend` changes it.
     """
 
-    def __init__(self, spline: Spline, speed_mps: float | None = None, speed_keys=None, name: str = ""):
+    def __init__(self, spline: Spline, speed_mps: float | None = None, speed_keys=None, name: str = "",
+                 backend: str | None = None):
         if spline.dim != 2:
             raise PodaError(f"a body path is planar: control points need 2 coordinates, got {spline.dim}")
         self.spline = spline
         self.arc = ArcLength(spline)
         self.name = name
+        self.kernels = bk.kernels(backend)
         self._last = None  # (s, u) of the last scalar lookup
         self._tables: tuple | None = None
         if self.arc.length <= 0.0:
@@ -112,19 +116,19 @@ class BodyPath:
         return self._u_array(s)
 
     def _u_array(self, s):
-        if not bk.is_numba():
+        if self.kernels.name != "numba":
             return self.arc.u_of_s(s)
         s = np.asarray(s, dtype=float)
         out = np.empty(s.size)
-        bk.backend().u_many(*self.tables()[:5], s.reshape(-1), out)
+        self.kernels.u_many(*self.tables()[:5], s.reshape(-1), out)
         return out.reshape(s.shape)
 
     def frames(self, s) -> np.ndarray:
         """(m, 6) for arclengths s (m,): x, y, unit tangent x, y, heading, curvature."""
         s = np.ascontiguousarray(s, dtype=float).reshape(-1)
         out = np.empty((len(s), 6))
-        if bk.is_numba():
-            bk.backend().path_eval(*self.tables()[:5], s, out)
+        if self.kernels.name == "numba":
+            self.kernels.path_eval(*self.tables()[:5], s, out)
         else:
             u = self.arc.u_of_s(s)
             out[:, :2] = self.spline.value(u)
@@ -168,11 +172,16 @@ class BodyPath:
         start = _anchored(self.spline)
         pts = start.points @ np.array([[c, s], [-s, c]]) + [x_m, y_m]
         return BodyPath(Spline(pts, start.kind, closed=start.closed), speed_mps=self.speed_mps,
-                        speed_keys=self.speed_keys, name=self.name)
+                        speed_keys=self.speed_keys, name=self.name, backend=self.kernels.name)
 
     def with_speed(self, speed_mps: float) -> BodyPath:
         """The same curve at a constant speed (m/s)."""
-        return BodyPath(self.spline, speed_mps=speed_mps, name=self.name)
+        return BodyPath(self.spline, speed_mps=speed_mps, name=self.name, backend=self.kernels.name)
+
+    def with_backend(self, backend: str | None) -> BodyPath:
+        """The same path (and speeds) on the kernels of `backend` ("numba", "numpy", None)."""
+        return BodyPath(self.spline, speed_mps=self.speed_mps, speed_keys=self.speed_keys, name=self.name,
+                        backend=backend)
 
     def _profile(self, s):
         """The speed profile at s, without the stop at an open end: scalar array or (m,)."""

@@ -59,8 +59,9 @@ def _first_mid(gait: Gait, i: int, anchor: float = 0.0) -> float:
 class Schedule:
     """Per-leg cycles, generated lazily forward and backward in time from `gait`."""
 
-    def __init__(self, gait: Gait, anchor: float = 0.0):
+    def __init__(self, gait: Gait, anchor: float = 0.0, backend: str | None = None):
         self.gait0 = gait
+        self.kernels = bk.kernels(backend)               # "numba", "numpy" or None (body_kernels.kernels)
         self.n_legs = gait.n_legs
         L = self.n_legs
         self._cycles: list[list[Cycle]] = [[] for _ in range(L)]
@@ -170,7 +171,7 @@ class Schedule:
             return out
         push = push_out if push_out is not None else np.empty_like(out)
         cyc, cnt = self.cycles_window(float(times.min()), float(times.max()))
-        bk.backend().support(cyc, cnt, times, out, push)
+        self.kernels.support(cyc, cnt, times, out, push)
         return out
 
     def leg_support(self, i: int, times) -> np.ndarray:
