@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from poda_hw.figure.loader import load_figure
-from poda_hw.limb.ik import ik_step, rotation_log, solve_ik, task_error
+from poda_hw.limb.ik import axis_angle, ik_step, rotation_log, solve_ik, task_error
 from poda_hw.limb.kinematics import Chain
 
 
@@ -105,6 +105,25 @@ def test_rotation_log_inverts_rotations_including_near_pi():
         assert abs(np.linalg.norm(w) - angle) < 1e-6
         if 1e-6 < angle < np.pi - 1e-3:
             np.testing.assert_allclose(w / angle, axis, atol=1e-6)
+
+
+def _rodrigues(axis, angle):
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def test_axis_angle_rebuilds_the_rotation_in_every_branch():
+    rng = np.random.default_rng(3)
+    for angle in [1e-3, 0.5, 2.0, np.pi - 1e-4, np.pi - 1e-7, np.pi]:     # skew part; near π the diagonal
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R = _rodrigues(axis, angle)
+        x, y, z, got = axis_angle(R)
+        assert got == pytest.approx(angle, abs=1e-7)
+        assert np.linalg.norm([x, y, z]) == pytest.approx(1.0, abs=1e-6)
+        np.testing.assert_allclose(_rodrigues([x, y, z], got), R, atol=1e-6)    # near π: ± 2 sin(π − angle)
+        assert axis_angle(R.tolist()) == (x, y, z, got)
+    assert axis_angle(np.eye(3)) == (0.0, 0.0, 0.0, 0.0)
 
 
 def test_every_shipped_leg_reaches_its_reference():

@@ -17,6 +17,7 @@ were locked from `return_info=True` (`IKInfo.locked`) and from the residual.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,22 +99,35 @@ def ik_step(chain: Chain, q, dx, centers=None, gains=None, *, damping_factor: fl
     return dq[0]
 
 
+def axis_angle(R) -> tuple[float, float, float, float]:
+    """(x, y, z, angle): the unit axis and the angle (rad, in [0, π]) of a (3, 3) rotation matrix R
+    (an array or nested lists), in scalar code (it is on the per-frame path). The axis is the skew part
+    of R over 2 sin(angle), or near π (where that vanishes) the square roots of its symmetric diagonal,
+    signed by the largest's row; (0, 0, 0) below an angle of 1e-12, where it is undefined."""
+    if isinstance(R, np.ndarray):
+        R = R.tolist()
+    cos = min(max((R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0, -1.0), 1.0)
+    angle = math.acos(cos)
+    if angle > math.pi - 1e-5:
+        axis = [math.sqrt(max((R[i][i] + 1.0) / 2.0, 0.0)) for i in range(3)]
+        k = max(range(3), key=axis.__getitem__)
+        axis = [-a if R[k][i] + R[i][k] < 0.0 else a for i, a in enumerate(axis)]
+        n = math.sqrt(axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2])
+        return axis[0] / n, axis[1] / n, axis[2] / n, angle
+    if angle <= 1e-12:
+        return 0.0, 0.0, 0.0, angle
+    f = 1.0 / (2.0 * math.sin(angle))
+    return (R[2][1] - R[1][2]) * f, (R[0][2] - R[2][0]) * f, (R[1][0] - R[0][1]) * f, angle
+
+
 def rotation_log(R) -> np.ndarray:
-    """(3,) rotation vector (axis × angle, rad) of a (3, 3) rotation matrix."""
+    """(3,) rotation vector (axis × angle, rad) of a (3, 3) rotation matrix (`axis_angle`; below 1e-7
+    rad half the skew part, its first-order value)."""
     R = np.asarray(R, dtype=float)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos))
+    x, y, z, angle = axis_angle(R)
     if angle < 1e-7:
-        return 0.5 * w
-    if angle > np.pi - 1e-5:
-        axis = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
-        k = int(np.argmax(axis))
-        signs = np.sign(R[k] + R[:, k])
-        signs[k] = 1.0
-        axis = axis * np.where(signs == 0, 1.0, signs)
-        return angle * axis / np.linalg.norm(axis)
-    return angle / (2.0 * np.sin(angle)) * w
+        return 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return angle * np.array([x, y, z])
 
 
 def task_error(chain: Chain, q, target) -> np.ndarray:

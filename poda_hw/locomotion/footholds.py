@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..figure.model import Figure
-from ..limb.ik import rotation_log
+from ..limb.ik import axis_angle
 from .bend import ConnectorBend
 from .body import BodyModel
 from .schedule import EPS_S as SCHEDULE_EPS
@@ -67,15 +67,8 @@ def pose_between(body: BodyModel, kf: float) -> np.ndarray:
     B = body.pose(k0 + 1)
     out = np.eye(4)
     out[:3, 3] = A[:3, 3] + w * (B[:3, 3] - A[:3, 3])
-    R = (B[:3, :3] @ A[:3, :3].T).tolist()
-    cos = min(max((R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0, -1.0), 1.0)
-    angle = math.acos(cos)
-    if angle > math.pi - 1e-5:                                   # the axis from the symmetric part
-        x, y, z = rotation_log(np.array(R)) / angle
-    elif angle > 1e-12:
-        f = 1.0 / (2.0 * math.sin(angle))
-        x, y, z = (R[2][1] - R[1][2]) * f, (R[0][2] - R[2][0]) * f, (R[1][0] - R[0][1]) * f
-    else:
+    x, y, z, angle = axis_angle((B[:3, :3] @ A[:3, :3].T).tolist())
+    if angle <= 1e-12:
         out[:3, :3] = A[:3, :3]
         return out
     s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
