@@ -2,8 +2,9 @@
 
 import numpy as np
 
+from poda_hw.compiled.body_kernels import EPS_S
 from poda_hw.locomotion.gait import named_gait
-from poda_hw.locomotion.schedule import _EPS, Schedule
+from poda_hw.locomotion.schedule import Schedule
 
 QUAD_NAMES = ["lf", "rf", "lh", "rh"]
 QUAD = np.array([[0.1, 0.05, 0], [0.1, -0.05, 0], [-0.1, 0.05, 0], [-0.1, -0.05, 0]])
@@ -19,7 +20,7 @@ def by_cycles(sched, times):
     for j, t in enumerate(times):
         for i in range(sched.n_legs):
             c = sched.cycle_at(i, t)
-            out[j, i] = t < c.t_lift - _EPS or t >= c.t_touch - _EPS
+            out[j, i] = t < c.t_lift - EPS_S or t >= c.t_touch - EPS_S
     return out
 
 
@@ -55,7 +56,7 @@ def test_cycles_window_rows_are_cycle_at():
         assert np.all(np.diff(rows[:, 0]) > 0) and np.allclose(rows[1:, 0], rows[:-1, 3])
         for t in np.linspace(-1.0, 6.0, 71):
             c = sched.cycle_at(i, t)
-            r = np.searchsorted(rows[:, 0], t + _EPS, side="right") - 1
+            r = np.searchsorted(rows[:, 0], t + EPS_S, side="right") - 1
             assert tuple(rows[r]) == (c.t_mid, c.t_lift, c.t_touch, c.t_next)
     assert sched.cycles_window(0.0, 5.0)[0] is cyc      # kept while it covers
 

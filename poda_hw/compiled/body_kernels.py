@@ -25,8 +25,9 @@ import types
 from . import backend as _backend
 from .backend import jit
 
-#: the schedule's tolerance on times (locomotion.schedule.EPS_S)
-EPS = 1e-9
+#: the schedule's tolerance on times (s), here for its kernels and for `locomotion.schedule`: a time
+#: within this of a cycle's edge counts as past it (support from t ≥ t_touch − EPS_S)
+EPS_S = 1e-9
 _py: dict = {}           # kernel name -> its Python function (the registry of `_jit`, filled at import)
 
 
@@ -250,7 +251,7 @@ def body_poses(p, yaw, heights, height, rear, out):
 def _find(cyc, cnt, i, t):
     """Row of leg i's cycle containing t (Schedule.cycle_at)."""
     lo, hi = 0, cnt[i]
-    x = t + EPS
+    x = t + EPS_S
     while lo < hi:
         mid = (lo + hi) // 2
         if x < cyc[i, mid, 0]:
@@ -267,7 +268,7 @@ def support(cyc, cnt, times, sup, push):
         t = times[j]
         for i in range(cyc.shape[0]):
             r = _find(cyc, cnt, i, t)
-            sup[j, i] = t < cyc[i, r, 1] - EPS or t >= cyc[i, r, 2] - EPS
+            sup[j, i] = t < cyc[i, r, 1] - EPS_S or t >= cyc[i, r, 2] - EPS_S
             push[j, i] = t < cyc[i, r, 1]
 
 

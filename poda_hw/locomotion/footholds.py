@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled.body_kernels import EPS_S
 from ..figure.model import Figure
 from ..limb.ik import axis_angle
 from .bend import ConnectorBend
 from .body import BodyModel
-from .schedule import EPS_S as SCHEDULE_EPS
 from .schedule import Schedule
 from .step import Step, Transfer, transfers_at
 
@@ -105,7 +105,7 @@ class FootholdPlanner:
     def _touchdown_after(self, k_lift: int, i: int) -> int:
         """The first frame after lift-off frame k_lift where leg i supports again: the first frame at
         or after its cycle's touchdown (support from t ≥ t_touch − ε, the schedule's convention)."""
-        edge = self.schedule.cycle_at(i, k_lift * self.dt).t_touch - SCHEDULE_EPS
+        edge = self.schedule.cycle_at(i, k_lift * self.dt).t_touch - EPS_S
         k = max(math.ceil(edge / self.dt) - 1, k_lift + 1)
         while k * self.dt < edge:
             k += 1

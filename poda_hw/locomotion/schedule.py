@@ -20,11 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..compiled import body_kernels as bk
+from ..compiled.body_kernels import EPS_S
 from .gait import Gait
 
-#: a time within this of a cycle's edge counts as past it (s): support from t ≥ t_touch − EPS_S
-EPS_S = 1e-9
-_EPS = EPS_S
 #: the most a leg's fall is lengthened or shortened per cycle while it shifts phase (of a period)
 MAX_SHIFT = 0.25
 
@@ -93,7 +91,7 @@ class Schedule:
             last = cyc[-1]
             t_s = last.t_next
             pend = self._pending[i]
-            first = pend is not None and t_s >= pend[1] - _EPS
+            first = pend is not None and t_s >= pend[1] - EPS_S
             if first and pend is not None:
                 self._min_fall[i] = 0.5 * min(self._gait[i].transfer_s, pend[0].transfer_s)
                 self._gait[i], self._anchor[i], self._pending[i] = pend[0], pend[2], None
@@ -127,7 +125,7 @@ class Schedule:
         """The cycle of leg i that contains time t (its t_mid ≤ t < t_next)."""
         self._extend_forward(i, t)
         self._extend_backward(i, t)
-        j = bisect.bisect_right(self._starts[i], t + _EPS) - 1
+        j = bisect.bisect_right(self._starts[i], t + EPS_S) - 1
         return self._cycles[i][max(j, 0)]
 
     def cycles_window(self, t_lo: float, t_hi: float) -> tuple[np.ndarray, np.ndarray]:
@@ -146,10 +144,10 @@ class Schedule:
             self._extend_forward(i, t_end + 1e-6)
             self._extend_backward(i, t_lo)
             st = self._starts[i]
-            a = max(bisect.bisect_right(st, t_lo - 2.0 * period + _EPS) - 1, 0)
-            b = max(bisect.bisect_right(st, t_end + _EPS) - 1, 0)
+            a = max(bisect.bisect_right(st, t_lo - 2.0 * period + EPS_S) - 1, 0)
+            b = max(bisect.bisect_right(st, t_end + EPS_S) - 1, 0)
             rows.append([(c.t_mid, c.t_lift, c.t_touch, c.t_next) for c in self._cycles[i][a:b + 1]])
-            w_lo = max(w_lo, st[a] - _EPS)          # earlier cycles may be made later (backwards)
+            w_lo = max(w_lo, st[a] - EPS_S)          # earlier cycles may be made later (backwards)
         cnt = np.array([len(r) for r in rows], dtype=np.int64)
         cyc = np.zeros((self.n_legs, int(cnt.max()), 4))
         for i, r in enumerate(rows):
@@ -191,16 +189,16 @@ class Schedule:
         starts = []
         for i in range(self.n_legs):
             c = self.cycle_at(i, t_from)
-            t_s = c.t_mid if c.t_mid >= t_from - _EPS else c.t_next
+            t_s = c.t_mid if c.t_mid >= t_from - EPS_S else c.t_next
             self._extend_backward(i, t_s - 2 * self._gait[i].period_s)
             # forget cycles generated from the switch on: they will be made again, in the new gait
-            k = bisect.bisect_left(self._starts[i], t_s - _EPS)
+            k = bisect.bisect_left(self._starts[i], t_s - EPS_S)
             del self._cycles[i][k:], self._starts[i][k:]
             starts.append(t_s)
         self._version += 1
         # the first leg to switch keeps its natural next mid-stance: it anchors the new rhythm
         j = int(np.argmin(starts))
-        c = self.cycle_at(j, starts[j] - _EPS)
+        c = self.cycle_at(j, starts[j] - EPS_S)
         natural = starts[j] + c.restore_s + gait.transfer_s + 0.5 * gait.support_s
         anchor = natural - np.mod(0.5 * gait.duty - gait.phase[j], 1.0) * gait.period_s
         for i in range(self.n_legs):
