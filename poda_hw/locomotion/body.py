@@ -1,9 +1,9 @@
 """The body's motion, computed ahead of the legs (paper fig. 13: body dynamics come first, then the
 footholds that need the body's future poses).
 
-`BodyModel` is what the engine asks of a body, whichever model it is: poses, progress along the path,
-the sections' height offsets (and their range over a cycle), the gait's timing under the model, and
-the live changes (`shift_vertical`, `retime`, `restart`, `rewind`, `forget_before`).
+`BodyModel` (an ABC) is what the engine asks of a body, whichever model it is, and what both share:
+poses, progress along the path, the sections' height offsets (and their range over a cycle), the gait's
+timing under the model, and the live changes (`shift_vertical`, `retime`, `restart`, `rewind`, `forget_before`).
 
 `KinematicBody` follows the path at the commanded speed, facing its tangent, at the standing height
 (the kinematic model of the paper's locomotion section). It answers `pose(k)` for any frame k, and
@@ -15,7 +15,7 @@ always been walking (so legs start mid-stride without a jolt).
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -89,52 +89,26 @@ class FrameStore:
         self.n = b - a
 
 
-class BodyModel(Protocol):
-    """What the engine asks of a body model (`KinematicBody`, `dynamics.DynamicBody`)."""
-
-    path: BodyPath
-
-    @classmethod
-    def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,
-                 height_m: float) -> BodyModel:
-        """The model for `figure` walking `path` on `schedule`, `dt_s` per frame, standing at height_m."""
-        ...
-
-    @staticmethod
-    def timing(gait: Gait, figure: Figure, dynamics: Dynamics) -> Gait:
-        """`gait` with the timing this model imposes on it (the dynamics' eq. 13), else unchanged."""
-        ...
-
-    def pose(self, k: int) -> np.ndarray: ...
-
-    def poses(self, k0: int, n: int) -> np.ndarray: ...
-
-    def progress(self, k0: int, n: int) -> np.ndarray: ...
-
-    def section_heights(self, t_s: np.ndarray | float) -> np.ndarray: ...
-
-    def vertical_range(self, t0_s: float, period_s: float) -> tuple[np.ndarray, np.ndarray]: ...
-
-    def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None: ...
-
-    def retime(self, k: int, path: BodyPath) -> None: ...
-
-    def restart(self, k: int, path: BodyPath) -> None: ...
-
-    def rewind(self, k: int) -> None: ...
-
-    def forget_before(self, k: int) -> None: ...
-
-
-class PosedBody(ABC):
-    """What both body models share: `pose(k)` and `poses(k0, n)` from the stored poses of frames ≥ 0
-    (`_poses`, filled at least CHUNK at a time from `_new_poses`) and, for frames before 0,
-    `_pose_at_negative(k)` kept in `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range`
-    from `section_heights`."""
+class BodyModel(ABC):
+    """What the engine asks of a body model (`KinematicBody`, `dynamics.DynamicBody`), and what both
+    share: `pose(k)` and `poses(k0, n)` from the stored poses of frames ≥ 0 (`_poses`, filled at least
+    CHUNK at a time from `_new_poses`) and, for frames before 0, `_pose_at_negative(k)` kept in
+    `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range` from `section_heights`; `retime`."""
 
     path: BodyPath
     _poses: FrameStore
     _before: dict[int, np.ndarray]
+
+    @classmethod
+    @abstractmethod
+    def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,
+                 height_m: float) -> BodyModel:
+        """The model for `figure` walking `path` on `schedule`, `dt_s` per frame, standing at height_m."""
+
+    @staticmethod
+    @abstractmethod
+    def timing(gait: Gait, figure: Figure, dynamics: Dynamics) -> Gait:
+        """`gait` with the timing this model imposes on it (the dynamics' eq. 13), else unchanged."""
 
     @abstractmethod
     def _new_poses(self, k0: int, n: int) -> np.ndarray:
@@ -153,8 +127,20 @@ class PosedBody(ABC):
         """(S,) each section's height offset from standing (m) at time t_s, or (n, S) at times (n,)."""
 
     @abstractmethod
+    def shift_vertical(self, gait: Gait, anchor: float, t0: float, t1: float) -> None:
+        """Cross-fade the sections' vertical motion to `gait` (its rhythm at `anchor`) over [t0, t1] s."""
+
+    @abstractmethod
+    def restart(self, k: int, path: BodyPath) -> None:
+        """From frame k on walk `path`, which starts where the body is at frame k (a live change of path)."""
+
+    @abstractmethod
     def rewind(self, k: int) -> None:
         """Forget every prediction from frame k on (computed again on demand)."""
+
+    @abstractmethod
+    def forget_before(self, k: int) -> None:
+        """Drop the stored frames before k (never asked for again)."""
 
     def _ensure_poses(self, k_end: int) -> None:
         """Store the poses of frames up to k_end - 1."""
@@ -210,7 +196,7 @@ class PosedBody(ABC):
         self.rewind(k)
 
 
-class KinematicBody(PosedBody):
+class KinematicBody(BodyModel):
     """Body poses along `path` at `height_m`, `dt_s` per frame: `pose(k)` (4, 4), `poses(k0, n)`
     (n, 4, 4), `s_m(k)`, `progress(k0, n)`; its n_sections sections stay at their standing heights.
     `backend` ("numba", "numpy", None: numba when available) chooses its kernels (`body_kernels.kernels`)."""

@@ -35,13 +35,13 @@ import numpy as np
 from ..compiled import body_kernels as bk
 from ..errors import PodaError
 from ..figure.model import Dynamics, Figure
-from .body import CHUNK, FrameStore, PosedBody
+from .body import CHUNK, BodyModel, FrameStore
 from .gait import Gait
 from .path import BodyPath
 from .schedule import Schedule
 
 
-class DynamicBody(PosedBody):
+class DynamicBody(BodyModel):
     """Body poses under PODA's dynamics: `pose(k)` (4, 4) of the root section for any frame k ≥ −∞
     (frames before 0: at rest at the start), `poses(k0, n)` (n, 4, 4) for a block.
 
