@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled.body_kernels import EPS_S
 from ..figure.model import Figure
-from ..limb.ik import rotation_log
+from ..limb.ik import axis_angle
 from .bend import ConnectorBend
 from .body import BodyModel
-from .schedule import EPS_S as SCHEDULE_EPS
 from .schedule import Schedule
 from .step import Step, Transfer, transfers_at
 
@@ -67,15 +67,8 @@ def pose_between(body: BodyModel, kf: float) -> np.ndarray:
     B = body.pose(k0 + 1)
     out = np.eye(4)
     out[:3, 3] = A[:3, 3] + w * (B[:3, 3] - A[:3, 3])
-    R = (B[:3, :3] @ A[:3, :3].T).tolist()
-    cos = min(max((R[0][0] + R[1][1] + R[2][2] - 1.0) / 2.0, -1.0), 1.0)
-    angle = math.acos(cos)
-    if angle > math.pi - 1e-5:                                   # the axis from the symmetric part
-        x, y, z = rotation_log(np.array(R)) / angle
-    elif angle > 1e-12:
-        f = 1.0 / (2.0 * math.sin(angle))
-        x, y, z = (R[2][1] - R[1][2]) * f, (R[0][2] - R[2][0]) * f, (R[1][0] - R[0][1]) * f
-    else:
+    x, y, z, angle = axis_angle((B[:3, :3] @ A[:3, :3].T).tolist())
+    if angle <= 1e-12:
         out[:3, :3] = A[:3, :3]
         return out
     s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
@@ -112,7 +105,7 @@ class FootholdPlanner:
     def _touchdown_after(self, k_lift: int, i: int) -> int:
         """The first frame after lift-off frame k_lift where leg i supports again: the first frame at
         or after its cycle's touchdown (support from t ≥ t_touch − ε, the schedule's convention)."""
-        edge = self.schedule.cycle_at(i, k_lift * self.dt).t_touch - SCHEDULE_EPS
+        edge = self.schedule.cycle_at(i, k_lift * self.dt).t_touch - EPS_S
         k = max(math.ceil(edge / self.dt) - 1, k_lift + 1)
         while k * self.dt < edge:
             k += 1
