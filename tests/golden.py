@@ -4,7 +4,8 @@ a regression record (tests/data/engine_golden.npz): a refactor that changes the
 engine's numbers shows in tests/test_golden.py. After a change that is meant to alter the frames,
 write the record again and say why in the commit:
 
-    python -m tests.golden --write
+    python -m tests.golden --write                       # the numba back end's record
+    PODA_HW_NO_NUMBA=1 python -m tests.golden --write    # the NumPy back end's
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ import pathlib
 
 import numpy as np
 
-RECORD = pathlib.Path(__file__).parent / "data" / "engine_golden.npz"
+#: one record per back end of the compiled kernels: they agree to rounding, which a nearly stretched
+#: leg (the biped's run) can grow to 0.03 rad, so each is compared with its own
+RECORDS = {"numba": pathlib.Path(__file__).parent / "data" / "engine_golden.npz",
+           "numpy": pathlib.Path(__file__).parent / "data" / "engine_golden_numpy.npz"}
 FIGURES = ("biped", "hexapod", "insect14", "poda_quadruped", "servo_quadruped")
 N_FRAMES = 420
 #: another gait for each figure, commanded by name (insect14's wave again, at another period)
@@ -65,20 +69,26 @@ def all_cases() -> dict[str, np.ndarray]:
             for key, value in case_frames(fig, case).items()}
 
 
+def record() -> pathlib.Path:
+    """The record of the back end this process runs (numba unless missing or PODA_HW_NO_NUMBA=1)."""
+    from poda_hw.compiled.backend import HAVE_NUMBA
+    return RECORDS["numba" if HAVE_NUMBA else "numpy"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--write", action="store_true", help=f"write {RECORD}")
-    ap.add_argument("--against", type=pathlib.Path, default=RECORD, help="compare with this record")
+    ap.add_argument("--write", action="store_true", help="write the record of this back end")
+    ap.add_argument("--against", type=pathlib.Path, default=None, help="compare with this record")
     args = ap.parse_args()
     cases = all_cases()
     if args.write:
-        RECORD.parent.mkdir(exist_ok=True)
-        np.savez_compressed(RECORD, **cases)
-        print(f"wrote {RECORD} ({len(cases)} arrays)")
+        np.savez_compressed(record(), **cases)
+        print(f"wrote {record()} ({len(cases)} arrays)")
         return
-    kept = np.load(args.against)
+    against = args.against or record()
+    kept = np.load(against)
     worst = max(float(np.max(np.abs(cases[k].astype(float) - kept[k].astype(float)))) for k in kept.files)
-    print(f"largest difference against {args.against}: {worst:.3g}")
+    print(f"largest difference against {against}: {worst:.3g}")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ change meant to alter them writes the record again (`python -m tests.golden --wr
 import numpy as np
 import pytest
 
-from tests.golden import CASES, FIGURES, RECORD, case_frames
+from tests.golden import CASES, FIGURES, case_frames, record
 
 pytestmark = pytest.mark.slow  # ~2 min: every shipped figure, four cases
 
@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow  # ~2 min: every shipped figure, four cases
 @pytest.mark.parametrize("case", CASES)
 @pytest.mark.parametrize("figure", FIGURES)
 def test_frames_equal_the_record(figure, case):
-    kept = np.load(RECORD)
+    kept = np.load(record())
     got = case_frames(figure, case)
     for key, value in got.items():
         want = kept[f"{figure}|{case}|{key}"]
