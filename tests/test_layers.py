@@ -26,9 +26,10 @@ ALLOWED = {
     "drivers": {"errors"},
     "bridge": {"errors", "files", "config", "figure.model", "figure.loader", "drivers"},
     "plotting": {"errors"},
+    "live": {"errors", "files", "config", "limb", "figure.model", "figure.loader", "locomotion", "bridge"},
     "sim": {"errors", "files", "config", "limb", "figure.model", "figure.loader", "locomotion", "bridge", "drivers"},
     "cli": {"errors", "files", "config", "limb", "compiled", "figure.model", "figure.loader", "locomotion", "bridge",
-            "drivers", "sim", "plotting"},
+            "drivers", "sim", "plotting", "live"},
     "__init__": {"compiled", "figure.model", "figure.loader", "limb", "locomotion"},
 }
 

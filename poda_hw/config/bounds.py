@@ -37,3 +37,10 @@ MIN_PERIOD_S = MIN_FRAMES_PER_PERIOD / MAX_RATE_HZ
 MAX_CONFIG_BYTES = 1 << 20
 #: tables and arrays nest at most this deep in a config file
 MAX_CONFIG_DEPTH = 32
+#: a live turn rate (deg/s): two turns a second, beyond any walking animal (the engine refuses what the
+#: legs cannot do; this bound only keeps the numbers sane)
+MAX_TURN_RATE_DPS = 720.0
+#: a name given live (gait, posture): at most this many characters
+MAX_NAME_CHARS = 64
+#: a posture's duration or a show's cue time (s)
+MAX_POSTURE_S = 600.0

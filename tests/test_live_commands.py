@@ -1,0 +1,60 @@
+"""The live command vocabulary: every command validated when made, round-tripped through JSON, and the
+inbox bounded and ordered."""
+
+import math
+import threading
+
+import pytest
+
+from poda_hw.errors import PodaError
+from poda_hw.live.commands import KINDS, Command
+from poda_hw.live.inbox import MAX_WAITING, Inbox
+
+GOOD = [("speed", 0.1), ("turn", -30), ("gait", "trot"), ("period", 1.5), ("path", "circle:2"),
+        ("posture", "sit"), ("posture", "sit", 2), ("posture", "sit", None), ("start",), ("stop",),
+        ("estop",), ("look",), ("look", 1, 2, 0.3)]
+BAD = [("speed", math.nan), ("speed", math.inf), ("speed", -0.1), ("speed", "fast"), ("speed", True),
+       ("speed", 10 ** 400), ("turn", 1e9), ("period", 0.0), ("gait", ""), ("gait", "x" * 65),
+       ("gait", "a\x00b"), ("gait", 3), ("fly",), (None,), ("look", 1, 2), ("stop", 1), ("posture",),
+       ("posture", "sit", -1), ("path", "")]
+
+
+@pytest.mark.parametrize("args", GOOD, ids=str)
+def test_a_valid_command_round_trips_through_json(args):
+    c = Command.make(*args)
+    assert c.kind == args[0] and Command.from_json(c.to_json()) == c
+    assert all(isinstance(a, float) for a, given in zip(c.args, args[1:]) if isinstance(given, int | float))
+
+
+@pytest.mark.parametrize("args", BAD, ids=str)
+def test_a_malformed_command_is_refused_with_one_line_naming_it(args):
+    with pytest.raises(PodaError) as e:
+        Command.make(*args)
+    assert "\n" not in str(e.value) and (str(args[0]) in str(e.value) or "unknown command" in str(e.value))
+
+
+@pytest.mark.parametrize("text", ['["speed", NaN]', '["speed", 1e999]', "{}", "[]", "[[[[", '"stop"', "[" * 5000])
+def test_json_that_is_not_a_command_is_refused(text):
+    with pytest.raises(PodaError):
+        Command.from_json(text)
+
+
+def test_every_kind_has_a_valid_example():
+    assert {a[0] for a in GOOD} == set(KINDS)
+
+
+def test_the_inbox_keeps_order_counts_rejections_and_stays_bounded():
+    box = Inbox()
+    threads = [threading.Thread(target=lambda: [box.put(Command.make("speed", 0.01), "osc") for _ in range(100)])
+               for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(box.take()) == 400 and box.take() == []
+    for i in range(MAX_WAITING + 5):
+        box.put(Command.make("turn", float(i % 700)), "osc")
+    got = box.take()
+    assert len(got) == MAX_WAITING and box.dropped == 5 and got[0].command.args == (5.0,)
+    box.reject("osc", "/poda/speed: NaN")
+    assert box.rejected_counts["osc"] == 1 and box.take() == []
