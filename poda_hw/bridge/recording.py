@@ -49,18 +49,29 @@ class Recorder:
         self.rows = Spool({"t": ((), float), "body": ((4, 4), float), "q": ((n,), float), "feet": ((L, 3), float),
                            "contact": ((L,), bool), "residual": ((L,), float)}, self.folder)
         self.extra: dict[str, np.ndarray | Column] = {}
+        self.commands: list[tuple[int, str, str]] = []   # (frame index, source, command JSON)
 
     def add(self, frame) -> None:
         self.rows.append(t=frame.t, body=frame.body_in_world, q=frame.q, feet=frame.feet_in_world,
                          contact=frame.contact, residual=frame.residual_m)
 
+    def add_command(self, index: int, source: str, command_json: str) -> None:
+        """A live command that took effect before frame `index` was computed, from `source` (its JSON
+        form, `poda_hw.live.commands.Command.to_json`): saved as the commands table (docs/recording.md)."""
+        self.commands.append((int(index), str(source), str(command_json)))
+
     def __len__(self) -> int:
         return self.rows.rows
 
     def _fixed(self) -> dict[str, np.ndarray]:
-        return dict(joint_names=np.array(self.joint_names), leg_names=np.array(self.leg_names),
-                    rate_hz=np.array(self.rate_hz), config=np.array(self.config),
-                    settings=np.array(json.dumps(self.settings)), format_version=np.array(FORMAT_VERSION))
+        out = dict(joint_names=np.array(self.joint_names), leg_names=np.array(self.leg_names),
+                   rate_hz=np.array(self.rate_hz), config=np.array(self.config),
+                   settings=np.array(json.dumps(self.settings)), format_version=np.array(FORMAT_VERSION))
+        if self.commands:
+            index, source, text = zip(*self.commands)
+            out.update(command_frame=np.array(index, dtype=np.int64), command_source=np.array(source),
+                       command_json=np.array(text))
+        return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {k: self.rows.array(k) for k in self.rows.spec}
