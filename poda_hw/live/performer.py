@@ -1,0 +1,233 @@
+"""The live frame source: an engine steered by an inbox's commands, one checked block ahead.
+
+    performer = Performer(engine, inbox, check=SpeedCheck(Safety(rig, rate_hz)), recorder=rec)
+    stream.run(performer, signals)          # or: for frame in performer: ...
+
+Blocks. The performer computes `engine.block_frames` frames at a time (the block), at most one block
+ahead of the frame being sent, and checks each block before its first frame goes out: every driven
+joint finite, and `check` (a servo's speed: the block joined to the frame sent before it, angles
+clamped to the joint limits as the stream clamps them — `bridge.safety.preflight`). It keeps a snapshot
+of the engine at the pending block's first frame (`snapshot`: `copy.deepcopy`, the compiled kernels and
+the figure shared), so that a command can start from any frame of the block.
+
+Commands. Before each frame k the inbox's arrivals are taken, in order, and each is tried as a whole:
+from a snapshot at frame k, `commands.apply`, then the block after it, checked. A command the engine
+refuses (PodaError) or whose block fails the checks is rolled back — the frames go on exactly as
+before — and one line says which command and why. One that passes replaces the pending block; it is
+recorded (`Recorder.add_command(k, source, json)`) as taking effect before frame k. `estop` raises
+`EStop` at once (torque off is the stream's shutdown).
+
+When the walk itself fails a block's check, with no command (the servos cannot follow where it goes),
+the performer tries `stop` (the engine's controlled stop) in its place, from the block's first frame;
+if that fails too, the frames end there (the stream's own end follows). A frame a check refused is
+never handed out.
+
+Memory: the pending block, two engine states and counters; nothing grows with the run.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import importlib
+import pkgutil
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+
+from ..bridge.safety import Safety, SpeedViolation, preflight
+from ..errors import PodaError
+from ..locomotion.engine import Engine, Frame
+from .commands import Command, apply
+from .inbox import Inbox
+
+
+class EStop(BaseException):
+    """An e-stop command arrived: torque off at once (BaseException: no `except Exception` keeps the
+    servos on). `source`: the input it came from."""
+
+    def __init__(self, source: str):
+        self.source = source
+        super().__init__(f"e-stop from {source}")
+
+
+def _shared() -> dict[int, Any]:
+    """A deepcopy memo of what never changes in an engine: the compiled kernels (numba dispatchers,
+    whose copy would pickle them: three quarters of a copy's time)."""
+    import poda_hw.compiled as compiled
+    out: dict[int, Any] = {}
+    for info in pkgutil.iter_modules(compiled.__path__):
+        for value in vars(importlib.import_module(f"{compiled.__name__}.{info.name}")).values():
+            if type(value).__module__.startswith("numba"):
+                out[id(value)] = value
+    return out
+
+
+def snapshot(engine: Engine) -> Engine:
+    """An independent copy of `engine` (its frames from here equal the original's), sharing the figure
+    and the compiled kernels."""
+    return copy.deepcopy(engine, {**_shared(), id(engine.figure): engine.figure})
+
+
+class SpeedCheck:
+    """A block's joint speeds against each servo's slew cap (the stream's safety layer `safety`), the
+    block joined to the frame before it; angles clamped to the joint limits first, as the stream and
+    the start pre-flight treat them."""
+
+    def __init__(self, safety: Safety):
+        self.safety = safety
+
+    def __call__(self, q_before: np.ndarray | None, q: np.ndarray, k0: int) -> SpeedViolation | None:
+        """The first violation in q (T, n) rad, frames k0 … k0 + T − 1 (frame and time absolute), or None."""
+        rows = q if q_before is None else np.vstack([q_before[None], q])
+        v = preflight(self.safety, rows)
+        if v is None:
+            return None
+        k = k0 + v.frame - (q_before is not None)
+        return dataclasses.replace(v, frame=k, t_s=k / self.safety.rate_hz)
+
+    def beyond(self, q: np.ndarray) -> int:
+        """How many joint commands in q (T, n) lie beyond a joint limit (they are clamped when sent)."""
+        qs = np.asarray(q)[:, self.safety.joint]
+        return int(((qs < self.safety.lo_rad) | (qs > self.safety.hi_rad)).sum())
+
+
+#: a block check: (the frame before or None, the block's q (T, n), its first frame index) → a reason or None
+Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class Performer:
+    """Frames of `engine` steered by `inbox` (see the module doc). `check` judges each block (None:
+    only the engine's own refusals and finite angles; `driven` (n,) bool the joints a servo drives,
+    default all); `recorder` gets the commands that took effect; `frames`: how many to yield (None:
+    until stopped); `say` prints a refusal's line. `applied` and `refused` count commands."""
+
+    def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
+                 recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
+                 say: Callable[[str], None] = _say):
+        self.inbox, self.check, self.recorder, self.say = inbox, check, recorder, say
+        self.limit = frames
+        self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
+        self.applied = 0
+        self.refused = 0
+        self.last_refusal = ""
+        self.sent = 0                          # frames handed out
+        self._last_q: np.ndarray | None = None
+        self._engine = engine                  # at the end of the pending block
+        self._base: Engine | None = None       # at the pending block's first frame
+        self._next_base: Engine | None = None  # a snapshot of _engine, taken a frame early
+        self._pending: list[Frame] = []
+        self._k0 = engine.index                # the pending block's first frame
+        self._pos = 0                          # the next frame's place in the pending block
+        self._ended = False
+
+    @property
+    def engine(self) -> Engine:
+        """The engine at the end of the pending block (read it, never change it: commands go through
+        the inbox)."""
+        return self._engine
+
+    @property
+    def next_index(self) -> int:
+        """The index of the next frame handed out."""
+        return self._k0 + self._pos
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self
+
+    def __next__(self) -> Frame:
+        if self._ended or (self.limit is not None and self.sent >= self.limit):
+            raise StopIteration
+        for arrival in self.inbox.take():
+            self.command(arrival.command, arrival.source)
+        if self._pos >= len(self._pending) and not self._next_block():
+            self._ended = True
+            raise StopIteration
+        frame = self._pending[self._pos]
+        self._pos += 1
+        if self._next_base is None and self._pos < len(self._pending):
+            self._next_base = snapshot(self._engine)  # for the next block, in a frame of its own
+        self.sent += 1
+        self._last_q = frame.q
+        return frame
+
+    # -- commands -----------------------------------------------------------------------------
+    def command(self, command: Command, source: str) -> bool:
+        """Try `command` before the next frame; whether it took effect (a refusal prints its line)."""
+        if command.kind == "estop":
+            raise EStop(source)
+        k = self.next_index
+        why = self._try(self._at(k), k, command)
+        if why is not None:
+            self.refused += 1
+            self.last_refusal = f"refused {command} ({source}) before frame {k}: {why}"
+            self.say(self.last_refusal)
+            return False
+        self._record(k, source, command)
+        return True
+
+    def _record(self, k: int, source: str, command: Command) -> None:
+        self.applied += 1
+        if self.recorder is not None:
+            self.recorder.add_command(k, source, command.to_json())
+
+    def _at(self, k: int) -> Engine:
+        """A fresh engine at frame k, the next to hand out: the pending block's first frame's snapshot,
+        stepped on (the frames it steps over are those already handed out)."""
+        if self._base is None or self._pos == len(self._pending):
+            return snapshot(self._engine)
+        at = snapshot(self._base)
+        for _ in range(k - self._k0):
+            at.step()
+        return at
+
+    def _try(self, at: Engine, k: int, command: Command | None, base: Engine | None = None) -> object | None:
+        """Apply `command` (None: none) to `at`, an engine at frame k that is the performer's to change
+        (spent when refused), and compute the block after it; adopt them when the block passes the
+        checks, else return why (nothing of the performer's changed). `base`: a snapshot of `at`
+        already taken (with no command)."""
+        try:
+            if command is not None:
+                apply(at, command)
+            if base is None or command is not None:
+                base = snapshot(at)
+            n = at.block_frames if self.limit is None else max(1, min(at.block_frames, self.limit - self.sent))
+            frames = [at.step() for _ in range(n)]
+        except PodaError as e:
+            return e
+        q = np.array([f.q for f in frames])
+        bad = ~np.isfinite(q[:, self.driven])
+        if bad.any():
+            j, i = np.argwhere(bad)[0]
+            name = at.figure.joint_names[int(np.flatnonzero(self.driven)[i])]
+            return f"joint {name} is not finite at frame {k + int(j)}"
+        why = self.check(self._last_q, q, k) if self.check is not None else None
+        if why is not None:
+            return why
+        self._engine, self._base, self._next_base, self._pending = at, base, None, frames
+        self._k0, self._pos = k, 0
+        return None
+
+    def _next_block(self) -> bool:
+        """Compute and check the block after the pending one; when the walk fails the check, a
+        controlled stop from that block's first frame in its place; whether there are frames."""
+        k = self.next_index
+        base = self._next_base if self._next_base is not None else snapshot(self._engine)
+        why = self._try(self._engine, k, None, base)
+        if why is None:
+            return True
+        self.say(f"the walk cannot go on at frame {k}: {why}; stopping")
+        stop = Command.make("stop")
+        failed = self._try(snapshot(base), k, stop)
+        if failed is None:
+            self._record(k, "performer", stop)
+            return True
+        self._engine = base
+        self.say(f"the stop cannot be made either: {failed}; the frames end before frame {k}")
+        return False
