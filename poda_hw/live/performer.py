@@ -11,7 +11,9 @@ of the engine at the pending block's first frame (`snapshot`: `copy.deepcopy`, t
 the figure shared), so that a command can start from any frame of the block.
 
 Commands. Before each frame k the inbox's arrivals are taken, in order, and each is tried as a whole:
-from a snapshot at frame k, `commands.apply`, then the block after it, checked. A command the engine
+from a snapshot at frame k, `commands.apply`, then the block after it, checked, and (on a copy, the
+frames discarded) PROBE_PERIODS gait periods past it, since a new gait or period reaches each leg
+only at its next mid-stance. A command the engine
 refuses (PodaError) or whose block fails the checks is rolled back — the frames go on exactly as
 before — and one line says which command and why. One that passes replaces the pending block; it is
 recorded (`Recorder.add_command(k, source, json)`) as taking effect before frame k. `estop` raises
@@ -96,6 +98,10 @@ class SpeedCheck:
 
 #: a block check: (the frame before or None, the block's q (T, n), its first frame index) → a reason or None
 Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
+
+
+#: a command is checked this many gait periods past its block (discarding the frames)
+PROBE_PERIODS = 2.0
 
 
 def _say(line: str) -> None:
@@ -202,16 +208,40 @@ class Performer:
         except PodaError as e:
             return e
         q = np.array([f.q for f in frames])
-        bad = ~np.isfinite(q[:, self.driven])
-        if bad.any():
-            j, i = np.argwhere(bad)[0]
-            name = at.figure.joint_names[int(np.flatnonzero(self.driven)[i])]
-            return f"joint {name} is not finite at frame {k + int(j)}"
-        why = self.check(self._last_q, q, k) if self.check is not None else None
+        why = self._judge(self._last_q, q, k, at.figure.joint_names)
+        if why is None and command is not None:
+            why = self._probe(at, frames[-1], k + n)
         if why is not None:
             return why
         self._engine, self._base, self._next_base, self._pending = at, base, None, frames
         self._k0, self._pos = k, 0
+        return None
+
+    def _judge(self, q_before: np.ndarray | None, q: np.ndarray, k: int, names: list[str]) -> object | None:
+        """Why frames k … of q (T, n), after q_before (n,) (None: the first), may not be sent, or None."""
+        bad = ~np.isfinite(q[:, self.driven])
+        if bad.any():
+            j, i = np.argwhere(bad)[0]
+            return f"joint {names[int(np.flatnonzero(self.driven)[i])]} is not finite at frame {k + int(j)}"
+        return self.check(q_before, q, k) if self.check is not None else None
+
+    def _probe(self, at: Engine, last: Frame, k: int) -> object | None:
+        """A command's effect outlasts a block (a new gait or period reaches each leg at its next
+        mid-stance): check PROBE_PERIODS gait periods past the block `at` ends at (frame k, after
+        `last`) on a copy, keeping none of it."""
+        n = int(np.ceil(PROBE_PERIODS * at.gait.period_s * at.rate_hz))
+        if self.limit is not None:
+            n = min(n, self.limit - self.sent - (k - self.next_index))
+        probe, q_before = snapshot(at), last.q
+        while n > 0:
+            try:
+                q = np.array([probe.step().q for _ in range(min(n, probe.block_frames))])
+            except PodaError as e:
+                return e
+            why = self._judge(q_before, q, k, probe.figure.joint_names)
+            if why is not None:
+                return why
+            q_before, k, n = q[-1], k + len(q), n - len(q)
         return None
 
     def _next_block(self) -> bool:
