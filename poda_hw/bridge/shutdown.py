@@ -6,6 +6,9 @@ the previous handlers on exit. Until the stream starts, the first signal raises 
 unwinds opening, identifying, configuring or the pre-flight to the shutdown. Once the stream starts
 (`deferred`, set by `Stream.run` and never cleared) a signal only sets `signum`: the stream polls it in
 every wait (at least every 100 ms) and stops between frames, so the recording holds every frame sent.
+With `Signals(requests=(SIGINT,))` (`poda drive`) the first SIGINT once the stream runs is a request
+instead (`requested`): the frame source brings the puppet to a controlled stop and ends; a second
+SIGINT, or SIGTERM, SIGHUP, SIGQUIT, stops the stream at once as above.
 
 `shielded()` surrounds the shutdown (stopping the workers, torque off, saving the recording): inside it
 a signal is recorded and never raised, so a second or third signal cannot cut the torque-off writes
@@ -47,21 +50,34 @@ class Interrupted(BaseException):
 
 
 class Signals:
-    """`signum`: the first signal received (None: none yet); `received`: every one, in order."""
+    """`signum`: the first signal received that stops the stream (None: none yet); `received`: every
+    one, in order; `requested`: with `requests` (e.g. (SIGINT,)), the first of those received once the
+    stream runs — a request (a controlled stop, `poda drive`) the frame source acts on, not a stop: a
+    second one, or any other signal, sets `signum`."""
 
-    def __init__(self) -> None:
+    def __init__(self, requests: tuple[int, ...] = ()) -> None:
         self.signum: int | None = None
+        self.requested: int | None = None
+        self.requests = frozenset(int(s) for s in requests)
         self.received: list[int] = []
         self.deferred = False
         self._previous: dict[int, Handler] = {}
 
     def note(self, signum: int) -> bool:
-        """Record `signum`; True if it is the first."""
+        """Record `signum`; True if it is the first that stops the stream."""
         self.received.append(int(signum))
         if self.signum is not None:
             return False
+        if self.deferred and self.requested is None and int(signum) in self.requests:
+            self.requested = int(signum)
+            return False
         self.signum = int(signum)
         return True
+
+    @property
+    def exit_signal(self) -> int | None:
+        """The signal the exit status reports: the one that stopped the stream, else the request."""
+        return self.signum if self.signum is not None else self.requested
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.note(signum) and not self.deferred:

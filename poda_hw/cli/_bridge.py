@@ -4,6 +4,7 @@ exit path."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -11,17 +12,21 @@ import numpy as np
 from ..bridge.faults import SafeStop
 from ..bridge.recording import Recorder
 from ..bridge.rig import Rig
-from ..bridge.safety import Safety, preflight
+from ..bridge.safety import Safety, SpeedViolation, preflight
 from ..bridge.scheduling import realtime, restore_scheduling
-from ..bridge.shutdown import Interrupted, Signals, shielded
+from ..bridge.shutdown import Interrupted, Signals, shielded, signal_name
 from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult
 from ..drivers.base import BusFault
 from ..drivers.registry import load_driver
 from ..errors import PodaError
 from ..files import check_output
+from ..live.performer import EStop, SpeedCheck, snapshot
+from ..locomotion.engine import Engine
 from ._drivers import make_drivers, port_overrides
 from ._flags import fault_spec, file_name, integer, real
 
+#: exit status of a run an e-stop command ended (torque off at once)
+EXIT_ESTOP = 4
 #: the longest soft start or stop (s)
 MAX_RAMP_S = 60.0
 #: the most retries of a transaction within a frame (each costs a reply timeout)
@@ -67,19 +72,42 @@ def check_preflight(rig: Rig, q: np.ndarray, rate_hz: float, force: bool) -> Non
     """Refuse (PodaError) a frame rate the rig's buses cannot keep (`Rig.check_rate`), and a planned run
     q (T, n) that moves a joint faster than its servo, unless `force`; say how many commands the
     limits will clamp."""
+    _bus_notes(rig, rate_hz)
+    sf = Safety(rig, rate_hz)
+    _preflight_verdict(preflight(sf, q), SpeedCheck(sf).beyond(np.asarray(q)), force)
+
+
+def check_engine_preflight(rig: Rig, engine: Engine, seconds: float, force: bool) -> None:
+    """`check_preflight` for the next `seconds` of `engine`'s frames, computed on a copy block by block
+    (the live source's check, `SpeedCheck`: nothing kept but a block) — the engine itself is left as
+    it was."""
+    _bus_notes(rig, engine.rate_hz)
+    check = SpeedCheck(Safety(rig, engine.rate_hz))
+    probe, before = snapshot(engine), None
+    violation, beyond = None, 0
+    left = int(round(seconds * engine.rate_hz))
+    while left > 0 and (violation is None or force):
+        k0 = probe.index
+        q = np.array([probe.step().q for _ in range(min(left, probe.block_frames))])
+        violation = violation or check(before, q, k0)
+        beyond += check.beyond(q)
+        before, left = q[-1], left - len(q)
+    _preflight_verdict(violation, beyond, force)
+
+
+def _bus_notes(rig: Rig, rate_hz: float) -> None:
     rig.check_rate(rate_hz)
     for bus in rig.buses:
         if not load_driver(bus.driver).feedback:
             print(f"pre-flight: bus '{bus.name}' ({bus.driver}) has no position feedback: it starts from the "
                   f"figure's reference pose and nothing is read back", file=sys.stderr)
-    sf = Safety(rig, rate_hz)
-    v = preflight(sf, q)
+
+
+def _preflight_verdict(v: SpeedViolation | None, beyond: int, force: bool) -> None:
     if v is not None:
         if not force:
             raise PodaError(f"pre-flight: {v}; slow the gait down or pass --force")
         print(f"pre-flight (forced): {v}", file=sys.stderr)
-    qs = np.asarray(q)[:, sf.joint]
-    beyond = int(((qs < sf.lo_rad) | (qs > sf.hi_rad)).sum())
     if beyond:
         print(f"pre-flight: {beyond} commands beyond a joint limit will be clamped", file=sys.stderr)
 
@@ -163,6 +191,13 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
                                   stream.lateness_s(), stream.log.lateness)
         except Interrupted as e:
             result = stream.interrupted(e.signum)
+        except EStop as e:
+            result = StreamResult("e-stop", f"stopped by an {e}", EXIT_ESTOP, stream.frames_sent, stream.skipped,
+                                  stream.lateness_s(), stream.log.lateness)
+        if result.reason == "end" and signals.requested is not None:
+            name = signal_name(signals.requested)
+            result = dataclasses.replace(stream.interrupted(signals.requested),
+                                         message=f"a controlled stop on {name}")
     finally:
         with shielded():
             hold = rig.on_fault == "hold" and result is not None and result.reason == "fault"

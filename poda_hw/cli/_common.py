@@ -5,9 +5,11 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+from ..bridge.rig import Rig
 from ..config import bounds
 from ..errors import PodaError
 from ..figure.loader import load_figure
+from ..figure.model import Figure
 from ..locomotion.engine import Engine
 from . import _flags as flags
 from ._flags import file_name, real
@@ -63,17 +65,32 @@ def offline_frames(args, rate_hz: float) -> int:
     return n
 
 
-def engine_from_args(args) -> Engine:
-    """The engine the walk flags ask for (a run without a rig: `--seconds` checked for one)."""
-    if getattr(args, "seconds", None) is not None:
-        offline_frames(args, args.rate)
-    figure = load_figure(args.figure)
+def engine_from_args(args, figure: Figure | None = None) -> Engine:
+    """The engine the walk flags ask for: of `figure` (a rig's, `figure_for_rig`) or of the FIGURE
+    argument, then for a run without a rig (`--seconds` checked for one)."""
+    if figure is None:
+        if getattr(args, "seconds", None) is not None:
+            offline_frames(args, args.rate)
+        figure = load_figure(args.figure)
     changes = {k: v for k, v in (("mass_kg", args.mass), ("gravity_mps2", args.gravity),
                                  ("vertical_force_n", args.vertical_force), ("max_force_n", args.max_force))
                if v is not None}
     return Engine(figure, gait=args.gait, path=args.path, speed=args.speed, rate_hz=args.rate,
                   stroke=args.stroke, period=args.period, step_height=args.step_height,
                   kinematic=args.kinematic, dynamics=replace(figure.dynamics, **changes))
+
+
+def figure_for_rig(name: str, rig: Rig) -> Figure:
+    """The figure FIGURE names, to drive `rig`: refused (one line) unless its joints are the rig's,
+    in order. The named file is what the engine walks (edits to it take effect); the rig's joint
+    limits and servo speeds stay the rig's."""
+    figure = load_figure(name)
+    if figure.joint_names != rig.figure.joint_names:
+        theirs = set(figure.joint_names) ^ set(rig.figure.joint_names)
+        why = f"e.g. {sorted(theirs)[0]} is in one and not the other" if theirs else "in another order"
+        raise PodaError(f"{name}: its joints are not those of the rig {rig.path}'s figure "
+                        f"'{rig.figure.name}' ({why}); name a figure with the rig's joints")
+    return figure
 
 
 def settings_of(engine: Engine, args) -> dict:

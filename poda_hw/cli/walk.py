@@ -1,12 +1,13 @@
 """`poda walk FIGURE`: run the engine and report what happened (foot slip in support, IK residual,
 joint-limit hits, unreachable footholds, achieved duty factors and phases); optionally record.
 
-With `--rig RIG` the frames are streamed to the rig's servos at frame rate (docs/bridge.md): the planned
-run's joint angles are computed first and checked against the servos' speeds (pre-flight), then the
-same frames, computed again by an identical engine as they are sent, are streamed under the safety
-layer; `--seconds 0` (or `inf`) streams until Ctrl-C, pre-flight checking the first `--preflight`
-seconds. Nothing kept grows with the run: a recording's rows go to disk in chunks. Exit status: 0,
-130 (SIGINT), 143 (SIGTERM), 3 (stopped on a bus fault), 1 (a user error)."""
+With `--rig RIG` the frames are streamed to the rig's servos at frame rate (docs/bridge.md) as the
+engine computes them (the live frame source, one block ahead, every block checked against the servos'
+speeds before it is sent); before torque on, the first `--preflight` seconds (all of a shorter
+`--seconds`) are checked on a copy of the engine (pre-flight); `--seconds 0` (or `inf`) streams until
+Ctrl-C. FIGURE is the file the engine walks; its joints must be the rig's. Nothing kept grows with the
+run: a recording's rows go to disk in chunks. Exit status: 0, 130 (SIGINT), 143 (SIGTERM), 3 (stopped
+on a bus fault), 1 (a user error)."""
 
 from __future__ import annotations
 
@@ -16,12 +17,13 @@ import numpy as np
 
 from ..bridge.recording import Recorder, achieved_timing, support_slip_m
 from ..bridge.rig import load_rig
+from ..bridge.safety import Safety
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
-from ..figure.loader import load_figure
-from ..locomotion.engine import Engine
-from ._bridge import add_record_flags, add_rig_flags, check_preflight, recorder_for, stream_run
-from ._common import add_walk_flags, engine_from_args, settings_of
+from ..live.inbox import Inbox
+from ..live.performer import Performer, SpeedCheck
+from ._bridge import add_record_flags, add_rig_flags, check_engine_preflight, recorder_for, stream_run
+from ._common import add_walk_flags, engine_from_args, figure_for_rig, settings_of
 from ._flags import real
 
 
@@ -34,7 +36,8 @@ def register(sub) -> None:
                    help="without --rig: null only; with --rig: override the rig's driver on every bus")
     add_rig_flags(p, rig_required=False)
     p.add_argument("--preflight", type=real(0.0, 3600.0, lo_open=True, unit="s"), default=10.0, metavar="S",
-                   help="with --seconds 0 (until Ctrl-C): seconds of the run to pre-flight check (default 10)")
+                   help="seconds of the run to check before torque on (default 10; the rest is checked "
+                        "block by block as it streams)")
     p.set_defaults(func=run)
 
 
@@ -91,36 +94,22 @@ def run(args) -> int:
     return 0
 
 
-def planned_q(engine: Engine, seconds: float) -> np.ndarray:
-    """(T, n) the joint angles of `seconds` of `engine`'s frames (nothing else of them kept)."""
-    T = int(round(seconds * engine.rate_hz))
-    q = np.empty((T, engine.figure.n_joints))
-    for k, frame in zip(range(T), iter(engine.step, None)):
-        q[k] = frame.q
-    return q
-
-
 def run_rig(args) -> int:
-    """Stream the walk to a rig; the exit status of the stream."""
+    """Stream the walk to a rig, online (the live frame source, no commands); the exit status of the
+    stream."""
     with Signals() as signals:
         try:
             rig = load_rig(args.rig)
-            figure = rig.figure
-            if args.figure not in (figure.name, str(figure.source)) and \
-                    load_figure(args.figure).joint_names != figure.joint_names:
-                raise PodaError(f"the rig {rig.path} drives figure '{figure.name}', not '{args.figure}'")
-
-            def new_engine() -> Engine:
-                return Engine(figure, gait=args.gait, path=args.path, speed=args.speed, rate_hz=args.rate,
-                              stroke=args.stroke, period=args.period, step_height=args.step_height)
-            engine = new_engine()
+            engine = engine_from_args(args, figure_for_rig(args.figure, rig))
+            figure = engine.figure
             rec = recorder_for(args, figure.joint_names, figure.leg_names, engine.rate_hz, figure.text,
                                settings_of(engine, args))
             forever = not args.seconds or math.isinf(args.seconds)
-            check_preflight(rig, planned_q(engine, args.preflight if forever else args.seconds), engine.rate_hz,
-                            args.force)
-            engine = new_engine()  # deterministic: the frames pre-flight checked, computed as they are sent
-            frames = iter(engine.step, None) if forever else engine.run(args.seconds)
-            return stream_run(rig, frames, args, engine.rate_hz, rec, signals)
+            frames = None if forever else int(round(args.seconds * engine.rate_hz))
+            check_engine_preflight(rig, engine, args.preflight if forever else min(args.seconds, args.preflight),
+                                   args.force)
+            check = None if args.force else SpeedCheck(Safety(rig, engine.rate_hz))
+            performer = Performer(engine, Inbox(), check, recorder=rec, frames=frames, driven=rig.driven)
+            return stream_run(rig, performer, args, engine.rate_hz, rec, signals)
         except Interrupted as e:
             return exit_code(e.signum)

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import importlib
-import pkgutil
 import sys
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -56,15 +54,11 @@ class EStop(BaseException):
 
 
 def _shared() -> dict[int, Any]:
-    """A deepcopy memo of what never changes in an engine: the compiled kernels (numba dispatchers,
-    whose copy would pickle them: three quarters of a copy's time)."""
-    import poda_hw.compiled as compiled
-    out: dict[int, Any] = {}
-    for info in pkgutil.iter_modules(compiled.__path__):
-        for value in vars(importlib.import_module(f"{compiled.__name__}.{info.name}")).values():
-            if type(value).__module__.startswith("numba"):
-                out[id(value)] = value
-    return out
+    """A deepcopy memo of what never changes in an engine: the compiled kernels loaded (numba
+    dispatchers, whose copy would pickle them: three quarters of a copy's time)."""
+    prefix = __name__.split(".")[0] + ".compiled."
+    return {id(v): v for name, module in list(sys.modules.items()) if name.startswith(prefix)
+            for v in vars(module).values() if type(v).__module__.startswith("numba")}
 
 
 def snapshot(engine: Engine) -> Engine:
