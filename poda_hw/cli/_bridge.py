@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+from collections.abc import Callable
 
 import numpy as np
 
@@ -112,12 +113,16 @@ def _preflight_verdict(v: SpeedViolation | None, beyond: int, force: bool) -> No
         print(f"pre-flight: {beyond} commands beyond a joint limit will be clamped", file=sys.stderr)
 
 
-def _status_printer():
+def _status_printer(live: Callable[[], str] | None = None):
+    """The stream's status line (on a terminal rewritten in place), after `live()` (what `poda drive`
+    shows of the walk) when given."""
     tty = sys.stderr.isatty()
 
     def show(s: Status) -> None:
         line = (f"frame {s.frames}  {s.rate_hz:6.1f} Hz  p99 late {s.p99_late_s * 1e3:.2f} ms  "
                 f"faults {s.faults}  skipped {s.skipped}")
+        if live is not None:
+            line = f"{live()}  |  {line}"
         print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
     return show, (4.0 if tty else 0.2)
 
@@ -165,13 +170,16 @@ def torque_after(close_faults: list[BusFault], hold: bool) -> str:
     return "torque NOT confirmed off on " + "; ".join(parts)
 
 
-def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals) -> int:
+def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals,
+               live: Callable[[], str] | None = None) -> int:
     """Stream `frames` to the rig's servos; print the summary; save the recording to --record (every
     exit path once a frame was sent: a run that sent nothing leaves an existing file as it was).
-    The one shutdown path: whatever ends the stream (its end, a fault, a signal, an exception) closes
-    it — torque off unless the rig holds on a fault — and saves the recording, shielded from signals."""
+    The one shutdown path: whatever ends the stream (its end, a fault, a signal, an e-stop, an
+    exception) closes it — torque off unless the rig holds on a fault — and saves the recording,
+    shielded from signals. A run that ended after a request (`Signals.requested`: the controlled stop
+    of `poda drive`) exits as that signal. `live()`: the start of the status line."""
     check_realtime(args.realtime)
-    show, hz = _status_printer()
+    show, hz = _status_printer(live)
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
                          feedback_every=args.feedback_every, health_every_s=args.health_every,
                          retries=args.retries, silent_frames=args.silent_frames, status=show, status_hz=hz,

@@ -106,7 +106,8 @@ class Performer:
     """Frames of `engine` steered by `inbox` (see the module doc). `check` judges each block (None:
     only the engine's own refusals and finite angles; `driven` (n,) bool the joints a servo drives,
     default all); `recorder` gets the commands that took effect; `frames`: how many to yield (None:
-    until stopped); `say` prints a refusal's line. `applied` and `refused` count commands."""
+    until stopped); `say` prints a refusal's line. `applied` and `refused` count commands;
+    `last_applied` holds the latest of each kind that took effect."""
 
     def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
                  recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
@@ -116,6 +117,7 @@ class Performer:
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
         self.refused = 0
+        self.last_applied: dict[str, Command] = {}  # kind → the latest command of it that took effect
         self.last_refusal = ""
         self.sent = 0                          # frames handed out
         self._last_q: np.ndarray | None = None
@@ -174,6 +176,7 @@ class Performer:
 
     def _record(self, k: int, source: str, command: Command) -> None:
         self.applied += 1
+        self.last_applied[command.kind] = command
         if self.recorder is not None:
             self.recorder.add_command(k, source, command.to_json())
 

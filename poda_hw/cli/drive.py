@@ -1,0 +1,151 @@
+"""`poda drive FIGURE`: drive a walking figure live — from the keyboard, a gamepad, OSC or the Python
+API (docs/live.md) — with a rig's servos following (`--rig RIG --port P|emulated`) or the engine alone
+at frame rate.
+
+Every command is tried as a whole before it takes effect (poda_hw.live.performer): one the engine
+refuses, or whose frames a servo could not follow, changes nothing and says why in one line. The status
+line shows the walk (speed, turn, gait, posture), the commands refused and inputs rejected, and with a
+rig the bus's health. Ctrl-C: a controlled stop (the body stops, the feet plant, the rest posture, then
+torque off); a second Ctrl-C, SIGTERM or the e-stop input: torque off at once. Exit status: 0 (the
+--seconds ran out), 130 (SIGINT, also after a controlled stop), 143 (SIGTERM), 4 (e-stop), 3 (a bus
+fault), 1 (a user error)."""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from ..bridge.recording import Recorder
+from ..bridge.rig import Rig, load_rig
+from ..bridge.safety import Safety
+from ..bridge.shutdown import Interrupted, Signals, exit_code, shielded
+from ..bridge.stream import sleep_until
+from ..errors import PodaError
+from ..figure.loader import load_figure
+from ..live.inbox import Inbox
+from ..live.performer import EStop, Performer, SpeedCheck
+from ..locomotion.engine import Engine
+from ._bridge import EXIT_ESTOP, add_record_flags, add_rig_flags, check_engine_preflight, recorder_for, stream_run
+from ._common import add_walk_flags, engine_from_args, figure_for_rig, settings_of
+from ._flags import real, seconds
+
+
+def register(sub) -> None:
+    p = sub.add_parser("drive", help="drive a figure live (keyboard, gamepad, OSC), optionally on a rig's servos",
+                       description=__doc__)
+    add_walk_flags(p, seconds=None)
+    p.add_argument("--seconds", type=seconds, default=0.0, metavar="S",
+                   help="end after S seconds (default 0: until Ctrl-C)")
+    p.add_argument("--input", metavar="SPEC", default=None,
+                   help="keyboard, gamepad[:DEVICE][:MAPPING.toml] or osc[:[HOST:]PORT] (docs/live.md); "
+                        "default: none (the Python API)")
+    add_record_flags(p, "write the frames and the commands that took effect to a recording")
+    add_rig_flags(p, rig_required=False)
+    p.add_argument("--driver", default=None, help="with --rig: override the rig's driver on every bus")
+    p.add_argument("--preflight", type=real(0.0, 3600.0, lo_open=True, unit="s"), default=10.0, metavar="S",
+                   help="with --rig: seconds of the walk to check before torque on (default 10)")
+    p.set_defaults(func=run)
+
+
+@contextmanager
+def live_input(spec: str | None, inbox: Inbox, engine: Engine) -> Iterator[list[str]]:
+    """The input `spec` names (poda_hw.live.inputs.open_input), started, and closed on the way out;
+    yields its help lines. Without a spec, none: commands come through the Python API (`Inbox.put`)."""
+    if spec is None:
+        yield []
+        return
+    inputs = importlib.import_module(f"{__package__.rpartition('.')[0]}.live.inputs")
+    inp = inputs.open_input(spec, inbox, sorted(engine.figure.gaits), [], speed_mps=engine.gait.speed_mps)
+    inp.start()
+    try:
+        yield list(inp.help_lines())
+    finally:
+        inp.close()
+
+
+class StatusLine:
+    """What the status line shows of the walk: speed, turn, gait, posture, commands refused, inputs
+    rejected."""
+
+    def __init__(self, performer: Performer, inbox: Inbox):
+        self.performer, self.inbox = performer, inbox
+
+    def __call__(self) -> str:
+        p = self.performer
+        g = p.engine.gait
+        turn = p.last_applied.get("turn")
+        posture = p.last_applied.get("posture")
+        return (f"speed {g.speed_mps:.3f} m/s  turn {turn.args[0] if turn else 0.0:+.0f} deg/s  gait {g.name}  "
+                f"posture {posture.args[0] if posture else '-'}  refused {p.refused}  "
+                f"rejected {self.inbox.rejected_counts.total()}")
+
+
+def run(args) -> int:
+    with Signals() as signals:
+        try:
+            rig = load_rig(args.rig) if args.rig else None
+            if rig is None and args.driver is not None:
+                raise PodaError(f"--driver {args.driver}: a driver needs a rig (--rig)")
+            engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else load_figure(args.figure))
+            figure = engine.figure
+            settings = settings_of(engine, args)
+            rec = recorder_for(args, figure.joint_names, figure.leg_names, engine.rate_hz, figure.text, settings)
+            forever = not args.seconds or math.isinf(args.seconds)
+            frames = None if forever else int(round(args.seconds * engine.rate_hz))
+            if rig is not None:
+                check_engine_preflight(rig, engine, args.preflight, args.force)
+            inbox = Inbox()
+            performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
+                                  driven=rig.driven if rig is not None else None)
+            status = StatusLine(performer, inbox)
+            with live_input(args.input, inbox, engine) as help_lines:
+                for line in help_lines:
+                    print(line, file=sys.stderr)
+                if rig is not None:
+                    return stream_run(rig, performer, args, engine.rate_hz, rec, signals, live=status)
+                return run_engine(performer, engine.rate_hz, rec, signals, status, args)
+        except Interrupted as e:
+            return exit_code(e.signum)
+
+
+def _check(rig: Rig | None, engine: Engine, force: bool) -> SpeedCheck | None:
+    """The check of every block: the rig's servo speeds (none without a rig, or with --force)."""
+    return SpeedCheck(Safety(rig, engine.rate_hz)) if rig is not None and not force else None
+
+
+def run_engine(performer: Performer, rate_hz: float, rec: Recorder | None, signals: Signals, status: StatusLine,
+               args) -> int:
+    """Without a rig: hand out the performer's frames at frame rate (to the recording) until they end,
+    a signal or an e-stop; save the recording; the exit status."""
+    signals.deferred = True
+    tty = sys.stderr.isatty()
+    period_s = 1.0 / rate_hz
+    t0 = next_status = time.perf_counter()
+    code = 0
+    try:
+        for k, frame in enumerate(performer):
+            if not sleep_until(t0 + k * period_s, lambda: signals.signum is not None):
+                break
+            if rec is not None:
+                rec.add(frame)
+            now = time.perf_counter()
+            if now >= next_status:
+                next_status = now + (0.25 if tty else 5.0)
+                line = f"frame {frame.index}  {status()}"
+                print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
+    except EStop as e:
+        print(f"\nstopped by an {e}", file=sys.stderr)
+        code = EXIT_ESTOP
+    finally:
+        with shielded():
+            if rec is not None:
+                if len(rec):
+                    print(f"\n  recording: {rec.save(args.record, args.overwrite, '--record')}", file=sys.stderr)
+                rec.close()
+    if code:
+        return code
+    return exit_code(signals.signum) if signals.signum is not None else 0
