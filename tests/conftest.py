@@ -1,7 +1,7 @@
 """Shared fixtures and helpers: the optional extras, the in-process emulated buses of a rig, shipped
 figures and engine recordings, and an exact clock for the stream.
 
-Extras: a test marked `dynamixel`, `feetech` or `sim` is skipped (pytest.importorskip) when that extra's
+Extras: a test marked `dynamixel`, `feetech`, `sim` or `live` is skipped (pytest.importorskip) when that extra's
 package is missing, and `-m "not sim"` deselects it; a file that imports an extra at its top calls
 `pytest.importorskip` itself, before that import.
 """
@@ -39,6 +39,7 @@ EXTRAS = {
     "dynamixel": ("dynamixel_sdk", "dynamixel"),
     "feetech": ("scservo_sdk", "feetech"),
     "sim": ("mujoco", "sim"),
+    "live": ("pythonosc", "live"),
 }
 
 
