@@ -74,6 +74,8 @@ class KeyboardInput(Input):
     def _ready(self) -> bool:
         try:
             data = os.read(self.fd, _READ_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return True
         except OSError:
             return False                             # the terminal hung up (EIO on a closed pty)
         if not data:
