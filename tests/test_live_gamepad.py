@@ -17,6 +17,7 @@ from poda_hw.live.inbox import Inbox  # noqa: E402
 from poda_hw.live.inputs import open_input  # noqa: E402
 from poda_hw.live.inputs.gamepad import EVENT, GamepadInput  # noqa: E402
 from poda_hw.live.inputs.gamepad_map import load_mapping  # noqa: E402
+from tests.live_helpers import commands  # noqa: E402
 
 pytestmark = pytest.mark.live
 
@@ -33,15 +34,6 @@ def ev(type_: int, code: int, value: int) -> bytes:
 
 def press(code: int) -> bytes:
     return ev(e.EV_KEY, code, 1) + ev(e.EV_KEY, code, 0)
-
-
-def commands(box: Inbox, n: int, timeout_s: float = 5.0) -> list[str]:
-    got: list[str] = []
-    end = time.monotonic() + timeout_s
-    while len(got) < n and time.monotonic() < end:
-        got += [str(a.command) for a in box.take()]
-        time.sleep(0.005)
-    return got
 
 
 @pytest.fixture

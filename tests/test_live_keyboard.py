@@ -17,6 +17,7 @@ from poda_hw.live.inbox import Inbox
 from poda_hw.live.inputs import open_input
 from poda_hw.live.inputs.keyboard import KeyboardInput, posture_keys
 from poda_hw.live.inputs.keys import ESC_WAIT_S, KeyDecoder
+from tests.live_helpers import commands
 
 GAITS = ["walk", "trot"]
 POSTURES = ["stand", "sit", "rest"]
@@ -31,16 +32,6 @@ def pty_pair():
             os.close(fd)
         except OSError:
             pass
-
-
-def commands(box: Inbox, n: int, timeout_s: float = 5.0) -> list[str]:
-    """The next `n` commands put in `box` (as text), waiting for them."""
-    got: list[str] = []
-    end = time.monotonic() + timeout_s
-    while len(got) < n and time.monotonic() < end:
-        got += [str(a.command) for a in box.take()]
-        time.sleep(0.005)
-    return got
 
 
 def test_the_decoder_tells_arrows_esc_and_keys_apart():
