@@ -63,7 +63,7 @@ def test_buttons_and_hats_become_commands(pad):
     assert box.rejected_counts["gamepad"] == 1           # BTN_NORTH: the figure has no third gait
     lines = inp.help_lines()
     assert "ABS_Y speed (max 0.1 m/s)" in lines[0] and "BTN_TL + BTN_TR together: E-STOP" in lines[-1]
-    assert "gait #3" not in " ".join(lines)
+    assert "BTN_EAST gait trot" in lines[1] and "BTN_NORTH" not in " ".join(lines)   # no third gait: not shown
 
 
 def test_the_two_shoulder_buttons_held_together_are_the_estop(pad):
@@ -77,11 +77,17 @@ def test_the_stick_is_rate_limited_and_its_rest_position_arrives(pad):
     burst = b"".join(ev(e.EV_ABS, e.ABS_Y, -v) for v in range(0, 32768, 128))       # pushed forward, 256 events
     burst += ev(e.EV_ABS, e.ABS_Y, -32768) + ev(e.EV_ABS, e.ABS_Y, 1000)             # then let go (dead zone)
     os.write(w, burst)
-    time.sleep(0.35)
-    got = [str(a.command) for a in box.take()]
-    assert 2 <= len(got) <= 4 and got[-1] == "speed 0" and all(g.startswith("speed") for g in got)
+    got = []
+    end = time.monotonic() + 5.0
+    while (not got or got[-1].command.args[0] != 0.0) and time.monotonic() < end:
+        got += box.take()
+        time.sleep(0.01)
+    assert [a.command.kind for a in got] == ["speed"] * len(got) and got[-1].command.args == (0.0,)
+    interval = inp.mapping.interval_s
+    assert all(b.at_s - a.at_s >= interval - 0.002 for a, b in zip(got, got[1:]))       # no flood
+    assert len(got) <= 2 + (got[-1].at_s - got[0].at_s) / interval
     os.write(w, ev(e.EV_ABS, e.ABS_Y, -32768) + ev(e.EV_ABS, e.ABS_X, -32768))
-    assert commands(box, 2) == ["speed 0.1", "turn 45"]      # full forward, full left
+    assert sorted(commands(box, 2)) == ["speed 0.1", "turn 45"]      # full forward, full left
 
 
 def test_split_events_and_syn_dropped(pad):

@@ -78,7 +78,7 @@ def test_esc_alone_is_an_estop_within_the_wait(pty_pair):
         t0 = time.monotonic()
         os.write(master, b"\x1b")
         assert commands(box, 1) == ["estop"]
-        assert time.monotonic() - t0 < 0.5
+        assert time.monotonic() - t0 < 0.5                 # ESC_WAIT_S, and the thread's wake-ups under load
 
 
 def test_speed_never_goes_below_zero(pty_pair):

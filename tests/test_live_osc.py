@@ -105,7 +105,19 @@ MALFORMED = [
 ]
 
 
-def test_malformed_messages_are_counted_and_never_reach_the_inbox(server):
+def nested(depth: int) -> bytes:
+    """A bundle holding a bundle ... `depth` deep, a valid /poda/stop at the bottom."""
+    d = message("/poda/stop")
+    for _ in range(depth):
+        d = b"#bundle\x00" + bytes(7) + b"\x01" + len(d).to_bytes(4, "big") + d
+    return d
+
+
+MALFORMED += [nested(20), bundle(message("/poda/stop"))[:-4], bundle(message("/poda/stop"))[:-8] + b"\x00\x00\x00\x07",
+              b"#bundle\x00\x00\x00\x00\x00\x00\x00\x00\x01\xff\xff\xff\xff/poda/stop\x00\x00"]
+
+
+def test_malformed_messages_are_counted_and_never_reach_the_inbox(server, caplog):
     box, inp, client = server
     box.take()
     before = box.rejected_counts["osc"]
@@ -115,6 +127,15 @@ def test_malformed_messages_are_counted_and_never_reach_the_inbox(server):
     assert box.rejected_counts["osc"] - before == len(MALFORMED)
     assert client.send_message("/poda/speed", [0.02]) is None and ping(client)[0] == received + 1
     assert [str(a.command) for a in box.take()] == ["speed 0.02"]
+    assert {r.name for r in caplog.records} == {"poda_hw.live.inputs"}     # its rate-limited log only
+
+
+def test_bundles_nest_a_few_deep(server):
+    box, inp, client = server
+    box.take()
+    send_raw(inp, [nested(3)])
+    ping(client)
+    assert [str(a.command) for a in box.take()] == ["stop"]
 
 
 def test_a_bundle_is_taken_message_by_message(server):

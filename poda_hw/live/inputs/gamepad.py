@@ -158,29 +158,24 @@ class GamepadInput(Input):
             self.device.close()                      # type: ignore[attr-defined]
 
     def help_lines(self) -> list[str]:
-        from evdev import ecodes
         units = {"speed": "m/s", "turn": "deg/s"}
-        axes = "  ".join(f"{_name(ecodes.ABS, a.code)} {a.kind} (max {a.max:g} {units[a.kind]})"
-                         for a in self.mapping.axes.values())
-        acts = [f"{_name(ecodes.BTN, c) if c in ecodes.BTN else _name(ecodes.KEY, c)} {a}"
-                for c, a in self.mapping.buttons.items() if self._does_something(a)]
-        acts += [f"{_name(ecodes.ABS, c)}{'+' if d > 0 else '-'} {a}" for (c, d), a in self.mapping.hats.items()
-                 if self._does_something(a)]
-        lines = [f"gamepad {self.name}: {axes or 'no axes mapped'}", "  " + "  ".join(acts)]
-        if self.mapping.estop_together:
-            both = " + ".join(_name(ecodes.BTN, c) if c in ecodes.BTN else _name(ecodes.KEY, c)
-                              for c in self.mapping.estop_together)
-            lines.append(f"  {both} together: E-STOP (torque off)")
+        m = self.mapping
+        axes = "  ".join(f"{a.name} {a.kind} (max {a.max:g} {units[a.kind]})" for a in m.axes.values())
+        controls: list[tuple[int | tuple[int, int], Action]] = [*m.buttons.items(), *m.hats.items()]
+        acts = [f"{m.labels[c]} {self._shown(a)}" for c, a in controls if self._shown(a)]
+        lines = [f"gamepad {self.name}: {axes or 'no axes mapped'}"]
+        lines += ["  " + "   ".join(acts[i:i + 4]) for i in range(0, len(acts), 4)]
+        if m.estop_together:
+            lines.append(f"  {' + '.join(m.labels[c] for c in m.estop_together)} together: E-STOP (torque off)")
         return lines
 
-    def _does_something(self, action: Action) -> bool:
-        names = self.gaits if action.kind == "gait" else self.postures
-        return action.kind not in ("gait", "posture") or action.target(names) is not None
-
-
-def _name(table: dict, code: int) -> str:
-    name = table.get(code, str(code))
-    return name if isinstance(name, str) else name[0]
+    def _shown(self, action: Action) -> str:
+        """What `action` does on this figure ("gait trot", "estop"), "" when nothing."""
+        if action.kind not in ("gait", "posture"):
+            return action.kind
+        target = action.target(self.gaits if action.kind == "gait" else self.postures)
+        seconds = "" if action.seconds is None else f" {action.seconds:g} s"
+        return "" if target is None else f"{action.kind} {target}{seconds}"
 
 
 def open_gamepad(inbox: Inbox, gait_names: list[str], posture_names: list[str], device: str | None,

@@ -26,11 +26,13 @@ MAX_INTERVAL_S = 2.0
 
 @dataclass(frozen=True)
 class Axis:
-    """One stick axis steering `kind` ("speed" m/s or "turn" deg/s): evdev `code`, `invert`ed or not,
-    `max` at full deflection, `dead_zone` a fraction of the half-range around the centre."""
+    """One stick axis steering `kind` ("speed" m/s or "turn" deg/s): evdev `code` (named `name`),
+    `invert`ed or not, `max` at full deflection, `dead_zone` a fraction of the half-range around the
+    centre."""
 
     kind: str
     code: int
+    name: str
     invert: bool
     max: float
     dead_zone: float
@@ -71,13 +73,15 @@ class Action:
 class Mapping:
     """A validated mapping: `axes` (kind → Axis), `interval_s` between two commands of one axis,
     `buttons` (EV_KEY code → Action), `hats` ((EV_ABS code, ±1) → Action), `estop_together` (EV_KEY
-    codes held together for the e-stop, empty: none), `path` it came from."""
+    codes held together for the e-stop, empty: none), `labels` (each control's name in the file, by
+    its key in `buttons`, `hats` or `estop_together`), `path` it came from."""
 
     axes: dict[str, Axis]
     interval_s: float
     buttons: dict[int, Action]
     hats: dict[tuple[int, int], Action]
     estop_together: tuple[int, ...]
+    labels: dict[int | tuple[int, int], str]
     path: str
 
 
@@ -102,6 +106,7 @@ def load_mapping(path: str | Path | None, gait_names: list[str], posture_names: 
         axes_t.done()
     buttons: dict[int, Action] = {}
     hats: dict[tuple[int, int], Action] = {}
+    labels: dict[int | tuple[int, int], str] = {}
     buttons_t = root.table("buttons", {})
     if buttons_t is not None:
         for key in buttons_t.keys():
@@ -110,6 +115,7 @@ def load_mapping(path: str | Path | None, gait_names: list[str], posture_names: 
             code = _control(buttons_t, key)
             if action is None or code is None:
                 continue
+            labels[code] = key
             if isinstance(code, tuple):
                 hats[code] = action
             else:
@@ -123,12 +129,13 @@ def load_mapping(path: str | Path | None, gait_names: list[str], posture_names: 
                 estop_t.problem("together", f"{name!r} is not an evdev button (BTN_... or KEY_...)")
             else:
                 together.append(code)
+                labels[code] = name
         if len(together) == 1:
             estop_t.problem("together", "one button alone: map it to \"estop\" in [buttons] instead")
         estop_t.done()
     root.done()
     return src.valid(None if interval is None else
-                     Mapping(axes, interval, buttons, hats, tuple(together), str(src.name)))
+                     Mapping(axes, interval, buttons, hats, tuple(together), labels, str(src.name)))
 
 
 def _axis(t: Table, kind: str, unit: str, limit: float) -> Axis | None:
@@ -139,9 +146,9 @@ def _axis(t: Table, kind: str, unit: str, limit: float) -> Axis | None:
     invert = t.flag("invert", False)
     top = t.num(unit, lo=0.0, hi=limit, lo_open=True)
     dead = t.num("dead_zone", 0.1, lo=0.0, hi=1.0, hi_open=True)
-    if code is None or invert is None or top is None or dead is None:
+    if name is None or code is None or invert is None or top is None or dead is None:
         return None
-    return Axis(kind, code, invert, top, dead)
+    return Axis(kind, code, name, invert, top, dead)
 
 
 def _control(t: Table, key: str) -> int | tuple[int, int] | None:

@@ -1,4 +1,4 @@
-"""OSC over UDP (Open Sound Control 1.0, opensoundcontrol.org/spec-1_0; parsed by python-osc) for show
+"""OSC over UDP (Open Sound Control 1.0, opensoundcontrol.org/spec-1_0; packets taken apart by osc_wire) for show
 control: QLab, TouchDesigner, a phone app. Each message becomes one command:
 
     /poda/speed f         m/s                     /poda/start  /poda/stop  /poda/estop   (no argument)
@@ -23,15 +23,13 @@ from typing import Any
 from ...errors import PodaError
 from ..inbox import Inbox
 from .base import Input
+from .osc_wire import decode, elements
 
 DEFAULT_HOST = "127.0.0.1"
 #: the port most OSC tools suggest first; QLab and TouchDesigner send to any port given
 DEFAULT_PORT = 9000
 #: the largest UDP payload (IPv4: 65,535 less the IP and UDP headers)
 MAX_DATAGRAM = 65507
-#: the OSC 1.0 argument types taken (numbers and strings; T F N b are read so that the command refuses
-#: them by name); any other type tag, an array among them, refuses the message
-TYPE_TAGS = frozenset("ifdhsTFNb")
 #: address → command kind; "ping" is the server's own
 ADDRESSES = {f"/poda/{k}": k for k in ("speed", "turn", "gait", "posture", "start", "stop", "estop", "look",
                                        "period", "path", "ping")}
@@ -45,9 +43,7 @@ class OscInput(Input):
     def __init__(self, inbox: Inbox, gait_names: list[str], posture_names: list[str],
                  host: str = DEFAULT_HOST, port: int = DEFAULT_PORT) -> None:
         from pythonosc.osc_message_builder import OscMessageBuilder  # the `live` extra, checked by open_input
-        from pythonosc.osc_packet import OscPacket
-        from pythonosc.parsing.osc_types import get_string
-        self._packet, self._builder, self._get_string = OscPacket, OscMessageBuilder, get_string
+        self._builder = OscMessageBuilder
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
@@ -83,34 +79,17 @@ class OscInput(Input):
     def datagram(self, data: bytes, sender: Any) -> None:
         """One datagram: each of its messages → a command, a ping's answer, or a rejection."""
         try:
-            messages = [m.message for m in self._packet(data).messages]
-        except Exception as e:                       # python-osc raises ParseError, and worse on garbage
-            self.reject(f"not an OSC packet ({len(data)} bytes from {_who(sender)}): {type(e).__name__}")
+            dgrams = elements(data)
+        except ValueError as e:
+            self.reject(f"not an OSC packet ({len(data)} bytes from {_who(sender)}): {e}")
             return
-        for m in messages:
-            why = self._not_exact(m)
-            if why is not None:
-                self.reject(f"{m.address[:80]!r} from {_who(sender)}: {why}")
-            else:
-                self.message(m.address, list(m.params), sender)
-
-    def _not_exact(self, m: Any) -> str | None:
-        """Why the parsed message `m` is not exactly its datagram (python-osc skips an unknown type tag
-        and reads a truncated float as 0.0, for old senders), None when it is."""
-        try:
-            _, i = self._get_string(m.dgram, 0)
-            if i >= len(m.dgram):
-                return None                          # no type tag: no argument
-            tags = self._get_string(m.dgram, i)[0][1:]
-            if not set(tags) <= TYPE_TAGS:
-                return f"argument types {tags[:20]!r}: only {''.join(sorted(TYPE_TAGS))} are taken"
-            b = self._builder(m.address)
-            for value, tag in zip(m.params, tags):
-                b.add_arg(value, tag)
-            same = b.build().dgram == m.dgram
-        except Exception as e:
-            return f"not a well-formed message: {type(e).__name__}"
-        return None if same else "its arguments do not fill the message exactly (truncated or padded)"
+        for dgram in dgrams:
+            try:
+                address, params = decode(dgram)
+            except ValueError as e:
+                self.reject(f"a message from {_who(sender)}: {e}")
+                continue
+            self.message(address, params, sender)
 
     def message(self, address: str, params: list, sender: Any) -> None:
         kind = ADDRESSES.get(address)
