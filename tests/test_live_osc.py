@@ -212,3 +212,23 @@ def test_a_port_in_use_is_refused_and_close_frees_it():
     t0 = time.monotonic()
     again.close()                                      # never started: closes too
     assert time.monotonic() - t0 < 1.0
+
+
+def test_a_datagram_that_fails_in_handling_does_not_end_the_server(monkeypatch):
+    box = Inbox()
+    with open_input("osc:0", box, GAITS, POSTURES) as inp:
+        client = SimpleUDPClient(*inp.address)
+        handle = type(inp).message
+
+        def failing(self, address, params, sender):
+            if address == "/poda/gait":
+                raise RuntimeError("a bug")
+            handle(self, address, params, sender)
+
+        monkeypatch.setattr(type(inp), "message", failing)
+        client.send_message("/poda/gait", ["walk"])
+        client.send_message("/poda/stop", [])
+        ping(client)
+        assert [str(a.command) for a in box.take()] == ["stop"]
+        assert "RuntimeError: a bug" in box.rejected[0][1]
+        client._sock.close()

@@ -60,13 +60,16 @@ class Input(abc.ABC):
             self._thread.start()
 
     def _loop(self) -> None:
+        poll = select.poll()                         # (not select(): no limit on the descriptor's number)
+        poll.register(self.fd, select.POLLIN)
+        poll.register(self._wake_r, select.POLLIN)
         try:
             while True:
                 timeout = self._timeout_s()
-                ready, _, _ = select.select([self.fd, self._wake_r], [], [], timeout)
-                if self._wake_r in ready:
+                events = dict(poll.poll(None if timeout is None else 1000.0 * timeout))
+                if self._wake_r in events:
                     return
-                if self.fd in ready and not self._ready():
+                if events.get(self.fd, 0) & select.POLLNVAL or (self.fd in events and not self._ready()):
                     self.lost(f"{self.source} input closed")
                     return
                 self._tick(time.monotonic())

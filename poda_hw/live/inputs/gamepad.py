@@ -12,6 +12,7 @@ events up to the next SYN_REPORT and forgets the buttons held (Documentation/inp
 
 from __future__ import annotations
 
+import glob
 import os
 import struct
 import time
@@ -207,7 +208,7 @@ def _find_device(evdev, wanted: str | None):
     if wanted is not None and wanted.startswith("/"):
         raise PodaError(f"--input gamepad:{wanted}: no such device")
     found = []
-    for path in sorted(evdev.list_devices(writable=False)):
+    for path in sorted(glob.glob("/dev/input/event*")):
         try:
             dev = evdev.InputDevice(path)
         except OSError:

@@ -73,7 +73,10 @@ class OscInput(Input):
             except OSError as e:                     # an ICMP error from an earlier reply: not ours to end on
                 self.reject(f"socket: {e.strerror or e}")
                 continue
-            self.datagram(data, sender)
+            try:
+                self.datagram(data, sender)
+            except Exception as e:                   # no datagram ends the server
+                self.reject(f"a datagram from {_who(sender)} failed: {type(e).__name__}: {e}")
         return True
 
     def datagram(self, data: bytes, sender: Any) -> None:
