@@ -294,3 +294,15 @@ class KinematicBody(BodyModel):
     def _progress_rows(self, k0: int, k1: int) -> np.ndarray:
         self._ensure_s(k1)
         return np.maximum(self._s.rows("s", k0, k1), 0.0)
+
+    def compose(self, p: np.ndarray, yaw: np.ndarray, heights: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) poses at positions p (n, 2) and yaws (n,) at the standing height (`heights` (n, S)
+        ignored: the sections do not bob)."""
+        return np.array([planar_pose(x, y, self.height, a) for (x, y), a in zip(p, yaw)]).reshape(-1, 4, 4)
+
+    def resume_at(self, k: int, s_m: float) -> None:
+        """Walk `self.path` again from frame k at s_m along it (after a stop, poda_hw.locomotion.stance):
+        frames before k are never asked again."""
+        self._s = FrameStore(k, s=())
+        self._s.append(1)["s"][0] = float(s_m)
+        self._poses = FrameStore(k, T=(4, 4))

@@ -30,6 +30,8 @@ the turn is done, at rest, at its next mid-stance — also in runs, where the fe
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..compiled import body_kernels as bk
@@ -302,3 +304,27 @@ class DynamicBody(BodyModel):
         self._poses.truncate(k)
         for j in [j for j in self._before if j >= k]:
             del self._before[j]
+
+    # -- after a stop (poda_hw.locomotion.stance) ---------------------------------------------
+    def compose(self, p: np.ndarray, yaw: np.ndarray, heights: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) root poses at positions p (n, 2), yaws (n,) and section heights (n, S) given."""
+        out = np.empty((len(yaw), 4, 4))
+        self.kernels.body_poses(np.ascontiguousarray(p, dtype=float), np.ascontiguousarray(yaw, dtype=float),
+                                np.ascontiguousarray(heights, dtype=float), float(self.height), self._rear, out)
+        return out
+
+    def resume(self, k: int, p: np.ndarray, v: np.ndarray, yaw: float, omega: float, s_m: float,
+               committed: np.ndarray) -> None:
+        """Walk `self.path` again from frame k, the body at p (2,) with velocity v (2,) m/s, facing yaw
+        turning at omega rad/s, s_m along the path: the recursions start again from that state (frames
+        before k are never asked again); committed (L,) each leg's last mid-stance (no turn commits
+        before its next one). The vertical regimes go on (the bounce keeps its rhythm)."""
+        L = len(self.f_max)
+        self._trans = FrameStore(k, p=(2,), v=(2,), s=(), h=())
+        heading = math.atan2(v[1], v[0]) if np.hypot(*v) > 1e-6 else float(yaw)
+        self._tstate = np.r_[np.asarray(p, float), np.asarray(v, float), float(s_m), heading]
+        self._yaws = FrameStore(k, yaw=(), omega=(), last=(), alpha=(L,), committed=(L,))
+        self._ys = np.array([float(yaw), float(omega), float(yaw)])
+        self._alpha_legs = np.zeros(L)
+        self._committed = np.asarray(committed, dtype=float).copy()
+        self._poses = FrameStore(k, T=(4, 4))

@@ -41,6 +41,7 @@ from .path import BodyPath, parse_path
 from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .reach import LegReach
 from .schedule import Schedule
+from .stance import StanceBody, braking_limit
 from .step import Step, default_keys
 
 #: IK per frame: at most this many resolved-rate steps, stopping below the tolerance (m)
@@ -170,6 +171,7 @@ class Engine:
         self.connector_residual_m = {name: 0.0 for name in self.bend.connector_names}
         self.q = figure.reference_q.copy()
         self._block: _Block | None = None
+        self._forces: tuple[np.ndarray, float] | None = None     # (f_max (L,) N, mass kg) for a stop
         self._start()
 
     # -- the walk plan -------------------------------------------------------------------------
@@ -378,6 +380,88 @@ class Engine:
         else:
             self.body.retime(k, walk)
         self.bend.rewind(k)
+
+    # -- the controlled stop (poda_hw.locomotion.stance) ---------------------------------------
+    def _set_body(self, body: BodyModel) -> None:
+        self.body = self.footholds.body = self.bend.body = body
+
+    def _braking(self, k: int, n: int) -> np.ndarray:
+        """(n,) the legs' braking limit (m/s², eq. 14) at frames k … k + n − 1 on the schedule."""
+        if self._forces is None:
+            b = self.body.walking if isinstance(self.body, StanceBody) else self.body
+            if not isinstance(b, DynamicBody):       # the kinematic model brakes at the dynamics' rate
+                b = DynamicBody.for_walk(self.figure, self.dynamics, self.path, self.schedule, self.dt, self.height_m)
+            self._forces = (b.f_max.copy(), float(b.mass))
+        f_max, mass = self._forces
+        return braking_limit(f_max, mass, self.schedule.support_block((k + np.arange(n)) * self.dt))
+
+    def _period_s(self) -> float:
+        return max([self.gait.period_s] + [self.schedule.gait_of(i).period_s for i in range(len(self.legs))])
+
+    @property
+    def stopping(self) -> bool:
+        """Stopped or coming to a stop (`stop` called, `start` not yet)."""
+        return isinstance(self.body, StanceBody) and self.body.k1 is None
+
+    @property
+    def settled(self) -> bool:
+        """Stopped: the body at rest at its standing height, every foot planted at its reference
+        (from the last frame handed out on)."""
+        b = self.body
+        return (isinstance(b, StanceBody) and b.k1 is None
+                and (self.index - 1) * self.dt >= b.t_settled - 1e-9)
+
+    def stop(self) -> None:
+        """A controlled stop from the next frame (poda_hw.locomotion.stance): the body brakes under
+        the legs' force limit (eq. 14–15), its bounce fades to the standing height, every leg finishes
+        its step onto its reference position under the stopped body (eq. 11 with the body at rest)
+        and then stays in support. Nothing to do when already stopping or stopped."""
+        if self.stopping:
+            return
+        k = self.index
+        source = self.body
+        walking = source.walking if isinstance(source, StanceBody) else source
+        if isinstance(source, StanceBody) and k >= source.own_until:
+            source = walking
+        assert isinstance(walking, (KinematicBody, DynamicBody))
+        self._rewind_block()
+        stance = StanceBody(source, walking, k, self.dt, self._braking, self._period_s())
+        stance.t_settled = max(stance.t_rest, float(self.schedule.hold(k * self.dt, stance.t_rest).max()))
+        self._set_body(stance)
+        self.bend.rewind(k)
+
+    def start(self) -> None:
+        """Walk off again after a stop, with the gait, speed and path it had (or those commanded
+        since): from the next frame, or once settled when still stopping. The legs take up their
+        rhythm; the body's speed ramps up over period / duty (within the legs' force limit, eq. 14:
+        a leg held at its reference may wait a whole period for its first lift-off, and the body
+        moves only half a stroke meanwhile), then its model takes over; its bounce fades back in.
+        Nothing to do when walking."""
+        b = self.body
+        if not isinstance(b, StanceBody) or b.k1 is not None:
+            return
+        k1 = max(self.index, int(math.ceil(b.t_settled / self.dt - 1e-9)))
+        self._rewind_block()
+        self.schedule.resume(k1 * self.dt)
+        duty = min(self.schedule.gait_of(i).duty for i in range(len(self.legs)))
+        b.resume(k1, self._period_s() / duty, lambda k: np.array(
+            [self.schedule.cycle_at(i, k * self.dt).t_mid for i in range(len(self.legs))]))
+        self.bend.rewind(self.index)
+
+    def stop_time_bound_s(self) -> float:
+        """A bound on the time (s) from a stop now until settled: braking from the speed v at the
+        mean braking limit ā over a gait period P takes less than v/ā + P, the bounce fades over at
+        least P, and each leg's last step (the first lifting off after the stop whose next mid-stance
+        is at rest) lands within 2 P of the body at rest. When already stopping: the time left."""
+        b, k = self.body, self.index
+        if isinstance(b, StanceBody) and b.k1 is None:
+            return max(b.t_settled - k * self.dt, 0.0)
+        P = self._period_s()
+        v_now = float(np.hypot(*(b.pose(k)[:2, 3] - b.pose(k - 1)[:2, 3]))) / self.dt
+        v = max(self.gait.speed_mps, v_now)
+        a = float(np.mean(self._braking(k, max(int(math.ceil(P / self.dt)), 1))))
+        brake = v / a + P if a > 0 else math.inf
+        return max(brake, P) + 2 * P + 2 * self.dt
 
     def run(self, seconds: float) -> Iterator[Frame]:
         """Frames for `seconds` of animation (round(seconds × rate_hz) frames)."""

@@ -68,6 +68,7 @@ class Schedule:
         self._pending: list[tuple[Gait, float, float] | None] = [None] * L   # (gait, from, anchor)
         self._anchor: list[float | None] = [None] * L            # the new rhythm a leg converges on
         self._min_fall = [0.0] * L
+        self._hold_from = [np.inf] * L               # from this mid-stance on a leg stays in support (`hold`)
         self._version = 0                            # bumped when cycles are replaced or dropped
         # the last cycles_window: (version, t_lo, t_hi, cyc, cnt)
         self._window: tuple[int, float, float, np.ndarray, np.ndarray] | None = None
@@ -90,6 +91,10 @@ class Schedule:
         while cyc[-1].t_next <= t:
             last = cyc[-1]
             t_s = last.t_next
+            if t_s >= self._hold_from[i] - EPS_S:     # held (a stop): support only, in the leg's rhythm
+                half = 0.5 * self._gait[i].period_s
+                self._append(i, Cycle(t_s, t_s + half, t_s + half, t_s + 2 * half))
+                continue
             pend = self._pending[i]
             first = pend is not None and t_s >= pend[1] - EPS_S
             if first and pend is not None:
@@ -204,6 +209,42 @@ class Schedule:
         for i in range(self.n_legs):
             self._pending[i] = (gait, starts[i], anchor)
         return float(anchor)
+
+    def hold(self, t_stop: float, t_rest: float) -> np.ndarray:
+        """A stop: each leg finishes the first step that lifts off after t_stop and whose next
+        mid-stance — where eq. 11 places its foothold — is at or after t_rest (the body at rest from
+        then on), and from that mid-stance stays in support: held cycles keep the leg's rhythm with no
+        transfer (lift-off = touchdown, push and restore half a period each, so the yaw's commits
+        still return to rest). Returns (n_legs,) each leg's last touchdown time (s)."""
+        touch = np.empty(self.n_legs)
+        for i in range(self.n_legs):
+            c = self.cycle_at(i, t_stop)
+            while not (c.t_lift > t_stop + EPS_S and c.t_next >= t_rest - EPS_S):
+                c = self.cycle_at(i, c.t_next)
+            self._drop_from(i, c.t_next)
+            self._hold_from[i] = c.t_next
+            touch[i] = c.t_touch
+        self._version += 1
+        return touch
+
+    def resume(self, t: float) -> None:
+        """End a hold at t: each leg walks again in its rhythm — a held leg lifts off at the lift-off
+        of its regular cycle containing t when that is still ahead, else at its next one; a leg still
+        finishing its last step walks on after it. Nothing before t changes."""
+        for i in range(self.n_legs):
+            self._hold_from[i] = np.inf
+            c = self.cycle_at(i, t)
+            self._drop_from(i, c.t_next)
+            if c.t_lift == c.t_touch:                                   # held
+                regular = self._regular(self._gait[i], c.t_mid)
+                if regular.t_lift > t + EPS_S:
+                    self._cycles[i][-1] = regular
+        self._version += 1
+
+    def _drop_from(self, i: int, t: float) -> None:
+        """Forget leg i's cycles starting at or after t (made again on demand)."""
+        k = bisect.bisect_left(self._starts[i], t - EPS_S)
+        del self._cycles[i][k:], self._starts[i][k:]
 
     def forget_before(self, t: float) -> None:
         """Drop cycles that ended before t (memory stays flat over long runs; a kept `cycles_window`

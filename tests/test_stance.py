@@ -1,0 +1,126 @@
+"""The controlled stop and the walk off again (Engine.stop / Engine.start, locomotion.stance)."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from poda_hw import load_figure
+from poda_hw.figure.loader import resolve_figure
+from poda_hw.locomotion.engine import Engine
+
+SLIP_M = 1e-4          # support slip, as the walk's own (issue 14)
+REF_M = 1e-3           # feet at their reference positions once settled
+GROUND_M = 1e-4
+
+
+def _figure(name):
+    return load_figure(resolve_figure(name))
+
+
+class Watch:
+    """Frames of an engine with the worst support slip and the lowest foot seen."""
+
+    def __init__(self, eng):
+        self.eng, self.prev = eng, None
+        self.slip = self.low = 0.0
+
+    def step(self):
+        f = self.eng.step()
+        if self.prev is not None:
+            both = self.prev.contact & f.contact
+            if both.any():
+                self.slip = max(self.slip, float(np.abs(f.feet_in_world[both] - self.prev.feet_in_world[both]).max()))
+        self.low = min(self.low, float((f.feet_in_world[:, 2] - self.eng.foot_radius).min()))
+        self.prev = f
+        return f
+
+    def run(self, n):
+        for _ in range(n):
+            self.step()
+        return self.prev
+
+
+def _reference_error(eng, f):
+    """Largest horizontal distance (m) of a foot from its reference under the body of frame f."""
+    T = f.body_in_world
+    errs = []
+    for i, c in enumerate(eng.legs):
+        S = T @ eng.bend.offset(f.index, c.parent)
+        errs.append(np.linalg.norm((S[:2, :3] @ c.reference_in_parent + S[:2, 3]) - f.feet_in_world[i, :2]))
+    return max(errs)
+
+
+CASES = [(name, {}) for name in ("servo_quadruped", "poda_quadruped", "biped", "hexapod", "insect14")] + [
+    ("servo_quadruped", {"gait": "trot"}), ("poda_quadruped", {"gait": "trot"}), ("biped", {"gait": "wave"}),
+    ("servo_quadruped", {"path": "circle"}), ("poda_quadruped", {"path": "circle"}),
+    ("servo_quadruped", {"kinematic": True}), ("biped", {"kinematic": True, "path": "circle"}),
+]
+
+
+@pytest.mark.parametrize("name,kw", [pytest.param(n, kw, id=f"{n}-{'-'.join(f'{k}={v}' for k, v in kw.items())}",
+                                                  marks=() if j == 0 else pytest.mark.slow)
+                                     for j, (n, kw) in enumerate(CASES)])
+def test_stop_settles_within_its_bound_and_walks_off_again(name, kw):
+    eng = Engine(_figure(name), **kw)
+    w = Watch(eng)
+    w.run(150)
+    bound = eng.stop_time_bound_s()
+    eng.stop()
+    k0 = eng.index
+    while not eng.settled:
+        w.step()
+        assert (eng.index - k0) * eng.dt <= bound, f"not settled within the bound {bound:.2f} s"
+    assert eng.stop_time_bound_s() == 0.0
+    f = w.run(30)
+    assert f.contact.all()
+    assert _reference_error(eng, f) <= REF_M
+    T = f.body_in_world
+    assert abs(T[2, 3] - eng.height_m) < 1e-9                       # the bounce faded: standing height
+    assert np.allclose(w.run(10).body_in_world, T, atol=1e-12)      # at rest
+    assert w.slip <= SLIP_M and w.low >= -GROUND_M
+    eng.start()
+    assert not eng.stopping
+    stepping = [not w.step().contact.all() for _ in range(300)]
+    assert any(stepping)                                           # the legs walk again
+    assert np.hypot(*(w.prev.body_in_world[:2, 3] - T[:2, 3])) > 0.5 * eng.gait.speed_mps
+    assert w.slip <= SLIP_M and w.low >= -GROUND_M
+    assert eng.event_counts["unreachable"] == 0
+
+
+def _frames(eng, n):
+    return [(f.q.copy(), f.body_in_world.copy()) for f in eng.run(n * eng.dt)]
+
+
+def _same(a, b):
+    return all(np.allclose(x[0], y[0], atol=1e-12) and np.allclose(x[1], y[1], atol=1e-12) for x, y in zip(a, b))
+
+
+def test_stop_and_start_are_idempotent_and_deepcopy_keeps_working():
+    fig = _figure("servo_quadruped")
+    a, b = Engine(fig), Engine(fig)
+    _frames(a, 77), _frames(b, 77)
+    a.start()                                                     # walking: nothing to do
+    assert _same(_frames(a, 50), _frames(b, 50))
+    a.stop(), b.stop()
+    _frames(a, 20), _frames(b, 20)
+    a.stop()                                                      # already stopping: nothing to do
+    c, d = copy.deepcopy(a), copy.deepcopy(b)
+    assert _same(_frames(a, 40), _frames(b, 40))
+    assert _same(_frames(c, 40), _frames(d, 40))
+    a.start(), b.start()
+    a.start()
+    assert _same(_frames(a, 400), _frames(b, 400))
+
+
+def test_start_while_stopping_waits_until_settled():
+    eng = Engine(_figure("poda_quadruped"))
+    w = Watch(eng)
+    w.run(120)
+    eng.stop()
+    w.run(10)
+    eng.start()
+    assert not eng.stopping and not eng.settled
+    w.run(400)
+    assert w.slip <= SLIP_M and w.low >= -GROUND_M
+    assert eng.event_counts["unreachable"] == 0
