@@ -124,3 +124,18 @@ def test_start_while_stopping_waits_until_settled():
     w.run(400)
     assert w.slip <= SLIP_M and w.low >= -GROUND_M
     assert eng.event_counts["unreachable"] == 0
+
+
+def test_state_follows_the_stop_and_the_start():
+    eng = Engine(_figure("servo_quadruped"))
+    _frames(eng, 10)
+    s = eng.state()
+    assert (s.mode, s.gait, s.posture, s.turn_rate_dps) == ("walking", eng.gait.name, None, 0.0)
+    assert s.speed_mps == eng.gait.speed_mps > 0
+    eng.stop()
+    assert eng.state().mode == "stopping" and eng.state().speed_mps == 0.0
+    while not eng.settled:
+        eng.step()
+    assert eng.state().mode == "standing"
+    eng.start()
+    assert eng.state().mode == "walking" and eng.state().speed_mps == eng.gait.speed_mps

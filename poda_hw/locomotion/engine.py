@@ -107,6 +107,20 @@ class _Block:
         return len(self.q)
 
 
+@dataclass(frozen=True)
+class EngineState:
+    """What the engine is doing, for a live status line: `speed_mps` and `turn_rate_dps` commanded
+    (0 while stopping or stopped), the `gait` name, the `posture` name (or None), and `mode`:
+    "walking", "stopping" (braking, legs finishing their steps), "standing" (settled), "starting"
+    (asked to walk, waiting to settle first) or "posing" (moving to or holding a posture)."""
+
+    speed_mps: float
+    turn_rate_dps: float
+    gait: str
+    posture: str | None
+    mode: str
+
+
 def period_origin(fig: Figure, gait: str | Gait, speed: float | None, period: float | None) -> str:
     """Where a walk's period came from, for a message: the argument, the speed that implied it, the
     figure's key (file:line), or the gait's default."""
@@ -462,6 +476,23 @@ class Engine:
         a = float(np.mean(self._braking(k, max(int(math.ceil(P / self.dt)), 1))))
         brake = v / a + P if a > 0 else math.inf
         return max(brake, P) + 2 * P + 2 * self.dt
+
+    def state(self) -> EngineState:
+        """The engine's `EngineState` now (after the frames handed out)."""
+        b = self.body
+        posture = getattr(self, "posture_name", None)
+        if posture is not None:
+            mode = "posing"
+        elif not isinstance(b, StanceBody):
+            mode = "walking"
+        elif b.k1 is None:
+            mode = "standing" if self.settled else "stopping"
+        else:
+            mode = "starting" if self.index < b.k1 else "walking"
+        moving = mode in ("walking", "starting")
+        return EngineState(self.gait.speed_mps if moving else 0.0,
+                           float(getattr(self, "turn_rate_dps", 0.0)) if moving else 0.0,
+                           self.gait.name, posture, mode)
 
     def run(self, seconds: float) -> Iterator[Frame]:
         """Frames for `seconds` of animation (round(seconds × rate_hz) frames)."""
