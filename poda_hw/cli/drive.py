@@ -12,8 +12,8 @@ fault), 1 (a user error)."""
 
 from __future__ import annotations
 
-import importlib
 import math
+import signal
 import sys
 import time
 from collections.abc import Iterator
@@ -26,9 +26,12 @@ from ..bridge.shutdown import Interrupted, Signals, exit_code, shielded
 from ..bridge.stream import sleep_until
 from ..errors import PodaError
 from ..figure.loader import load_figure
+from ..figure.model import Figure
 from ..live.inbox import Inbox
+from ..live.inputs import open_input
 from ..live.performer import EStop, Performer, SpeedCheck
 from ..locomotion.engine import Engine
+from ..locomotion.gait import NAMES, gait_pattern
 from ._bridge import EXIT_ESTOP, add_record_flags, add_rig_flags, check_engine_preflight, recorder_for, stream_run
 from ._common import add_walk_flags, engine_from_args, figure_for_rig, settings_of
 from ._flags import real, seconds
@@ -51,15 +54,28 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def gait_names(figure: Figure) -> list[str]:
+    """The gaits `figure` can walk, by name: its own ([gaits]) then the named ones that fit its legs."""
+    out = list(figure.gaits)
+    for name in NAMES:
+        try:
+            gait_pattern(name, figure.hips_in_body(), figure.leg_names)
+        except PodaError:
+            continue
+        if name not in out:
+            out.append(name)
+    return out
+
+
 @contextmanager
 def live_input(spec: str | None, inbox: Inbox, engine: Engine) -> Iterator[list[str]]:
-    """The input `spec` names (poda_hw.live.inputs.open_input), started, and closed on the way out;
-    yields its help lines. Without a spec, none: commands come through the Python API (`Inbox.put`)."""
+    """The input `spec` names (poda_hw.live.inputs), started, and closed on the way out; yields its
+    help lines. Without a spec, none: commands come through the Python API (`Inbox.put`)."""
     if spec is None:
         yield []
         return
-    inputs = importlib.import_module(f"{__package__.rpartition('.')[0]}.live.inputs")
-    inp = inputs.open_input(spec, inbox, sorted(engine.figure.gaits), [], speed_mps=engine.gait.speed_mps)
+    inp = open_input(spec, inbox, gait_names(engine.figure), list(getattr(engine.figure, "postures", {})),
+                     speed_mps=engine.gait.speed_mps)
     inp.start()
     try:
         yield list(inp.help_lines())
@@ -85,7 +101,7 @@ class StatusLine:
 
 
 def run(args) -> int:
-    with Signals() as signals:
+    with Signals(requests=(signal.SIGINT,)) as signals:
         try:
             rig = load_rig(args.rig) if args.rig else None
             if rig is None and args.driver is not None:
@@ -100,16 +116,24 @@ def run(args) -> int:
                 check_engine_preflight(rig, engine, args.preflight, args.force)
             inbox = Inbox()
             performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
-                                  driven=rig.driven if rig is not None else None)
+                                  driven=rig.driven if rig is not None else None,
+                                  stop_when=lambda: signals.requested is not None)
             status = StatusLine(performer, inbox)
             with live_input(args.input, inbox, engine) as help_lines:
-                for line in help_lines:
+                for line in [*help_lines, stopping_line(engine, args.soft_stop if rig is not None else 0.0)]:
                     print(line, file=sys.stderr)
                 if rig is not None:
                     return stream_run(rig, performer, args, engine.rate_hz, rec, signals, live=status)
                 return run_engine(performer, engine.rate_hz, rec, signals, status, args)
         except Interrupted as e:
             return exit_code(e.signum)
+
+
+def stopping_line(engine: Engine, soft_stop_s: float) -> str:
+    """How the run stops, with the controlled stop's bound at the walk's present speed (s)."""
+    bound = engine.stop_time_bound_s() + soft_stop_s
+    return (f"Ctrl-C: a controlled stop (the body stops, the feet plant, then torque off) within {bound:.1f} s "
+            f"at this speed; Ctrl-C again, SIGTERM or the e-stop input: torque off at once")
 
 
 def _check(rig: Rig | None, engine: Engine, force: bool) -> SpeedCheck | None:
@@ -148,4 +172,4 @@ def run_engine(performer: Performer, rate_hz: float, rec: Recorder | None, signa
                 rec.close()
     if code:
         return code
-    return exit_code(signals.signum) if signals.signum is not None else 0
+    return exit_code(signals.exit_signal) if signals.exit_signal is not None else 0

@@ -19,6 +19,10 @@ before — and one line says which command and why. One that passes replaces the
 recorded (`Recorder.add_command(k, source, json)`) as taking effect before frame k. `estop` raises
 `EStop` at once (torque off is the stream's shutdown).
 
+Stopping. `finish()` (or `stop_when()` turning true, polled before each frame: a first SIGINT) is the
+controlled stop: `engine.stop()` from the next frame, its blocks checked as any, until the engine has
+settled (its last block's end); then the frames end (the stream's end turns torque off).
+
 When the walk itself fails a block's check, with no command (the servos cannot follow where it goes),
 the performer tries `stop` (the engine's controlled stop) in its place, from the block's first frame;
 if that fails too, the frames end there (the stream's own end follows). A frame a check refused is
@@ -96,6 +100,8 @@ Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
 
 #: a command is checked this many gait periods past its block (discarding the frames)
 PROBE_PERIODS = 2.0
+#: the longest a controlled stop may take to settle (s)
+MAX_FINALE_S = 60.0
 
 
 def _say(line: str) -> None:
@@ -111,8 +117,10 @@ class Performer:
 
     def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
                  recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
-                 say: Callable[[str], None] = _say):
+                 stop_when: Callable[[], bool] | None = None, say: Callable[[str], None] = _say):
         self.inbox, self.check, self.recorder, self.say = inbox, check, recorder, say
+        self.stop_when = stop_when
+        self.finale: int | None = None  # the controlled stop's first frame, once asked
         self.limit = frames
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
@@ -148,7 +156,10 @@ class Performer:
             raise StopIteration
         for arrival in self.inbox.take():
             self.command(arrival.command, arrival.source)
-        if self._pos >= len(self._pending) and not self._next_block():
+        if self.finale is None and self.stop_when is not None and self.stop_when():
+            self.finish("signal")
+        if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
+                                                    else self._next_block()):
             self._ended = True
             raise StopIteration
         frame = self._pending[self._pos]
@@ -165,13 +176,52 @@ class Performer:
         if command.kind == "estop":
             raise EStop(source)
         k = self.next_index
-        why = self._try(self._at(k), k, command)
+        why = "a controlled stop is under way" if self.finale is not None else self._try(self._at(k), k, command)
         if why is not None:
             self.refused += 1
             self.last_refusal = f"refused {command} ({source}) before frame {k}: {why}"
             self.say(self.last_refusal)
             return False
         self._record(k, source, command)
+        return True
+
+    def finish(self, source: str) -> None:
+        """The controlled stop, from the next frame: `engine.stop()` (the body brakes, every foot plants
+        at its reference), block by block (each checked) until the engine has settled, then the frames
+        end (the stream's end: torque off). Commands after it are refused. When a block of it cannot
+        be made (refused, fails its check, not settled within MAX_FINALE_S) the frames end there,
+        saying why."""
+        k = self.next_index
+        at = self._at(k)
+        try:
+            at.stop()
+        except PodaError as e:
+            self.say(f"the controlled stop cannot be made: {e}; the frames end before frame {k}")
+            self.finale, self._pending, self._pos = k, [], 0
+            return
+        self._engine, self._base, self._next_base, self._pending, self._k0, self._pos = at, None, None, [], k, 0
+        self.finale = k
+        self._record(k, source, Command.make("stop"))
+        self.say(f"controlled stop from frame {k}: settled within {at.stop_time_bound_s():.2f} s, then the frames end")
+
+    def _finale_block(self) -> bool:
+        """The controlled stop's next block, checked; False when it is over (settled) or cannot go on."""
+        at, k = self._engine, self.next_index
+        if self.finale is None or at.settled:
+            return False
+        why: object | None = None
+        if (k - self.finale) / at.rate_hz >= MAX_FINALE_S:
+            why = f"not settled within {MAX_FINALE_S:g} s"
+        else:
+            try:
+                frames = [at.step() for _ in range(at.block_frames)]
+                why = self._judge(self._last_q, np.array([f.q for f in frames]), k, at.figure.joint_names)
+            except PodaError as e:
+                why = e
+        if why is not None:
+            self.say(f"the controlled stop cannot go on: {why}; the frames end before frame {k}")
+            return False
+        self._pending, self._k0, self._pos = frames, k, 0
         return True
 
     def _record(self, k: int, source: str, command: Command) -> None:

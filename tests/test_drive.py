@@ -1,0 +1,160 @@
+"""`poda drive`: the engine driven live (commands through the input hook, here the Python API's inbox),
+with and without a rig; Ctrl-C on a walking puppet on the emulated bus is a controlled stop — the
+feet planted and the body at rest (the goals the servos hold) before torque goes off, within the bound
+printed at the start, exit 130 — and a second Ctrl-C turns torque off at once. Times are measured on
+the bus's side."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import signal
+import threading
+import time
+from contextlib import redirect_stderr, redirect_stdout
+
+import numpy as np
+import pytest
+
+from poda_hw.bridge.recording import load
+from poda_hw.bridge.rig import load_rig
+from poda_hw.cli import _drivers as drivers_cli
+from poda_hw.cli import drive, main
+from poda_hw.live.commands import Command
+from poda_hw.locomotion.engine import Engine
+from tests.conftest import shipped_figure
+
+
+def scripted(monkeypatch, script: list[tuple[str, tuple]]) -> None:
+    """`poda drive`'s input is `script` (kind, args), put in its inbox before the first frame."""
+    @contextlib.contextmanager
+    def live_input(spec, inbox, engine):
+        for kind, args in script:
+            inbox.put(Command.make(kind, *args), "api")
+        yield ["input: a test script"]
+    monkeypatch.setattr(drive, "live_input", live_input)
+
+
+def run_cli(argv: list[str]) -> tuple[int, str]:
+    err = io.StringIO()
+    with redirect_stderr(err), redirect_stdout(io.StringIO()):
+        code = main(argv)
+    return code, err.getvalue()
+
+
+def test_drive_without_a_rig_applies_and_records_commands_and_refuses_in_one_line(tmp_path, monkeypatch):
+    scripted(monkeypatch, [("period", (3.0,)), ("gait", ("nosuch",)), ("speed", (0.02,))])
+    out = tmp_path / "drive.npz"
+    code, err = run_cli(["drive", "servo_quadruped", "--seconds", "1", "--period", "2.5", "--rate", "50",
+                         "--record", str(out)])
+    assert code == 0, err
+    refused = [line for line in err.splitlines() if line.startswith("refused")]
+    assert refused == [line for line in refused if "gait nosuch (api) before frame 0: unknown gait 'nosuch'" in line]
+    assert len(refused) == 1 and "Ctrl-C: a controlled stop" in err
+    rec = load(out)
+    assert list(rec.command_json) == ['["period", 3.0]', '["speed", 0.02]'] and list(rec.command_frame) == [0, 0]
+    e = Engine(shipped_figure("servo_quadruped"), period=2.5, rate_hz=50)
+    e.command(period=3.0)
+    e.command(speed=0.02)
+    assert np.abs(rec.q - np.array([e.step().q for _ in range(50)])).max() <= 1e-12
+
+
+def test_drive_refuses_a_driver_without_a_rig():
+    code, err = run_cli(["drive", "servo_quadruped", "--driver", "null"])
+    assert code == 1 and err.count("\n") == 1 and "--driver null: a driver needs a rig" in err
+
+
+class BusWatch:
+    """The emulated buses `poda drive --port emulated` builds, watched from the servos' side: the time
+    of the first torque-off write, the goals held then, the present positions."""
+
+    def __init__(self, monkeypatch):
+        self.buses: list = []
+        self.torque_on = threading.Event()
+        self.torque_off_at: float | None = None
+        self.goals_at_off: list[int] = []
+        self.present_at_off: list[int] = []
+        build = drivers_cli.emulated_bus
+
+        def keep(*args, **kw):
+            bus = build(*args, **kw)
+            self.buses.append(bus)
+            for s in bus.servos:
+                self._watch(bus, s)
+            return bus
+        monkeypatch.setattr(drivers_cli, "emulated_bus", keep)
+
+    def _watch(self, bus, servo) -> None:
+        torque = servo.model.reg("torque_enable").addr
+        write = servo.bus_write
+
+        def bus_write(addr: int, data: bytes):
+            if addr == torque and data[0] == 1:
+                self.torque_on.set()
+            if addr == torque and data[0] == 0 and self.torque_on.is_set() and self.torque_off_at is None:
+                self.torque_off_at = time.perf_counter()
+                self.goals_at_off = [s.goal_ticks for s in bus.servos]
+                self.present_at_off = [s.present_ticks for s in bus.servos]
+            return write(addr, data)
+        servo.bus_write = bus_write
+
+
+def drive_with_sigints(monkeypatch, tmp_path, gaps_s: list[float]) -> tuple[int, str, BusWatch, list[float]]:
+    """`poda drive` on the emulated bus, SIGINT sent 1.5 s after torque on and again after each gap;
+    (exit, stderr, the watch, the times the signals were sent)."""
+    watch = BusWatch(monkeypatch)
+    sent: list[float] = []
+
+    def signals():
+        if not watch.torque_on.wait(60):
+            return
+        time.sleep(1.5)
+        for gap in [0.0, *gaps_s]:
+            time.sleep(gap)
+            sent.append(time.perf_counter())
+            os.kill(os.getpid(), signal.SIGINT)
+    t = threading.Thread(target=signals, daemon=True)
+    t.start()
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--period",
+                         "2.5", "--rate", "50", "--soft-start", "0.2", "--preflight", "1",
+                         "--record", str(tmp_path / "drive.npz")])
+    t.join(5)
+    return code, err, watch, sent
+
+
+@pytest.mark.slow
+@pytest.mark.dynamixel
+def test_ctrl_c_is_a_controlled_stop_the_feet_planted_before_torque_off(monkeypatch, tmp_path):
+    code, err, watch, sent = drive_with_sigints(monkeypatch, tmp_path, [])
+    assert code == 130, err
+    assert len(sent) == 1 and watch.torque_off_at is not None
+    took_s = watch.torque_off_at - sent[0]
+    bound_s = float(re.search(r"controlled stop \(.*\) within ([\d.]+) s", err).group(1))
+    assert 0.5 < took_s <= bound_s + 0.5, (took_s, bound_s)  # + the stop's frames computed once at the signal
+    rec = load(tmp_path / "drive.npz")
+    assert rec.settings["stream"]["reason"] == "SIGINT" and "controlled stop" in rec.settings["stream"]["message"]
+    assert list(rec.command_json) == ['["stop"]'] and list(rec.command_source) == ["signal"]
+    assert rec.contact[-1].all()                            # every foot planted
+    settled = rec.body[-int(0.2 * 50):, :3, 3]
+    assert np.ptp(settled, axis=0).max() < 1e-6            # the body at rest over the last 0.2 s
+    rig = load_rig("dxl_quadruped")
+    assert watch.goals_at_off == list(rec.cmd_ticks[-1])    # the servos hold the settled pose's goals
+    assert np.array_equal(rec.cmd_ticks[-1], np.rint(rig.ticks(rec.q[-1])).astype(int)) or \
+        np.abs(rec.cmd_ticks[-1] - rig.ticks(rec.q[-1])).max() <= 0.5
+    assert np.abs(np.array(watch.present_at_off) - watch.goals_at_off).max() <= 20  # and have reached them
+    print(f"controlled stop: {took_s:.2f} s (bound {bound_s:.2f} s)")
+
+
+@pytest.mark.slow
+@pytest.mark.dynamixel
+def test_a_second_ctrl_c_turns_torque_off_at_once(monkeypatch, tmp_path):
+    code, err, watch, sent = drive_with_sigints(monkeypatch, tmp_path, [0.5])
+    assert code == 130, err
+    assert len(sent) == 2 and watch.torque_off_at is not None
+    took_s = watch.torque_off_at - sent[1]
+    assert took_s <= 0.1, took_s
+    rec = load(tmp_path / "drive.npz")
+    assert rec.settings["stream"]["reason"] == "SIGINT" and "controlled" not in rec.settings["stream"]["message"]
+    print(f"second Ctrl-C to torque off: {took_s * 1e3:.1f} ms")
