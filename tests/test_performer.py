@@ -187,3 +187,67 @@ def test_on_the_bus_a_speed_up_the_slow_servos_cannot_follow_is_refused(tmp_path
     assert np.array_equal(goals, goals_plain)    # the servos saw the run without the command
     steps = np.abs(np.diff(goals[s.ramp_slots:], axis=0))
     assert steps.max() <= s.safety.cap.min()
+
+
+FASTER = """points = [[0.0, 0.0], [2.0, 0.0]]
+[[speed]]
+s_m = 0.0
+v_mps = 0.02
+[[speed]]
+s_m = 0.06
+v_mps = 0.02
+[[speed]]
+s_m = 0.1
+v_mps = 0.1
+"""
+
+
+def test_a_walk_the_servos_cannot_follow_comes_to_a_controlled_stop(tmp_path):
+    """On servos slowed to 3.5 rad/s a 3.5 s walk along a path that speeds up fails the check of its
+    third block: the performer stops instead, from that block's first frame (128); every frame handed
+    out passes the check, and the engine settles."""
+    slow = slow_rig(tmp_path, 3.5)
+    path = tmp_path / "faster.toml"
+    path.write_text(FASTER)
+    said: list[str] = []
+    rec = Recorder(slow.figure.joint_names, slow.figure.leg_names, RATE)
+    check = SpeedCheck(Safety(slow, RATE))
+
+    def engine():
+        return Engine(slow.figure, gait="walk", period=3.5, rate_hz=RATE, path=str(path))
+    p = Performer(engine(), Inbox(), check, recorder=rec, frames=500, say=said.append)
+    q = perform(p, {})
+    assert len(said) == 1 and said[0].startswith("the walk cannot go on at frame 128: joint ")
+    assert said[0].endswith("; stopping")
+    assert rec.commands == [(128, "performer", '["stop"]')]
+    e = engine()
+    want = engine_q(e, 128, {})
+    e.stop()
+    assert np.abs(q - np.vstack([want, engine_q(e, 372, {})])).max() <= 1e-12
+    assert check(None, q, 0) is None and len(q) == 500 and e.settled
+
+
+def test_finish_stops_the_walk_refuses_commands_and_ends_once_settled(rig):
+    said: list[str] = []
+    asked = []
+    p = Performer(walk(rig), Inbox(), SpeedCheck(Safety(rig, RATE)), stop_when=lambda: bool(asked),
+                  say=said.append)
+    out = []
+    for i, frame in enumerate(p):
+        out.append(frame.q.copy())
+        if i == 59:
+            asked.append(True)
+        if i == 80:
+            p.inbox.put(Command.make("speed", 0.02), "api")
+        assert i < 60 + 60 * RATE  # ends: bounded
+    e = walk(rig)
+    want = engine_q(e, 60, {})
+    e.stop()
+    rest = []
+    while not e.settled:
+        rest.append(e.step().q.copy())
+    q = np.array(out)
+    assert p.finale == 60 and len(q) - 60 >= len(rest) and len(q) - 60 - len(rest) < e.block_frames
+    assert np.abs(q[:60 + len(rest)] - np.vstack([want, rest])).max() <= 1e-12
+    assert said[0].startswith("controlled stop from frame 60: settled within ")
+    assert said[1] == "refused speed 0.02 (api) before frame 81: a controlled stop is under way"
