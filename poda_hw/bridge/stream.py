@@ -18,7 +18,8 @@ command is proposed by the safety layer and committed only when it is sent, so a
 neither the slew state nor the clamp and slew counts: what is sent still respects the slew cap.
 
 Frames are computed by the caller's iterator in the clock thread, in the slack after each send (the
-CLI pre-computes the planned run for its pre-flight check, so during a timed run they are ready).
+CLI's is the live frame source, poda_hw.live.performer: a block at a time, each checked before it is
+sent). An exception from the iterator (an e-stop) ends the run; the caller's shutdown turns torque off.
 A producer thread would compete with the bus workers for the GIL (5 ms switch interval); instead the
 stream lowers the switch interval to 0.5 ms while it runs so a waking thread gets the GIL quickly.
 With `realtime_priority` > 0 the clock thread (for the run) and the bus threads run under SCHED_FIFO
