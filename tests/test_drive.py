@@ -47,18 +47,25 @@ def run_cli(argv: list[str]) -> tuple[int, str]:
 def test_drive_without_a_rig_applies_and_records_commands_and_refuses_in_one_line(tmp_path, monkeypatch):
     scripted(monkeypatch, [("period", (3.0,)), ("gait", ("nosuch",)), ("speed", (0.02,))])
     out = tmp_path / "drive.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--seconds", "1", "--period", "2.5", "--rate", "50",
+    code, err = run_cli(["drive", "servo_quadruped", "--seconds", "3", "--period", "2.5", "--rate", "50",
                          "--record", str(out)])
     assert code == 0, err
     refused = [line for line in err.splitlines() if line.startswith("refused")]
-    assert refused == [line for line in refused if "gait nosuch (api) before frame 0: unknown gait 'nosuch'" in line]
-    assert len(refused) == 1 and "Ctrl-C: a controlled stop" in err
+    assert len(refused) == 1 and re.match(r"refused gait nosuch \(api\) before frame \d+: unknown gait 'nosuch'",
+                                          refused[0]) and "Ctrl-C: a controlled stop" in err
     rec = load(out)
-    assert list(rec.command_json) == ['["period", 3.0]', '["speed", 0.02]'] and list(rec.command_frame) == [0, 0]
+    assert list(rec.command_json) == ['["period", 3.0]', '["speed", 0.02]']
+    k1, k2 = rec.command_frame  # prepared in the background, each for a frame ahead
+    assert 0 < k1 < k2 < 150
     e = Engine(shipped_figure("servo_quadruped"), period=2.5, rate_hz=50)
-    e.command(period=3.0)
-    e.command(speed=0.02)
-    assert np.abs(rec.q - np.array([e.step().q for _ in range(50)])).max() <= 1e-12
+    q = []
+    for k in range(150):
+        if k == k1:
+            e.command(period=3.0)
+        if k == k2:
+            e.command(speed=0.02)
+        q.append(e.step().q)
+    assert np.abs(rec.q - np.array(q)).max() <= 1e-12
 
 
 def test_drive_refuses_a_driver_without_a_rig():

@@ -7,6 +7,7 @@ had to hold back; e-stop; bounded memory."""
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 import pytest
@@ -251,3 +252,28 @@ def test_finish_stops_the_walk_refuses_commands_and_ends_once_settled(rig):
     assert np.abs(q[:60 + len(rest)] - np.vstack([want, rest])).max() <= 1e-12
     assert said[0].startswith("controlled stop from frame 60: settled within ")
     assert said[1] == "refused speed 0.02 (api) before frame 81: a controlled stop is under way"
+
+
+def paced(performer: Performer, script: dict[int, list[Command]], period_s: float = 0.01) -> np.ndarray:
+    """`perform` with `period_s` between frames, as a stream would (the background's jobs need time)."""
+    out = []
+    for i, frame in enumerate(performer):
+        out.append(frame.q.copy())
+        for c in script.get(i, ()):
+            performer.inbox.put(c, "api")
+        time.sleep(period_s)
+    return np.array(out)
+
+
+def test_in_the_background_a_command_takes_effect_at_the_frame_it_was_prepared_for(rig):
+    said: list[str] = []
+    rec = Recorder(rig.figure.joint_names, rig.figure.leg_names, RATE)
+    p = Performer(walk(rig), Inbox(), SpeedCheck(Safety(rig, RATE)), recorder=rec, frames=260, background=True,
+                  say=said.append)
+    q = paced(p, {30: [Command.make("period", 3.0)], 100: [Command.make("period", 1.0)],
+                  160: [Command.make("speed", 0.01), Command.make("speed", 0.02)]})
+    (k1, src, text), (k2, _, text2) = rec.commands
+    assert text == '["period", 3.0]' and src == "api" and 31 < k1 < 100
+    assert text2 == '["speed", 0.02]' and 161 < k2 < 260  # the newer speed replaced the one waiting
+    assert len(said) == 1 and said[0].startswith("refused period 1 (api) before frame ")
+    assert np.abs(q - engine_q(walk(rig), 260, {k1: {"period": 3.0}, k2: {"speed": 0.02}})).max() <= 1e-12

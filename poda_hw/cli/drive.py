@@ -117,7 +117,7 @@ def run(args) -> int:
             inbox = Inbox()
             performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
                                   driven=rig.driven if rig is not None else None,
-                                  stop_when=lambda: signals.requested is not None)
+                                  stop_when=lambda: signals.requested is not None, background=True)
             status = StatusLine(performer, inbox)
             with live_input(args.input, inbox, engine) as help_lines:
                 for line in [*help_lines, stopping_line(engine, args.soft_stop if rig is not None else 0.0)]:

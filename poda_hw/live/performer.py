@@ -19,6 +19,13 @@ before — and one line says which command and why. One that passes replaces the
 recorded (`Recorder.add_command(k, source, json)`) as taking effect before frame k. `estop` raises
 `EStop` at once (torque off is the stream's shutdown).
 
+In the background (`background=True`, `poda drive`): a command's preparation (tens of ms) runs in a
+thread of its own while the frames go on, for a frame far enough ahead for what preparations take
+lately (LEAD_MARGIN × that), and is adopted before that frame — or tried again further ahead when it
+came too late or the walk changed meanwhile (at most MAX_TRIES). Commands wait their turn, one
+prepared at a time; a newer speed, turn, period or look replaces one of its kind still waiting. So a
+command costs the stream no slot (and no bus watchdog), at the price of its latency.
+
 Stopping. `finish()` (or `stop_when()` turning true, polled before each frame: a first SIGINT) is the
 controlled stop: `engine.stop()` from the next frame, its blocks checked as any, until the engine has
 settled (its last block's end); then the frames end (the stream's end turns torque off).
@@ -33,9 +40,13 @@ Memory: the pending block, two engine states and counters; nothing grows with th
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
+import math
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -45,7 +56,7 @@ from ..bridge.safety import Safety, SpeedViolation, preflight
 from ..errors import PodaError
 from ..locomotion.engine import Engine, Frame
 from .commands import Command, apply
-from .inbox import Inbox
+from .inbox import Arrival, Inbox
 
 
 class EStop(BaseException):
@@ -102,10 +113,41 @@ Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
 PROBE_PERIODS = 2.0
 #: the longest a controlled stop may take to settle (s)
 MAX_FINALE_S = 60.0
+#: in the background: the commands waiting at most (the oldest dropped), the kinds a newer one of the
+#: same kind replaces while waiting, the tries of a command prepared too late, the first guess of what
+#: a preparation takes (s) and the margin of the frames ahead it is prepared for
+MAX_WAITING = 64
+SUPERSEDED = frozenset({"speed", "turn", "period", "look"})
+MAX_TRIES = 4
+FIRST_COST_S = 0.1
+LEAD_MARGIN = 1.5
 
 
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """A block ready to adopt: the engine at its end, a snapshot at its first frame k, its frames."""
+
+    engine: Engine
+    base: Engine
+    frames: list[Frame]
+    k: int
+
+
+@dataclasses.dataclass
+class _Job:
+    """A command prepared in the background for frame k, against the walk of `epoch`."""
+
+    arrival: Arrival
+    k: int
+    epoch: int
+    tries: int
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+    outcome: object = None
+    cost_s: float = 0.0
 
 
 class Performer:
@@ -117,8 +159,14 @@ class Performer:
 
     def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
                  recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
-                 stop_when: Callable[[], bool] | None = None, say: Callable[[str], None] = _say):
+                 stop_when: Callable[[], bool] | None = None, background: bool = False,
+                 say: Callable[[str], None] = _say):
         self.inbox, self.check, self.recorder, self.say = inbox, check, recorder, say
+        self.background = background
+        self._waiting: collections.deque[Arrival] = collections.deque(maxlen=MAX_WAITING)
+        self._job: _Job | None = None
+        self._epoch = 0                # counts the changes of the walk a background job must start from
+        self._cost_s = FIRST_COST_S    # what a command's preparation takes, lately (s)
         self.stop_when = stop_when
         self.finale: int | None = None  # the controlled stop's first frame, once asked
         self.limit = frames
@@ -155,7 +203,12 @@ class Performer:
         if self._ended or (self.limit is not None and self.sent >= self.limit):
             raise StopIteration
         for arrival in self.inbox.take():
-            self.command(arrival.command, arrival.source)
+            if self.background and arrival.command.kind != "estop":
+                self._queue(arrival)
+            else:
+                self.command(arrival.command, arrival.source)
+        if self.background:
+            self._service()
         if self.finale is None and self.stop_when is not None and self.stop_when():
             self.finish("signal")
         if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
@@ -178,12 +231,71 @@ class Performer:
         k = self.next_index
         why = "a controlled stop is under way" if self.finale is not None else self._try(self._at(k), k, command)
         if why is not None:
-            self.refused += 1
-            self.last_refusal = f"refused {command} ({source}) before frame {k}: {why}"
-            self.say(self.last_refusal)
+            self._refuse(command, source, k, why)
             return False
+        self._epoch += 1
         self._record(k, source, command)
         return True
+
+    def _refuse(self, command: Command, source: str, k: int, why: object) -> None:
+        self.refused += 1
+        self.last_refusal = f"refused {command} ({source}) before frame {k}: {why}"
+        self.say(self.last_refusal)
+
+    # -- in the background --------------------------------------------------------------------
+    def _queue(self, arrival: Arrival) -> None:
+        """Wait for the background: a newer speed, turn, period or look replaces one still waiting."""
+        if self.finale is not None:
+            self._refuse(arrival.command, arrival.source, self.next_index, "a controlled stop is under way")
+            return
+        if self._waiting and self._waiting[-1].command.kind == arrival.command.kind in SUPERSEDED:
+            self._waiting.pop()
+        self._waiting.append(arrival)
+
+    def _service(self) -> None:
+        """Before a frame: adopt the job prepared for it, retry one that came too late or against a walk
+        changed since, start the next."""
+        job, k = self._job, self.next_index
+        if job is not None and job.done.is_set() and job.k <= k:
+            self._job = None
+            self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
+            if job.k < k or job.epoch != self._epoch:  # late, or the walk changed: again, further ahead
+                if job.tries >= MAX_TRIES:
+                    self._refuse(job.arrival.command, job.arrival.source, k,
+                                 f"not prepared in time ({MAX_TRIES} tries, {job.cost_s * 1e3:.0f} ms each)")
+                else:
+                    self._cost_s *= 2 if job.k < k else 1
+                    self._submit(job.arrival, job.tries + 1)
+            elif isinstance(job.outcome, _Plan):
+                self._adopt(job.outcome)
+                self._epoch += 1
+                self._record(k, job.arrival.source, job.arrival.command)
+            else:
+                self._refuse(job.arrival.command, job.arrival.source, k, job.outcome)
+        if self._job is None and self._waiting and self._base is not None and self.finale is None:
+            self._submit(self._waiting.popleft(), 1)
+
+    def _submit(self, arrival: Arrival, tries: int) -> None:
+        """Prepare `arrival` in a thread of its own for a frame far enough ahead for what it takes."""
+        assert self._base is not None
+        lead = 1 + math.ceil(LEAD_MARGIN * self._cost_s * self._engine.rate_hz)
+        job = _Job(arrival, self.next_index + lead, self._epoch, tries)
+        self._job = job
+        args = (job, self._base, self._k0, self._left(job.k))
+        threading.Thread(target=self._prepare_job, args=args, name="poda-command", daemon=True).start()
+
+    def _prepare_job(self, job: _Job, base: Engine, k0: int, left: int | None) -> None:
+        """The background's thread: `_prepare` the job's command at its frame, from `base` (frame k0)."""
+        t0 = time.perf_counter()
+        try:
+            at, q_before = snapshot(base), None
+            for _ in range(job.k - k0):
+                q_before = at.step().q
+            job.outcome = self._prepare(at, job.k, job.arrival.command, None, q_before, left)
+        except Exception as e:  # noqa: BLE001 - a bug refuses the command; it must not end the stream
+            job.outcome = f"could not be prepared: {e!r}"
+        job.cost_s = time.perf_counter() - t0
+        job.done.set()
 
     def finish(self, source: str) -> None:
         """The controlled stop, from the next frame: `engine.stop()` (the body brakes, every foot plants
@@ -193,6 +305,7 @@ class Performer:
         saying why."""
         k = self.next_index
         at = self._at(k)
+        self._epoch += 1
         try:
             at.stop()
         except PodaError as e:
@@ -241,28 +354,42 @@ class Performer:
         return at
 
     def _try(self, at: Engine, k: int, command: Command | None, base: Engine | None = None) -> object | None:
-        """Apply `command` (None: none) to `at`, an engine at frame k that is the performer's to change
-        (spent when refused), and compute the block after it; adopt them when the block passes the
-        checks, else return why (nothing of the performer's changed). `base`: a snapshot of `at`
-        already taken (with no command)."""
+        """`_prepare` from the next frame k, adopted when it passes, else why (nothing changed)."""
+        plan = self._prepare(at, k, command, base, self._last_q, self._left(k))
+        if not isinstance(plan, _Plan):
+            return plan
+        self._adopt(plan)
+        return None
+
+    def _left(self, k: int) -> int | None:
+        """How many frames are to be handed out from frame k on (None: no end)."""
+        return None if self.limit is None else self.limit - self.sent - (k - self.next_index)
+
+    def _prepare(self, at: Engine, k: int, command: Command | None, base: Engine | None,
+                 q_before: np.ndarray | None, left: int | None) -> _Plan | object:
+        """Apply `command` (None: none) to `at`, an engine at frame k that is the caller's to change
+        (spent when refused), and compute the block after it, checked (after q_before, the frame
+        before k), and for a command the probe past it: the `_Plan`, or why not. `base`: a snapshot of
+        `at` already taken (with no command); `left`: frames still to hand out from k (None: no end).
+        Reads nothing of the performer's that changes: the background's thread runs it too."""
         try:
             if command is not None:
                 apply(at, command)
             if base is None or command is not None:
                 base = snapshot(at)
-            n = at.block_frames if self.limit is None else max(1, min(at.block_frames, self.limit - self.sent))
+            n = at.block_frames if left is None else max(1, min(at.block_frames, left))
             frames = [at.step() for _ in range(n)]
         except PodaError as e:
             return e
         q = np.array([f.q for f in frames])
-        why = self._judge(self._last_q, q, k, at.figure.joint_names)
+        why = self._judge(q_before, q, k, at.figure.joint_names)
         if why is None and command is not None:
-            why = self._probe(at, frames[-1], k + n)
-        if why is not None:
-            return why
-        self._engine, self._base, self._next_base, self._pending = at, base, None, frames
-        self._k0, self._pos = k, 0
-        return None
+            why = self._probe(at, frames[-1], k + n, None if left is None else left - n)
+        return why if why is not None else _Plan(at, base, frames, k)
+
+    def _adopt(self, plan: _Plan) -> None:
+        self._engine, self._base, self._next_base, self._pending = plan.engine, plan.base, None, plan.frames
+        self._k0, self._pos = plan.k, 0
 
     def _judge(self, q_before: np.ndarray | None, q: np.ndarray, k: int, names: list[str]) -> object | None:
         """Why frames k … of q (T, n), after q_before (n,) (None: the first), may not be sent, or None."""
@@ -272,13 +399,13 @@ class Performer:
             return f"joint {names[int(np.flatnonzero(self.driven)[i])]} is not finite at frame {k + int(j)}"
         return self.check(q_before, q, k) if self.check is not None else None
 
-    def _probe(self, at: Engine, last: Frame, k: int) -> object | None:
+    def _probe(self, at: Engine, last: Frame, k: int, left: int | None) -> object | None:
         """A command's effect outlasts a block (a new gait or period reaches each leg at its next
         mid-stance): check PROBE_PERIODS gait periods past the block `at` ends at (frame k, after
-        `last`) on a copy, keeping none of it."""
+        `last`; `left` frames still to come, None: no end) on a copy, keeping none of it."""
         n = int(np.ceil(PROBE_PERIODS * at.gait.period_s * at.rate_hz))
-        if self.limit is not None:
-            n = min(n, self.limit - self.sent - (k - self.next_index))
+        if left is not None:
+            n = min(n, left)
         probe, q_before = snapshot(at), last.q
         while n > 0:
             try:
@@ -302,6 +429,7 @@ class Performer:
         self.say(f"the walk cannot go on at frame {k}: {why}; stopping")
         stop = Command.make("stop")
         failed = self._try(snapshot(base), k, stop)
+        self._epoch += 1
         if failed is None:
             self._record(k, "performer", stop)
             return True
