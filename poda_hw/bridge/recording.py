@@ -3,8 +3,10 @@
 Arrays: `t` (T,) s, `body` (T, 4, 4), `q` (T, n), `feet` (T, L, 3) world m, `contact` (T, L) bool,
 `residual` (T, L) m, `joint_names` (n,), `leg_names` (L,), `rate_hz` (), `config` () the figure file's
 text, `settings` () JSON of the engine settings (gait, path, speed, rate...) so a run can be
-reproduced. The bridge adds arrays (commanded and measured ticks, send times, faults). `load` reads a
-recording as untrusted input and validates it whole (`REQUIRED`, `OPTIONAL`); it keeps the other arrays.
+reproduced; a performance adds its commands table, `command_frame` (C,) int, `command_source` (C,) str
+and `command_json` (C,) str (`CommandRows`). The bridge adds arrays (commanded and measured ticks, send
+times, faults). `load` reads a recording as untrusted input and validates it whole (`REQUIRED`,
+`OPTIONAL`); it keeps the other arrays.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import io
 import json
 import lzma
 import math
+import os
 import tempfile
 import tokenize
 import zipfile
@@ -28,6 +31,82 @@ from ..files import atomic_output
 from .spool import Column, Spool, write_npz
 
 FORMAT_VERSION = 1
+
+
+class CommandRows:
+    """The commands table's rows (frame index, source, command JSON), kept like the frames: the frame
+    index and where each row's text ends in a Spool (in chunks; with `folder`, in its files), the text
+    itself (UTF-8, source then JSON) appended to `commands.txt` in the folder or to a bytearray. Memory
+    stays flat however many commands a long performance takes."""
+
+    def __init__(self, folder: Path | None):
+        self.rows = Spool({"command_frame": ((), np.int64), "command_source_end": ((), np.int64),
+                           "command_json_end": ((), np.int64)}, folder)
+        self._file = None if folder is None else open(folder / "commands.txt", "w+b")  # noqa: SIM115
+        self._text = bytearray()
+        self._end = 0
+        self.chars = {"command_source": 1, "command_json": 1}   # the widest row of each (its str dtype)
+
+    def append(self, index: int, source: str, command_json: str) -> None:
+        a, b = source.encode(), command_json.encode()
+        if self._file is not None:
+            self._file.write(a + b)
+        else:
+            self._text += a + b
+        self.rows.append(command_frame=index, command_source_end=self._end + len(a),
+                         command_json_end=self._end + len(a) + len(b))
+        self._end += len(a) + len(b)
+        self.chars["command_source"] = max(self.chars["command_source"], len(source))
+        self.chars["command_json"] = max(self.chars["command_json"], len(command_json))
+
+    def __len__(self) -> int:
+        return self.rows.rows
+
+    def _bytes(self, start: int, stop: int) -> bytes:
+        if self._file is None:
+            return bytes(self._text[start:stop])
+        self._file.flush()
+        return os.pread(self._file.fileno(), stop - start, start)
+
+    def columns(self, up_to_frame: int) -> dict[str, Column]:
+        """The table's three arrays as Columns, of the rows whose frame is at most `up_to_frame` (the
+        frames are non-decreasing, so a first part of the rows)."""
+        frames = self.rows.column("command_frame")
+        keep = sum(int((c <= up_to_frame).sum()) for c in frames.chunks())
+        ends = {k: self.rows.column(f"{k}_end") for k in self.chars}
+
+        def text(name: str) -> Column:
+            def chunks():
+                start = 0
+                for s_end, j_end in zip(_head(ends["command_source"].chunks(), keep),
+                                        _head(ends["command_json"].chunks(), keep)):
+                    base = start
+                    data = self._bytes(base, int(j_end[-1]))
+                    rows = []
+                    for se, je in zip(s_end.tolist(), j_end.tolist()):
+                        rows.append((data[start - base: se - base] if name == "command_source"
+                                     else data[se - base: je - base]).decode())
+                        start = je
+                    yield np.array(rows, dtype=dtype)
+            dtype = np.dtype(f"<U{self.chars[name]}")
+            return Column((), dtype, keep, chunks)
+        return {"command_frame": Column((), frames.dtype, keep, lambda: _head(frames.chunks(), keep)),
+                "command_source": text("command_source"), "command_json": text("command_json")}
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+        self.rows.close()
+
+
+def _head(chunks, rows: int):
+    """The chunks of a column's first `rows` rows (non-empty chunks only)."""
+    for c in chunks:
+        if rows <= 0:
+            return
+        if len(c):
+            yield c[:rows]
+        rows -= len(c)
 
 
 class Recorder:
@@ -49,34 +128,46 @@ class Recorder:
         self.rows = Spool({"t": ((), float), "body": ((4, 4), float), "q": ((n,), float), "feet": ((L, 3), float),
                            "contact": ((L,), bool), "residual": ((L,), float)}, self.folder)
         self.extra: dict[str, np.ndarray | Column] = {}
-        self.commands: list[tuple[int, str, str]] = []   # (frame index, source, command JSON)
+        self.commands = CommandRows(self.folder)
+        self._last_command = 0
+        self.last_index = -1   # the newest frame's index
 
     def add(self, frame) -> None:
+        self.last_index = int(frame.index)
         self.rows.append(t=frame.t, body=frame.body_in_world, q=frame.q, feet=frame.feet_in_world,
                          contact=frame.contact, residual=frame.residual_m)
 
     def add_command(self, index: int, source: str, command_json: str) -> None:
         """A live command that took effect before frame `index` was computed, from `source` (its JSON
-        form, `poda_hw.live.commands.Command.to_json`): saved as the commands table (docs/recording.md)."""
-        self.commands.append((int(index), str(source), str(command_json)))
+        form, `poda_hw.live.commands.Command.to_json`): saved as the commands table (docs/recording.md).
+        Indices must not decrease; rows after the last frame added are not saved (they changed no
+        recorded frame: the frames computed ahead and not sent)."""
+        index = int(index)
+        if len(self.commands) and index < self._last_command:
+            raise ValueError(f"command at frame {index} after one at frame {self._last_command}")
+        self._last_command = index
+        self.commands.append(index, str(source), str(command_json))
 
     def __len__(self) -> int:
         return self.rows.rows
 
-    def _fixed(self) -> dict[str, np.ndarray]:
-        out = dict(joint_names=np.array(self.joint_names), leg_names=np.array(self.leg_names),
-                   rate_hz=np.array(self.rate_hz), config=np.array(self.config),
-                   settings=np.array(json.dumps(self.settings)), format_version=np.array(FORMAT_VERSION))
-        if self.commands:
-            index, source, text = zip(*self.commands)
-            out.update(command_frame=np.array(index, dtype=np.int64), command_source=np.array(source),
-                       command_json=np.array(text))
+    def __bool__(self) -> bool:
+        """True, empty or not (`recorder_for(...) or Recorder(...)` must keep the one with the settings)."""
+        return True
+
+    def _fixed(self) -> dict[str, np.ndarray | Column]:
+        out: dict[str, np.ndarray | Column] = dict(
+            joint_names=np.array(self.joint_names), leg_names=np.array(self.leg_names),
+            rate_hz=np.array(self.rate_hz), config=np.array(self.config),
+            settings=np.array(json.dumps(self.settings)), format_version=np.array(FORMAT_VERSION))
+        table = self.commands.columns(self.last_index)
+        if table["command_frame"].rows:
+            out.update(table)
         return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         out = {k: self.rows.array(k) for k in self.rows.spec}
-        out.update(self._fixed())
-        out.update({k: v.array() if isinstance(v, Column) else v for k, v in self.extra.items()})
+        out.update({k: v.array() if isinstance(v, Column) else v for k, v in {**self._fixed(), **self.extra}.items()})
         return out
 
     def save(self, path: str | Path, overwrite: bool = False, what: str = "recording") -> Path:
@@ -90,6 +181,7 @@ class Recorder:
 
     def close(self) -> None:
         """Drop the rows (and their folder)."""
+        self.commands.close()
         self.rows.close()
 
 
@@ -104,9 +196,13 @@ REQUIRED = {
     "body": ("f", ("T", 4, 4)), "rate_hz": ("iuf", ()), "config": ("U", ()), "settings": ("U", ()),
     "format_version": ("iu", ()),
 }
-#: the arrays `load` checks when a recording has them (the bridge's; the replay reads frame_index)
-OPTIONAL = {"frame_index": ("iu", ("T",))}
-_DIMS = {"T": ("frames", "t"), "n": ("joints", "q"), "L": ("legs", "feet")}  # dimension: (of what, from)
+#: the arrays `load` checks when a recording has them (the bridge's frame_index, which the replay reads;
+#: a performance's commands table, all three or none)
+OPTIONAL = {"frame_index": ("iu", ("T",)), "command_frame": ("iu", ("C",)), "command_source": ("U", ("C",)),
+            "command_json": ("U", ("C",))}
+COMMANDS_TABLE = ("command_frame", "command_source", "command_json")
+_DIMS = {"T": ("frames", "t"), "n": ("joints", "q"), "L": ("legs", "feet"),
+         "C": ("commands", "command_frame")}  # dimension: (of what, from)
 _KINDS = {"f": "a float", "b": "a bool", "U": "a str", "iu": "an integer", "iuf": "a real number"}
 #: the names along axis 1 of a per-frame array
 _AXIS_NAMES = {"q": "joint_names", "feet": "leg_names", "residual": "leg_names"}
@@ -137,8 +233,9 @@ def load(path: str | Path) -> Recording:
     """Read and validate a recording written by `Recorder.save`: every array in `REQUIRED` (and in
     `OPTIONAL`, when present) of its dtype kind and of shapes that agree; `t`, `q` and the other float
     arrays finite; `t` and `frame_index` strictly increasing; `rate_hz` finite and > 0; `settings` a JSON
-    object; `format_version` known. Any other arrays are kept unchecked. PodaError naming the file and
-    the array, for the first problem found."""
+    object; `format_version` known; a commands table whole, its frames in order and within the
+    recording's (its JSON is the live layer's to parse: `poda_hw.live.performance`). Any other arrays
+    are kept unchecked. PodaError naming the file and the array, for the first problem found."""
     name = str(path)
     try:
         f = open_regular(path, MAX_BYTES)
@@ -194,6 +291,11 @@ def _array(data: bytes, name: str, key: str) -> np.ndarray:
 
 
 def _check_shapes(arrays: dict[str, np.ndarray], name: str) -> None:
+    have = [k for k in COMMANDS_TABLE if k in arrays]
+    if have and len(have) < len(COMMANDS_TABLE):
+        missing = next(k for k in COMMANDS_TABLE if k not in arrays)
+        raise PodaError(f"{name}: {have[0]}: the commands table needs {', '.join(COMMANDS_TABLE)}; "
+                        f"'{missing}' is missing")
     dims: dict[str, int] = {}
     for key, (kinds, shape) in {**REQUIRED, **OPTIONAL}.items():
         a = arrays.get(key)
@@ -232,6 +334,8 @@ def _check_values(arrays: dict[str, np.ndarray], name: str) -> dict:
                             f"{key} must increase strictly")
     if "frame_index" in arrays and len(arrays["frame_index"]) and arrays["frame_index"][0] < 0:
         raise PodaError(f"{name}: frame_index[0] = {arrays['frame_index'][0]} is negative")
+    if "command_frame" in arrays:
+        _check_command_frames(arrays, name)
     rate = float(arrays["rate_hz"])
     if not (math.isfinite(rate) and rate > 0):
         raise PodaError(f"{name}: rate_hz: {rate:g} is not a frame rate (a finite number of Hz > 0)")
@@ -245,6 +349,22 @@ def _check_values(arrays: dict[str, np.ndarray], name: str) -> dict:
     if not isinstance(settings, dict):
         raise PodaError(f"{name}: settings: not a JSON object (a {type(settings).__name__})")
     return settings
+
+
+def _check_command_frames(arrays: dict[str, np.ndarray], name: str) -> None:
+    """The commands table's frames: non-decreasing, each a frame the recording holds or skipped
+    (0 … its last frame index)."""
+    frames = arrays["command_frame"]
+    index = arrays.get("frame_index")
+    last = int(index[-1]) if index is not None and len(index) else len(arrays["t"]) - 1
+    if len(frames) and not (frames[1:] >= frames[:-1]).all():
+        k = int(np.argmin(frames[1:] >= frames[:-1])) + 1
+        raise PodaError(f"{name}: command_frame[{k}] = {frames[k]} comes before command_frame[{k - 1}] = "
+                        f"{frames[k - 1]}: the commands table is in frame order")
+    outside = np.flatnonzero((frames < 0) | (frames > last))
+    if len(outside):
+        k = int(outside[0])
+        raise PodaError(f"{name}: command_frame[{k}] = {frames[k]} is outside the recording's frames 0..{last}")
 
 
 # -- what a recording shows -------------------------------------------------------------------

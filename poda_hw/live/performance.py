@@ -1,0 +1,139 @@
+"""A performance: a recording with a commands table, and what it means — the engine it was recorded
+from (the figure file's text in `config`, the engine's arguments in `settings`) run with its commands
+(`poda_hw.live.script`). Re-running it gives the recorded frames; `check_rerun` proves it.
+
+    perf = Performance.of(load("show.npz"), "show.npz")    # None: no commands table
+    dq = check_rerun(rec, perf, "show.npz")                 # max |Δq| (rad), PodaError past REPLAY_TOL
+    frames = perf.frames(perf.frame_count)                  # the frames again, computed
+
+The engine's arguments are `settings["engine"]` (`engine_args`: what `poda play` writes); a recording
+without it (`poda walk --record`) is rebuilt from the walk settings (gait, path, speed, stroke, step
+height, rate, kinematic; the figure's [dynamics]), which `check_rerun` then confirms or refutes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ..bridge.recording import Recording
+from ..config.schema import Source
+from ..errors import PodaError
+from ..figure.loader import figure_from_source
+from ..figure.model import Dynamics, Figure
+from ..locomotion.engine import Engine, Frame
+from .commands import Command
+from .script import Cue, Script, run_script
+
+#: the most a re-run's frame may differ from the recorded one (rad for q, m for body and feet)
+REPLAY_TOL = 1e-9
+#: Engine keyword → its key in `engine_args`
+_ARGS = {"gait": "gait", "path": "path", "speed": "speed_mps", "period": "period_s", "stroke": "stroke_m",
+         "step_height": "step_height_m", "rate_hz": "rate_hz", "kinematic": "kinematic"}
+
+
+def engine_args(*, gait: str | None = None, path: str | None = None, speed_mps: float | None = None,
+                period_s: float | None = None, stroke_m: float | None = None, step_height_m: float | None = None,
+                rate_hz: float = 100.0, kinematic: bool = False, dynamics: Dynamics | None = None) -> dict:
+    """The JSON form of an Engine's arguments (None: the figure's or the default), `settings["engine"]`."""
+    out: dict[str, Any] = {"gait": gait, "path": path, "speed_mps": speed_mps, "period_s": period_s,
+                           "stroke_m": stroke_m, "step_height_m": step_height_m, "rate_hz": float(rate_hz),
+                           "kinematic": bool(kinematic)}
+    if dynamics is not None:
+        out["dynamics"] = asdict(dynamics)
+    return out
+
+
+def build_engine(figure: Figure, args: dict) -> Engine:
+    """The Engine `args` (`engine_args`' form) describe for `figure`; PodaError for args that are not."""
+    try:
+        kw: dict[str, Any] = {k: args.get(key) for k, key in _ARGS.items() if args.get(key) is not None}
+        d = args.get("dynamics")
+        if d is not None:
+            names = {f.name for f in fields(Dynamics)}
+            if not isinstance(d, dict) or set(d) - names:
+                raise TypeError(f"dynamics {d!r}")
+            kw["dynamics"] = Dynamics(**d)
+        return Engine(figure, **kw)
+    except (TypeError, ValueError) as e:
+        raise PodaError(f"engine arguments {args!r} are not an engine's ({e})") from None
+
+
+def _walk_args(settings: dict) -> dict:
+    """Engine arguments from the settings `poda walk --record` writes (cli/_common.py settings_of)."""
+    return {"gait": settings.get("gait"), "path": settings.get("path"), "speed_mps": settings.get("speed_mps"),
+            "stroke_m": settings.get("stroke_m"), "step_height_m": settings.get("step_height_m"),
+            "rate_hz": settings.get("rate_hz", 100.0), "kinematic": bool(settings.get("kinematic", False))}
+
+
+@dataclass
+class Performance:
+    """`figure` and its engine's `args`, the `script` of commands, and `frame_count` frames recorded
+    (the last frame index + 1: frames skipped by the stream count)."""
+
+    figure: Figure
+    args: dict
+    script: Script
+    frame_count: int
+
+    @classmethod
+    def of(cls, rec: Recording, name: str) -> Performance | None:
+        """The performance a validated recording holds (None: it has no commands table). Each
+        `command_json` row is parsed (`Command.from_json`); PodaError naming the file and the row."""
+        if "command_frame" not in rec.arrays:
+            return None
+        cues = []
+        for i, (k, source, text) in enumerate(zip(rec.command_frame, rec.command_source, rec.command_json)):
+            try:
+                command = Command.from_json(str(text))
+            except PodaError as e:
+                raise PodaError(f"{name}: command_json[{i}]: {e}") from None
+            if command.kind == "estop":
+                raise PodaError(f"{name}: command_json[{i}]: estop is the stream's (torque off), not a command "
+                                f"an engine re-runs")
+            cues.append(Cue(int(k), command, f"{name}: command row {i} (from {source})"))
+        try:
+            src = Source.parse(str(rec.config), str(rec.settings.get("figure", name)))
+            figure = figure_from_source(src)
+        except PodaError as e:
+            raise PodaError(f"{name}: config: the figure's text does not load: {str(e).splitlines()[0]}") from None
+        args = rec.settings.get("engine")
+        if not isinstance(args, dict):
+            args = _walk_args(rec.settings)
+        index = rec.arrays.get("frame_index")
+        count = int(index[-1]) + 1 if index is not None and len(index) else len(rec)
+        return cls(figure, args, Script(cues, rerun=True), count)
+
+    def engine(self) -> Engine:
+        return build_engine(self.figure, self.args)
+
+    def frames(self, count: int | None = None, applied: Callable[[int, Cue], None] | None = None
+               ) -> Iterator[Frame]:
+        """Frames 0 … count − 1 of a fresh engine run with the script (None: without end)."""
+        return run_script(self.engine(), self.script, count, applied)
+
+
+def check_rerun(rec: Recording, perf: Performance, name: str) -> float:
+    """Re-run `perf` over the recording's frames and compare each recorded frame (by `frame_index`)
+    with the re-run's: q, body and feet within REPLAY_TOL, else PodaError naming the first frame that
+    differs. Returns the largest |Δq| (rad)."""
+    index = rec.arrays.get("frame_index", np.arange(len(rec)))
+    row = dict(zip((int(k) for k in index), range(len(rec))))
+    worst = 0.0
+    for frame in perf.frames(perf.frame_count):
+        r = row.get(frame.index)
+        if r is None:   # a frame the stream skipped: the re-run has it
+            continue
+        dq = float(np.max(np.abs(frame.q - rec.q[r]), initial=0.0))
+        d = max(dq, float(np.max(np.abs(frame.body_in_world - rec.body[r]))),
+                float(np.max(np.abs(frame.feet_in_world - rec.feet[r]), initial=0.0)))
+        if not d <= REPLAY_TOL or math.isnan(d):
+            raise PodaError(f"{name}: the re-run differs from the recorded frame {frame.index} by {d:.3g} "
+                            f"(over {REPLAY_TOL:g}): the engine or its settings are not those that recorded it "
+                            f"(replay the recorded frames with --frames)")
+        worst = max(worst, dq)
+    return worst
