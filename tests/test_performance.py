@@ -19,7 +19,7 @@ from poda_hw.live.script import Cue, Script, run_script
 FRAMES = 160
 #: a command of each kind the engine takes today, two at one frame
 CUES = [Cue(20, Command.make("speed", 0.06)), Cue(45, Command.make("gait", "trot")),
-        Cue(80, Command.make("period", 1.0)), Cue(110, Command.make("path", "circle:0.8")),
+        Cue(80, Command.make("period", 1.5)), Cue(110, Command.make("path", "circle:2")),
         Cue(110, Command.make("speed", 0.04))]
 
 
@@ -129,7 +129,8 @@ def test_a_performance_reruns_to_its_recorded_frames(performance):
     rec = load(performance)
     perf = Performance.of(rec, str(performance))
     assert perf is not None and perf.frame_count == FRAMES and perf.script.rerun
-    assert check_rerun(rec, perf, str(performance)) <= REPLAY_TOL
+    q, dq = check_rerun(rec, perf, str(performance))
+    assert dq <= REPLAY_TOL and q.shape == rec.q.shape
 
 
 def test_a_rerun_on_another_engine_is_refused(performance, tmp_path):

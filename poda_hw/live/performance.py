@@ -3,7 +3,7 @@ from (the figure file's text in `config`, the engine's arguments in `settings`) 
 (`poda_hw.live.script`). Re-running it gives the recorded frames; `check_rerun` proves it.
 
     perf = Performance.of(load("show.npz"), "show.npz")    # None: no commands table
-    dq = check_rerun(rec, perf, "show.npz")                 # max |Δq| (rad), PodaError past REPLAY_TOL
+    q, dq = check_rerun(rec, perf, "show.npz")              # re-run's q, max |Δq| (PodaError past REPLAY_TOL)
     frames = perf.frames(perf.frame_count)                  # the frames again, computed
 
 The engine's arguments are `settings["engine"]` (`engine_args`: what `poda play` writes); a recording
@@ -95,7 +95,7 @@ class Performance:
             if command.kind == "estop":
                 raise PodaError(f"{name}: command_json[{i}]: estop is the stream's (torque off), not a command "
                                 f"an engine re-runs")
-            cues.append(Cue(int(k), command, f"{name}: command row {i} (from {source})"))
+            cues.append(Cue(int(k), command, f"{name}: command row {i} (from {source})", str(source)))
         try:
             src = Source.parse(str(rec.config), str(rec.settings.get("figure", name)))
             figure = figure_from_source(src)
@@ -117,14 +117,16 @@ class Performance:
         return run_script(self.engine(), self.script, count, applied)
 
 
-def check_rerun(rec: Recording, perf: Performance, name: str) -> float:
+def check_rerun(rec: Recording, perf: Performance, name: str) -> tuple[np.ndarray, float]:
     """Re-run `perf` over the recording's frames and compare each recorded frame (by `frame_index`)
     with the re-run's: q, body and feet within REPLAY_TOL, else PodaError naming the first frame that
-    differs. Returns the largest |Δq| (rad)."""
+    differs. Returns the re-run's joint angles (frame_count, n) and the largest |Δq| (rad)."""
     index = rec.arrays.get("frame_index", np.arange(len(rec)))
     row = dict(zip((int(k) for k in index), range(len(rec))))
     worst = 0.0
+    q = np.empty((perf.frame_count, perf.figure.n_joints))
     for frame in perf.frames(perf.frame_count):
+        q[frame.index] = frame.q
         r = row.get(frame.index)
         if r is None:   # a frame the stream skipped: the re-run has it
             continue
@@ -136,4 +138,4 @@ def check_rerun(rec: Recording, perf: Performance, name: str) -> float:
                             f"(over {REPLAY_TOL:g}): the engine or its settings are not those that recorded it "
                             f"(replay the recorded frames with --frames)")
         worst = max(worst, dq)
-    return worst
+    return q, worst

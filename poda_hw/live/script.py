@@ -26,11 +26,12 @@ from .commands import Command, apply
 @dataclass(frozen=True)
 class Cue:
     """`command` applied before frame `frame` is computed; `where` names it in messages (a show
-    file's line, a recording's row)."""
+    file's line, a recording's row), `source` the input it came from (a recording's commands table)."""
 
     frame: int
     command: Command
     where: str = ""
+    source: str = "script"
 
 
 class Script:
