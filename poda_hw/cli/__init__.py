@@ -15,7 +15,7 @@ import sys
 from ..errors import PodaError
 
 # Subcommand modules, in the order `poda --help` lists them.
-COMMANDS = ("check", "walk", "replay", "plot", "preview", "export", "demo", "scan", "calibrate", "emulate")
+COMMANDS = ("check", "walk", "replay", "play", "plot", "preview", "export", "demo", "scan", "calibrate", "emulate")
 
 
 class UsageError(PodaError):
