@@ -15,6 +15,7 @@ from poda_hw.figure.loader import load_figure
 from poda_hw.live.commands import Command, apply
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun, engine_args
 from poda_hw.live.script import Cue, Script, run_script
+from tests.test_replay import edited
 
 FRAMES = 160
 #: a command of each kind the engine takes today, two at one frame
@@ -73,14 +74,6 @@ def test_many_commands_go_in_chunks_and_those_after_the_last_frame_are_not_saved
     rec.close()
 
 
-def edited(path: Path, tmp_path: Path, **arrays) -> Path:
-    out = dict(np.load(path))
-    out.update(arrays)
-    p = tmp_path / "edited.npz"
-    np.savez(p, **{k: v for k, v in out.items() if v is not None})
-    return p
-
-
 BAD = {
     "short_json": ({"command_json": np.array(['["speed", 0.1]'])}, "command_json: shape (1,), expected (5,)"),
     "frames_back": ({"command_frame": np.array([20, 45, 44, 110, 110])},
@@ -112,6 +105,15 @@ def test_a_command_row_that_is_not_a_command_is_refused_naming_the_row(performan
     assert str(e.value).startswith("perf.npz: command_json[3]: ") and fragment in str(e.value)
 
 
+@pytest.mark.parametrize("config, fragment", [("x = ", "config: the figure's text does not load: "),
+                                              ("#" * (1 << 21), "config: 2097152 bytes, over the")])
+def test_a_performance_whose_figure_text_is_not_a_figure_is_refused(performance, tmp_path, config, fragment):
+    rec = load(edited(performance, tmp_path, config=np.array(config)))
+    with pytest.raises(PodaError, match=fragment):
+        Performance.of(rec, "perf.npz")
+
+
+@pytest.mark.slow
 def test_a_command_takes_effect_from_its_frame(figure):
     plain = [f.q.copy() for f in build_engine(figure, engine_args()).run(0.6)]
     eng = build_engine(figure, engine_args())

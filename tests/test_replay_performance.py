@@ -17,6 +17,7 @@ from poda_hw.cli.replay import frames_of
 from poda_hw.figure.loader import load_figure
 from poda_hw.live.performance import REPLAY_TOL
 from tests.test_performance import CUES, FRAMES, record
+from tests.test_replay import edited
 
 pytestmark = pytest.mark.dynamixel
 
@@ -61,10 +62,8 @@ def test_replay_frames_plays_a_performances_recorded_frames(RIG, performance, tm
 
 @pytest.mark.slow
 def test_a_performance_whose_rerun_differs_is_refused_before_a_port_opens(RIG, performance, tmp_path, capsys):
-    out = dict(np.load(performance))
-    out["q"] = out["q"] + np.where(np.arange(FRAMES) == 150, 1e-6, 0.0)[:, None]
-    bad = tmp_path / "bad.npz"
-    np.savez(bad, **out)
+    q = np.load(performance)["q"] + np.where(np.arange(FRAMES) == 150, 1e-6, 0.0)[:, None]
+    bad = edited(performance, tmp_path, q=q)
     assert main(["replay", str(bad), *RIG]) == 1
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "the re-run differs from the recorded frame 150 by 1e-06" in err[0], err

@@ -111,6 +111,8 @@ BROKEN = {
     "walk_speed_negative": (lambda s: s.replace("speed_mps = 0.04", "speed_mps = -1"), "speed_mps = -1",
                             "walk.speed_mps: must be in"),
     "no_figure": (lambda s: s.replace('figure = "servo_quadruped"\n', ""), None, "missing required key 'figure'"),
+    "unknown_figure": (lambda s: s.replace('"servo_quadruped"', '"puppet"'), "figure =",
+                       "figure: no figure file 'puppet' (beside the show or from here) and no shipped figure"),
     "not_toml": (lambda s: s.replace("at_s = 1.0", "at_s = = 1.0"), "at_s = = 1.0", "not valid TOML"),
 }
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..bridge.recording import Recording
+from ..config.bounds import MAX_CONFIG_BYTES
 from ..config.schema import Source
 from ..errors import PodaError
 from ..figure.loader import figure_from_source
@@ -96,8 +97,12 @@ class Performance:
                 raise PodaError(f"{name}: command_json[{i}]: estop is the stream's (torque off), not a command "
                                 f"an engine re-runs")
             cues.append(Cue(int(k), command, f"{name}: command row {i} (from {source})", str(source)))
+        text = str(rec.config)
+        if len(text.encode()) > MAX_CONFIG_BYTES:
+            raise PodaError(f"{name}: config: {len(text.encode())} bytes, over the {MAX_CONFIG_BYTES} a figure file "
+                            f"may have")
         try:
-            src = Source.parse(str(rec.config), str(rec.settings.get("figure", name)))
+            src = Source.parse(text, str(rec.settings.get("figure", name)))
             figure = figure_from_source(src)
         except PodaError as e:
             raise PodaError(f"{name}: config: the figure's text does not load: {str(e).splitlines()[0]}") from None

@@ -89,8 +89,12 @@ def load_show(path: str | Path) -> Show:
         src.problem(("seconds",), f"{seconds:g} s ends the show before its last cue (at {last:g} s)")
         src.raise_if_any()
     local = here / figure_name
-    figure = load_figure(local if not Path(figure_name).is_absolute() and exists(local)
-                         else resolve_figure(figure_name))
+    figure_path = local if not Path(figure_name).is_absolute() and exists(local) else resolve_figure(figure_name)
+    if not exists(figure_path):
+        src.problem(("figure",), f"no figure file '{figure_name}' (beside the show or from here) and no shipped "
+                                 f"figure of that name")
+        src.raise_if_any()
+    figure = load_figure(figure_path)
     walk_where = f"{src.name}:{src.line(('walk',)) or src.line(('figure',))}: walk"
     return Show(str(path), figure, engine_args(rate_hz=rate_hz, **walk), Script([c for _, c in cues]),
                 seconds if seconds is not None else last + TAIL_S, walk_where)
