@@ -8,12 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from poda_hw.bridge.recording import load
 from poda_hw.bridge.rig import resolve_rig
 from poda_hw.cli import _bridge as bridge_cli
 from poda_hw.cli import main
-from poda_hw.figure.loader import resolve_figure, shipped
+from poda_hw.errors import PodaError
+from poda_hw.figure.loader import resolve_figure, resolve_shipped, shipped
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun
 from poda_hw.live.show import TAIL_S, load_show
 
@@ -164,3 +167,26 @@ def test_a_show_streams_to_a_rig_and_its_recording_reruns_to_the_same_frames(tmp
     assert main(["play", str(path), "--record", str(offline)]) == 0
     assert np.abs(load(offline).q - rec.q).max() <= REPLAY_TOL
     assert check_rerun(rec, Performance.of(rec, str(out)), str(out))[1] <= REPLAY_TOL
+
+
+HOSTILE = ["1e308", "-1e308", "nan", "-inf", "inf", "-1", "0", "9" * 400, '"x"', "true", "[1, [2]]", "{ a = 1 }",
+           "[" * 40 + "]" * 40, '"estop"', '"circle:0"', "[]", '["sit", 1e9]', '"\\u0000"', "1979-05-27"]
+
+
+@settings(max_examples=60, deadline=10_000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.data())
+def test_a_mutated_show_loads_or_is_refused_naming_its_file(tmp_path, data):
+    lines = resolve_shipped("quadruped_tour", "shows").read_text().splitlines()
+    values = [i for i, line in enumerate(lines) if " = " in line]
+    for _ in range(data.draw(st.integers(1, 3))):
+        i = data.draw(st.sampled_from(values))
+        if data.draw(st.booleans()):
+            key = lines[i].split(" = ")[0]
+            lines[i] = f"{key} = {data.draw(st.sampled_from(HOSTILE))}"
+        else:
+            lines[i] = ""
+    path = write(tmp_path, "\n".join(lines))
+    try:
+        load_show(path)
+    except PodaError as e:
+        assert all(line.startswith(f"{path}:") for line in str(e).splitlines()), str(e)
