@@ -83,6 +83,9 @@ BAD = {
     "frame_negative": ({"command_frame": np.array([-1, 45, 80, 110, 110])}, "command_frame[0] = -1 is outside"),
     "frame_floats": ({"command_frame": np.array([20.0, 45, 80, 110, 110])}, "command_frame: float64 array"),
     "no_source": ({"command_source": None}, "'command_source' is missing"),
+    "frames_skipped_forever": ({"frame_index": np.r_[0:FRAMES - 1, 10**12]},
+                               f"frame_index[{FRAMES - 1}] = 1000000000000: more frames skipped than the "
+                               f"{FRAMES} sent"),
 }
 
 

@@ -42,7 +42,7 @@ class CommandRows:
     def __init__(self, folder: Path | None):
         self.rows = Spool({"command_frame": ((), np.int64), "command_source_end": ((), np.int64),
                            "command_json_end": ((), np.int64)}, folder)
-        self._file = None if folder is None else open(folder / "commands.txt", "w+b")  # noqa: SIM115
+        self._file = None if folder is None else open(folder / "commands.txt", "w+b")
         self._text = bytearray()
         self._end = 0
         self.chars = {"command_source": 1, "command_json": 1}   # the widest row of each (its str dtype)
@@ -189,6 +189,9 @@ class Recorder:
 MAX_BYTES = 1 << 30
 MAX_ARRAYS = 256
 
+#: frames a stream may skip beyond as many as it sent: one second of overrun (which stops it) at 1000 Hz
+MAX_SKIPPED_RUN = 1000
+
 #: the arrays `load` requires: dtype kinds and shape over T frames, n joints and L legs (docs/recording.md)
 REQUIRED = {
     "t": ("f", ("T",)), "q": ("f", ("T", "n")), "joint_names": ("U", ("n",)), "feet": ("f", ("T", "L", 3)),
@@ -334,6 +337,11 @@ def _check_values(arrays: dict[str, np.ndarray], name: str) -> dict:
                             f"{key} must increase strictly")
     if "frame_index" in arrays and len(arrays["frame_index"]) and arrays["frame_index"][0] < 0:
         raise PodaError(f"{name}: frame_index[0] = {arrays['frame_index'][0]} is negative")
+    if "frame_index" in arrays and len(arrays["frame_index"]):
+        last, rows = int(arrays["frame_index"][-1]), len(arrays["frame_index"])
+        if last >= 2 * rows + MAX_SKIPPED_RUN:
+            raise PodaError(f"{name}: frame_index[{rows - 1}] = {last}: more frames skipped than the {rows} sent "
+                            f"(a stream stops long before: bridge/stream.py)")
     if "command_frame" in arrays:
         _check_command_frames(arrays, name)
     rate = float(arrays["rate_hz"])
