@@ -100,10 +100,10 @@ def run_rig(args, show: Show) -> int:
                                 f"{rig.path}'s figure '{rig.figure.name}'")
             forever = not args.seconds or math.isinf(args.seconds)
             n = show.frame_count if forever else int(round(args.seconds * show.rate_hz))
+            engine = show.engine()  # deterministic: it computes the frames pre-flight checked as they are sent
+            rec = _recorder(args, show, engine)
             q = np.array([f.q for f in run_script(show.engine(), show.script, n)])
             check_preflight(rig, q, show.rate_hz, args.force)
-            engine = show.engine()  # deterministic: the frames pre-flight checked, computed as they are sent
-            rec = _recorder(args, show, engine)
             frames = run_script(engine, show.script, None if forever else n, _noting(rec))
             return stream_run(rig, frames, args, show.rate_hz, rec, signals)
         except Interrupted as e:
