@@ -165,3 +165,12 @@ def test_a_rigless_walk_recording_keeps_its_figure_text_and_settings(tmp_path, f
     assert main(["walk", "servo_quadruped", "--seconds", "0.2", "--period", "3", "--record", str(path)]) == 0
     rec = load(path)   # an empty Recorder was falsy, so `recorder_for(...) or Recorder(...)` dropped both
     assert str(rec.config) == figure.text and rec.settings["period_s"] == 3.0
+
+
+def test_a_performance_that_skipped_frames_reruns_them(performance, tmp_path):
+    full = load(performance)
+    keep = np.r_[0:60, 66:FRAMES]
+    arrays = {k: getattr(full, k)[keep] for k in ("t", "q", "body", "feet", "contact", "residual")}
+    rec = load(edited(performance, tmp_path, frame_index=keep, **arrays))
+    q, dq = check_rerun(rec, Performance.of(rec, "p.npz"), "p.npz")
+    assert dq <= REPLAY_TOL and np.abs(q - full.q).max() <= REPLAY_TOL   # the skipped frames computed again
