@@ -25,6 +25,12 @@ from tests.conftest import rig_on_emulated_buses
 RATE = 50.0
 
 
+def commands_of(rec: Recorder) -> list[tuple[int, str, str]]:
+    """The commands table a recorder would save: (frame, source, command JSON) rows."""
+    a = {k: c.array().tolist() for k, c in rec.commands.columns(up_to_frame=2**62).items()}
+    return list(zip(a["command_frame"], a["command_source"], a["command_json"]))
+
+
 def walk(rig, period: float = 2.5) -> Engine:
     return Engine(rig.figure, gait="walk", period=period, rate_hz=RATE)
 
@@ -73,7 +79,7 @@ def test_a_command_takes_effect_at_its_frame_and_is_recorded(rig):
     q = perform(p, {70: [Command.make("period", 3.0)], 140: [Command.make("speed", 0.02)]})
     want = engine_q(walk(rig), 200, {71: {"period": 3.0}, 141: {"speed": 0.02}})
     assert np.abs(q - want).max() <= 1e-12
-    assert rec.commands == [(71, "api", '["period", 3.0]'), (141, "api", '["speed", 0.02]')]
+    assert commands_of(rec) == [(71, "api", '["period", 3.0]'), (141, "api", '["speed", 0.02]')]
     assert p.applied == 2 and p.refused == 0
 
 
@@ -90,7 +96,7 @@ def test_a_refused_command_changes_no_frame_and_says_why_in_one_line(rig, comman
     assert np.array_equal(q, engine_q(walk(rig), 200, {}))
     assert len(said) == 1 and "\n" not in said[0]
     assert said[0].startswith(f"refused {command} (api) before frame 91: ") and re.search(why, said[0])
-    assert rec.commands == [] and p.refused == 1 and p.applied == 0
+    assert commands_of(rec) == [] and p.refused == 1 and p.applied == 0
 
 
 def test_commands_in_one_frame_are_each_tried_as_a_whole(rig):
@@ -220,7 +226,7 @@ def test_a_walk_the_servos_cannot_follow_comes_to_a_controlled_stop(tmp_path):
     q = perform(p, {})
     assert len(said) == 1 and said[0].startswith("the walk cannot go on at frame 128: joint ")
     assert said[0].endswith("; stopping")
-    assert rec.commands == [(128, "performer", '["stop"]')]
+    assert commands_of(rec) == [(128, "performer", '["stop"]')]
     e = engine()
     want = engine_q(e, 128, {})
     e.stop()
@@ -272,7 +278,7 @@ def test_in_the_background_a_command_takes_effect_at_the_frame_it_was_prepared_f
                   say=said.append)
     q = paced(p, {30: [Command.make("period", 3.0)], 100: [Command.make("period", 1.0)],
                   160: [Command.make("speed", 0.01), Command.make("speed", 0.02)]})
-    (k1, src, text), (k2, _, text2) = rec.commands
+    (k1, src, text), (k2, _, text2) = commands_of(rec)
     assert text == '["period", 3.0]' and src == "api" and 31 < k1 < 100
     assert text2 == '["speed", 0.02]' and 161 < k2 < 260  # the newer speed replaced the one waiting
     assert len(said) == 1 and said[0].startswith("refused period 1 (api) before frame ")

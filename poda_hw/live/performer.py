@@ -48,7 +48,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -201,7 +201,7 @@ class Performer:
 
     def __next__(self) -> Frame:
         if self._ended or (self.limit is not None and self.sent >= self.limit):
-            raise StopIteration
+            self._end()
         for arrival in self.inbox.take():
             if self.background and arrival.command.kind != "estop":
                 self._queue(arrival)
@@ -213,8 +213,7 @@ class Performer:
             self.finish("signal")
         if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
                                                     else self._next_block()):
-            self._ended = True
-            raise StopIteration
+            self._end()
         frame = self._pending[self._pos]
         self._pos += 1
         if self._next_base is None and self._pos < len(self._pending):
@@ -222,6 +221,16 @@ class Performer:
         self.sent += 1
         self._last_q = frame.q
         return frame
+
+    def _end(self) -> NoReturn:
+        """No more frames: the commands still waiting for the background are refused, saying so."""
+        self._ended = True
+        waiting = ([self._job.arrival] if self._job is not None else []) + list(self._waiting)
+        self._job = None
+        self._waiting.clear()
+        for a in waiting:
+            self._refuse(a.command, a.source, self.next_index, "the frames ended first")
+        raise StopIteration
 
     # -- commands -----------------------------------------------------------------------------
     def command(self, command: Command, source: str) -> bool:
