@@ -84,19 +84,16 @@ def live_input(spec: str | None, inbox: Inbox, engine: Engine) -> Iterator[list[
 
 
 class StatusLine:
-    """What the status line shows of the walk: speed, turn, gait, posture, commands refused, inputs
-    rejected."""
+    """What the status line shows of the walk (the engine's state at the end of the block computed
+    ahead): speed, turn, gait, posture, what it is doing, commands refused, inputs rejected."""
 
     def __init__(self, performer: Performer, inbox: Inbox):
         self.performer, self.inbox = performer, inbox
 
     def __call__(self) -> str:
-        p = self.performer
-        g = p.engine.gait
-        turn = p.last_applied.get("turn")
-        posture = p.last_applied.get("posture")
-        return (f"speed {g.speed_mps:.3f} m/s  turn {turn.args[0] if turn else 0.0:+.0f} deg/s  gait {g.name}  "
-                f"posture {posture.args[0] if posture else '-'}  refused {p.refused}  "
+        s = self.performer.engine.state()
+        return (f"speed {s.speed_mps:.3f} m/s  turn {s.turn_rate_dps:+.0f} deg/s  gait {s.gait}  "
+                f"posture {s.posture or '-'}  {s.mode}  refused {self.performer.refused}  "
                 f"rejected {self.inbox.rejected_counts.total()}")
 
 

@@ -154,8 +154,9 @@ class Performer:
     """Frames of `engine` steered by `inbox` (see the module doc). `check` judges each block (None:
     only the engine's own refusals and finite angles; `driven` (n,) bool the joints a servo drives,
     default all); `recorder` gets the commands that took effect; `frames`: how many to yield (None:
-    until stopped); `say` prints a refusal's line. `applied` and `refused` count commands;
-    `last_applied` holds the latest of each kind that took effect."""
+    until stopped); `stop_when()`, polled before each frame, asks for the controlled stop;
+    `background`: commands prepared in a thread of their own; `say` prints a refusal's line.
+    `applied` and `refused` count commands."""
 
     def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
                  recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
@@ -173,8 +174,6 @@ class Performer:
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
         self.refused = 0
-        self.last_applied: dict[str, Command] = {}  # kind → the latest command of it that took effect
-        self.last_refusal = ""
         self.sent = 0                          # frames handed out
         self._last_q: np.ndarray | None = None
         self._engine = engine                  # at the end of the pending block
@@ -248,8 +247,7 @@ class Performer:
 
     def _refuse(self, command: Command, source: str, k: int, why: object) -> None:
         self.refused += 1
-        self.last_refusal = f"refused {command} ({source}) before frame {k}: {why}"
-        self.say(self.last_refusal)
+        self.say(f"refused {command} ({source}) before frame {k}: {why}")
 
     # -- in the background --------------------------------------------------------------------
     def _queue(self, arrival: Arrival) -> None:
@@ -348,7 +346,6 @@ class Performer:
 
     def _record(self, k: int, source: str, command: Command) -> None:
         self.applied += 1
-        self.last_applied[command.kind] = command
         if self.recorder is not None:
             self.recorder.add_command(k, source, command.to_json())
 
