@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import re
 import signal
+import socket
+import struct
 import threading
 import time
 from contextlib import redirect_stderr, redirect_stdout
@@ -165,3 +168,55 @@ def test_a_second_ctrl_c_turns_torque_off_at_once(monkeypatch, tmp_path):
     rec = load(tmp_path / "drive.npz")
     assert rec.settings["stream"]["reason"] == "SIGINT" and "controlled" not in rec.settings["stream"]["message"]
     print(f"second Ctrl-C to torque off: {took_s * 1e3:.1f} ms")
+
+
+def osc(address: str, *args: float | str) -> bytes:
+    """An OSC 1.0 message (floats as f, strings as s; spec: opensoundcontrol.org, OSC 1.0)."""
+    def padded(b: bytes) -> bytes:
+        return b + b"\0" * (4 - len(b) % 4)
+    tags = "," + "".join("s" if isinstance(a, str) else "f" for a in args)
+    body = b"".join(padded(a.encode()) if isinstance(a, str) else struct.pack(">f", a) for a in args)
+    return padded(address.encode()) + padded(tags.encode()) + body
+
+
+@pytest.mark.slow
+@pytest.mark.live
+@pytest.mark.dynamixel
+def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_path):
+    """`poda drive --input osc:127.0.0.1:0` on the emulated bus: speed, period and stop sent over UDP each
+    take effect (the commands table, from osc, in order), the bus holds the last goal recorded, and
+    Ctrl-C after the stop ends with torque off, exit 130."""
+    pytest.importorskip("pythonosc", reason="pythonosc not installed: pip install 'poda_hw[live]'")
+    watch = BusWatch(monkeypatch)
+    opened: list = []
+    real = drive.open_input
+
+    def open_input(*args, **kw):
+        opened.append(real(*args, **kw))
+        return opened[-1]
+    monkeypatch.setattr(drive, "open_input", open_input)
+
+    def session():
+        if not watch.torque_on.wait(60):
+            return
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for dgram in (osc("/poda/speed", 0.02), osc("/poda/period", 3.0), osc("/poda/stop")):
+            time.sleep(1.0)
+            sock.sendto(dgram, opened[0].address)
+        time.sleep(5.0)
+        os.kill(os.getpid(), signal.SIGINT)
+        sock.close()
+    t = threading.Thread(target=session, daemon=True)
+    t.start()
+    out = tmp_path / "osc.npz"
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--period",
+                         "2.5", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
+                         "osc:127.0.0.1:0", "--record", str(out)])
+    t.join(10)
+    assert code == 130, err
+    assert "OSC on udp 127.0.0.1:" in err
+    rec = load(out)
+    got = [(str(s), json.loads(str(j))) for s, j in zip(rec.command_source, rec.command_json)]
+    assert got[:3] == [("osc", ["speed", pytest.approx(0.02)]), ("osc", ["period", 3.0]), ("osc", ["stop"])], err
+    assert np.all(np.diff(rec.command_frame) > 0)
+    assert watch.goals_at_off == list(rec.cmd_ticks[-1]) and rec.contact[-1].all()
