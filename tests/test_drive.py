@@ -220,3 +220,14 @@ def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_p
     assert got[:3] == [("osc", ["speed", pytest.approx(0.02)]), ("osc", ["period", 3.0]), ("osc", ["stop"])], err
     assert np.all(np.diff(rec.command_frame) > 0)
     assert watch.goals_at_off == list(rec.cmd_ticks[-1]) and rec.contact[-1].all()
+
+
+@pytest.mark.dynamixel
+@pytest.mark.parametrize("rig", [[], ["--rig", "dxl_quadruped", "--port", "emulated"]])
+def test_an_estop_ends_the_run_at_once_with_exit_4(monkeypatch, rig):
+    scripted(monkeypatch, [("estop", ())])
+    watch = BusWatch(monkeypatch)
+    code, err = run_cli(["drive", "servo_quadruped", "--period", "2.5", "--rate", "50", *rig])
+    assert code == 4, err
+    assert "stopped by an e-stop from api" in err and "Traceback" not in err
+    assert all(not s.torque_enabled for b in watch.buses for s in b.servos)
