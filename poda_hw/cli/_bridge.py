@@ -4,24 +4,30 @@ exit path."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
+from collections.abc import Callable
 
 import numpy as np
 
 from ..bridge.faults import SafeStop
 from ..bridge.recording import Recorder
 from ..bridge.rig import Rig
-from ..bridge.safety import Safety, preflight
+from ..bridge.safety import Safety, SpeedViolation, preflight
 from ..bridge.scheduling import realtime, restore_scheduling
-from ..bridge.shutdown import Interrupted, Signals, shielded
+from ..bridge.shutdown import Interrupted, Signals, shielded, signal_name
 from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult
 from ..drivers.base import BusFault
 from ..drivers.registry import load_driver
 from ..errors import PodaError
 from ..files import check_output
+from ..live.performer import EStop, SpeedCheck, snapshot
+from ..locomotion.engine import Engine
 from ._drivers import make_drivers, port_overrides
 from ._flags import fault_spec, file_name, integer, real
 
+#: exit status of a run an e-stop command ended (torque off at once)
+EXIT_ESTOP = 4
 #: the longest soft start or stop (s)
 MAX_RAMP_S = 60.0
 #: the most retries of a transaction within a frame (each costs a reply timeout)
@@ -67,29 +73,56 @@ def check_preflight(rig: Rig, q: np.ndarray, rate_hz: float, force: bool) -> Non
     """Refuse (PodaError) a frame rate the rig's buses cannot keep (`Rig.check_rate`), and a planned run
     q (T, n) that moves a joint faster than its servo, unless `force`; say how many commands the
     limits will clamp."""
+    _bus_notes(rig, rate_hz)
+    sf = Safety(rig, rate_hz)
+    _preflight_verdict(preflight(sf, q), SpeedCheck(sf).beyond(np.asarray(q)), force)
+
+
+def check_engine_preflight(rig: Rig, engine: Engine, seconds: float, force: bool) -> None:
+    """`check_preflight` for the next `seconds` of `engine`'s frames, computed on a copy block by block
+    (the live source's check, `SpeedCheck`: nothing kept but a block) — the engine itself is left as
+    it was."""
+    _bus_notes(rig, engine.rate_hz)
+    check = SpeedCheck(Safety(rig, engine.rate_hz))
+    probe, before = snapshot(engine), None
+    violation, beyond = None, 0
+    left = int(round(seconds * engine.rate_hz))
+    while left > 0 and (violation is None or force):
+        k0 = probe.index
+        q = np.array([probe.step().q for _ in range(min(left, probe.block_frames))])
+        violation = violation or check(before, q, k0)
+        beyond += check.beyond(q)
+        before, left = q[-1], left - len(q)
+    _preflight_verdict(violation, beyond, force)
+
+
+def _bus_notes(rig: Rig, rate_hz: float) -> None:
     rig.check_rate(rate_hz)
     for bus in rig.buses:
         if not load_driver(bus.driver).feedback:
             print(f"pre-flight: bus '{bus.name}' ({bus.driver}) has no position feedback: it starts from the "
                   f"figure's reference pose and nothing is read back", file=sys.stderr)
-    sf = Safety(rig, rate_hz)
-    v = preflight(sf, q)
+
+
+def _preflight_verdict(v: SpeedViolation | None, beyond: int, force: bool) -> None:
     if v is not None:
         if not force:
             raise PodaError(f"pre-flight: {v}; slow the gait down or pass --force")
         print(f"pre-flight (forced): {v}", file=sys.stderr)
-    qs = np.asarray(q)[:, sf.joint]
-    beyond = int(((qs < sf.lo_rad) | (qs > sf.hi_rad)).sum())
     if beyond:
         print(f"pre-flight: {beyond} commands beyond a joint limit will be clamped", file=sys.stderr)
 
 
-def _status_printer():
+def _status_printer(live: Callable[[], str] | None = None):
+    """The stream's status line (on a terminal rewritten in place), after `live()` (what `poda drive`
+    shows of the walk) when given."""
     tty = sys.stderr.isatty()
 
     def show(s: Status) -> None:
         line = (f"frame {s.frames}  {s.rate_hz:6.1f} Hz  p99 late {s.p99_late_s * 1e3:.2f} ms  "
                 f"faults {s.faults}  skipped {s.skipped}")
+        if live is not None:
+            line = f"{live()}  |  {line}"
         print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", file=sys.stderr, flush=True)
     return show, (4.0 if tty else 0.2)
 
@@ -137,13 +170,16 @@ def torque_after(close_faults: list[BusFault], hold: bool) -> str:
     return "torque NOT confirmed off on " + "; ".join(parts)
 
 
-def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals) -> int:
+def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals,
+               live: Callable[[], str] | None = None) -> int:
     """Stream `frames` to the rig's servos; print the summary; save the recording to --record (every
     exit path once a frame was sent: a run that sent nothing leaves an existing file as it was).
-    The one shutdown path: whatever ends the stream (its end, a fault, a signal, an exception) closes
-    it — torque off unless the rig holds on a fault — and saves the recording, shielded from signals."""
+    The one shutdown path: whatever ends the stream (its end, a fault, a signal, an e-stop, an
+    exception) closes it — torque off unless the rig holds on a fault — and saves the recording,
+    shielded from signals. A run that ended after a request (`Signals.requested`: the controlled stop
+    of `poda drive`) exits as that signal. `live()`: the start of the status line."""
     check_realtime(args.realtime)
-    show, hz = _status_printer()
+    show, hz = _status_printer(live)
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
                          feedback_every=args.feedback_every, health_every_s=args.health_every,
                          retries=args.retries, silent_frames=args.silent_frames, status=show, status_hz=hz,
@@ -163,6 +199,13 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
                                   stream.lateness_s(), stream.log.lateness)
         except Interrupted as e:
             result = stream.interrupted(e.signum)
+        except EStop as e:
+            result = StreamResult("e-stop", f"stopped by an {e}", EXIT_ESTOP, stream.frames_sent, stream.skipped,
+                                  stream.lateness_s(), stream.log.lateness)
+        if result.reason == "end" and signals.requested is not None:
+            name = signal_name(signals.requested)
+            result = dataclasses.replace(stream.interrupted(signals.requested),
+                                         message=f"a controlled stop on {name}")
     finally:
         with shielded():
             hold = rig.on_fault == "hold" and result is not None and result.reason == "fault"

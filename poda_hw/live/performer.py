@@ -1,0 +1,444 @@
+"""The live frame source: an engine steered by an inbox's commands, one checked block ahead.
+
+    performer = Performer(engine, inbox, check=SpeedCheck(Safety(rig, rate_hz)), recorder=rec)
+    stream.run(performer, signals)          # or: for frame in performer: ...
+
+Blocks. The performer computes `engine.block_frames` frames at a time (the block), at most one block
+ahead of the frame being sent, and checks each block before its first frame goes out: every driven
+joint finite, and `check` (a servo's speed: the block joined to the frame sent before it, angles
+clamped to the joint limits as the stream clamps them — `bridge.safety.preflight`). It keeps a snapshot
+of the engine at the pending block's first frame (`snapshot`: `copy.deepcopy`, the compiled kernels and
+the figure shared), so that a command can start from any frame of the block.
+
+Commands. Before each frame k the inbox's arrivals are taken, in order, and each is tried as a whole:
+from a snapshot at frame k, `commands.apply`, then the block after it, checked, and (on a copy, the
+frames discarded) PROBE_PERIODS gait periods past it, since a new gait or period reaches each leg
+only at its next mid-stance. A command the engine
+refuses (PodaError) or whose block fails the checks is rolled back — the frames go on exactly as
+before — and one line says which command and why. One that passes replaces the pending block; it is
+recorded (`Recorder.add_command(k, source, json)`) as taking effect before frame k. `estop` raises
+`EStop` at once (torque off is the stream's shutdown).
+
+In the background (`background=True`, `poda drive`): a command's preparation (tens of ms) runs in a
+thread of its own while the frames go on, for a frame far enough ahead for what preparations take
+lately (LEAD_MARGIN × that), and is adopted before that frame — or tried again further ahead when it
+came too late or the walk changed meanwhile (at most MAX_TRIES). Commands wait their turn, one
+prepared at a time; a newer speed, turn, period or look replaces one of its kind still waiting. So a
+command costs the stream no slot (and no bus watchdog), at the price of its latency.
+
+Stopping. `finish()` (or `stop_when()` turning true, polled before each frame: a first SIGINT) is the
+controlled stop: `engine.stop()` from the next frame, its blocks checked as any, until the engine has
+settled (its last block's end); then the frames end (the stream's end turns torque off).
+
+When the walk itself fails a block's check, with no command (the servos cannot follow where it goes),
+the performer tries `stop` (the engine's controlled stop) in its place, from the block's first frame;
+if that fails too, the frames end there (the stream's own end follows). A frame a check refused is
+never handed out.
+
+Memory: the pending block, two engine states and counters; nothing grows with the run.
+"""
+
+from __future__ import annotations
+
+import collections
+import copy
+import dataclasses
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any, NoReturn
+
+import numpy as np
+
+from ..bridge.safety import Safety, SpeedViolation, preflight
+from ..errors import PodaError
+from ..locomotion.engine import Engine, Frame
+from .commands import Command, apply
+from .inbox import Arrival, Inbox
+
+
+class EStop(BaseException):
+    """An e-stop command arrived: torque off at once (BaseException: no `except Exception` keeps the
+    servos on). `source`: the input it came from."""
+
+    def __init__(self, source: str):
+        self.source = source
+        super().__init__(f"e-stop from {source}")
+
+
+def _shared() -> dict[int, Any]:
+    """A deepcopy memo of what never changes in an engine: the compiled kernels loaded (numba
+    dispatchers, whose copy would pickle them: three quarters of a copy's time)."""
+    prefix = __name__.split(".")[0] + ".compiled."
+    return {id(v): v for name, module in list(sys.modules.items()) if name.startswith(prefix)
+            for v in vars(module).values() if type(v).__module__.startswith("numba")}
+
+
+def snapshot(engine: Engine) -> Engine:
+    """An independent copy of `engine` (its frames from here equal the original's), sharing the figure
+    and the compiled kernels."""
+    return copy.deepcopy(engine, {**_shared(), id(engine.figure): engine.figure})
+
+
+class SpeedCheck:
+    """A block's joint speeds against each servo's slew cap (the stream's safety layer `safety`), the
+    block joined to the frame before it; angles clamped to the joint limits first, as the stream and
+    the start pre-flight treat them."""
+
+    def __init__(self, safety: Safety):
+        self.safety = safety
+
+    def __call__(self, q_before: np.ndarray | None, q: np.ndarray, k0: int) -> SpeedViolation | None:
+        """The first violation in q (T, n) rad, frames k0 … k0 + T − 1 (frame and time absolute), or None."""
+        rows = q if q_before is None else np.vstack([q_before[None], q])
+        v = preflight(self.safety, rows)
+        if v is None:
+            return None
+        k = k0 + v.frame - (q_before is not None)
+        return dataclasses.replace(v, frame=k, t_s=k / self.safety.rate_hz)
+
+    def beyond(self, q: np.ndarray) -> int:
+        """How many joint commands in q (T, n) lie beyond a joint limit (they are clamped when sent)."""
+        qs = np.asarray(q)[:, self.safety.joint]
+        return int(((qs < self.safety.lo_rad) | (qs > self.safety.hi_rad)).sum())
+
+
+#: a block check: (the frame before or None, the block's q (T, n), its first frame index) → a reason or None
+Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
+
+
+#: a command is checked this many gait periods past its block (discarding the frames)
+PROBE_PERIODS = 2.0
+#: the longest a controlled stop may take to settle (s)
+MAX_FINALE_S = 60.0
+#: in the background: the commands waiting at most (the oldest dropped), the kinds a newer one of the
+#: same kind replaces while waiting, the tries of a command prepared too late, the first guess of what
+#: a preparation takes (s) and the margin of the frames ahead it is prepared for
+MAX_WAITING = 64
+SUPERSEDED = frozenset({"speed", "turn", "period", "look"})
+MAX_TRIES = 4
+FIRST_COST_S = 0.1
+LEAD_MARGIN = 1.5
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """A block ready to adopt: the engine at its end, a snapshot at its first frame k, its frames."""
+
+    engine: Engine
+    base: Engine
+    frames: list[Frame]
+    k: int
+
+
+@dataclasses.dataclass
+class _Job:
+    """A command prepared in the background for frame k, against the walk of `epoch`."""
+
+    arrival: Arrival
+    k: int
+    epoch: int
+    tries: int
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+    outcome: object = None
+    cost_s: float = 0.0
+
+
+class Performer:
+    """Frames of `engine` steered by `inbox` (see the module doc). `check` judges each block (None:
+    only the engine's own refusals and finite angles; `driven` (n,) bool the joints a servo drives,
+    default all); `recorder` gets the commands that took effect; `frames`: how many to yield (None:
+    until stopped); `stop_when()`, polled before each frame, asks for the controlled stop;
+    `background`: commands prepared in a thread of their own; `say` prints a refusal's line.
+    `applied` and `refused` count commands."""
+
+    def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
+                 recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
+                 stop_when: Callable[[], bool] | None = None, background: bool = False,
+                 say: Callable[[str], None] = _say):
+        self.inbox, self.check, self.recorder, self.say = inbox, check, recorder, say
+        self.background = background
+        self._waiting: collections.deque[Arrival] = collections.deque(maxlen=MAX_WAITING)
+        self._job: _Job | None = None
+        self._epoch = 0                # counts the changes of the walk a background job must start from
+        self._cost_s = FIRST_COST_S    # what a command's preparation takes, lately (s)
+        self.stop_when = stop_when
+        self.finale: int | None = None  # the controlled stop's first frame, once asked
+        self.limit = frames
+        self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
+        self.applied = 0
+        self.refused = 0
+        self.sent = 0                          # frames handed out
+        self._last_q: np.ndarray | None = None
+        self._engine = engine                  # at the end of the pending block
+        self._base: Engine | None = None       # at the pending block's first frame
+        self._next_base: Engine | None = None  # a snapshot of _engine, taken a frame early
+        self._pending: list[Frame] = []
+        self._k0 = engine.index                # the pending block's first frame
+        self._pos = 0                          # the next frame's place in the pending block
+        self._ended = False
+
+    @property
+    def engine(self) -> Engine:
+        """The engine at the end of the pending block (read it, never change it: commands go through
+        the inbox)."""
+        return self._engine
+
+    @property
+    def next_index(self) -> int:
+        """The index of the next frame handed out."""
+        return self._k0 + self._pos
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self
+
+    def __next__(self) -> Frame:
+        if self._ended or (self.limit is not None and self.sent >= self.limit):
+            self._end()
+        for arrival in self.inbox.take():
+            if self.background and arrival.command.kind != "estop":
+                self._queue(arrival)
+            else:
+                self.command(arrival.command, arrival.source)
+        if self.background:
+            self._service()
+        if self.finale is None and self.stop_when is not None and self.stop_when():
+            self.finish("signal")
+        if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
+                                                    else self._next_block()):
+            self._end()
+        frame = self._pending[self._pos]
+        self._pos += 1
+        if self._next_base is None and self._pos < len(self._pending):
+            self._next_base = snapshot(self._engine)  # for the next block, in a frame of its own
+        self.sent += 1
+        self._last_q = frame.q
+        return frame
+
+    def _end(self) -> NoReturn:
+        """No more frames: the commands still waiting for the background are refused, saying so."""
+        self._ended = True
+        waiting = ([self._job.arrival] if self._job is not None else []) + list(self._waiting)
+        self._job = None
+        self._waiting.clear()
+        for a in waiting:
+            self._refuse(a.command, a.source, self.next_index, "the frames ended first")
+        raise StopIteration
+
+    # -- commands -----------------------------------------------------------------------------
+    def command(self, command: Command, source: str) -> bool:
+        """Try `command` before the next frame; whether it took effect (a refusal prints its line)."""
+        if command.kind == "estop":
+            raise EStop(source)
+        k = self.next_index
+        why = "a controlled stop is under way" if self.finale is not None else self._try(self._at(k), k, command)
+        if why is not None:
+            self._refuse(command, source, k, why)
+            return False
+        self._epoch += 1
+        self._record(k, source, command)
+        return True
+
+    def _refuse(self, command: Command, source: str, k: int, why: object) -> None:
+        self.refused += 1
+        self.say(f"refused {command} ({source}) before frame {k}: {why}")
+
+    # -- in the background --------------------------------------------------------------------
+    def _queue(self, arrival: Arrival) -> None:
+        """Wait for the background: a newer speed, turn, period or look replaces one still waiting."""
+        if self.finale is not None:
+            self._refuse(arrival.command, arrival.source, self.next_index, "a controlled stop is under way")
+            return
+        if self._waiting and self._waiting[-1].command.kind == arrival.command.kind in SUPERSEDED:
+            self._waiting.pop()
+        self._waiting.append(arrival)
+
+    def _service(self) -> None:
+        """Before a frame: adopt the job prepared for it, retry one that came too late or against a walk
+        changed since, start the next."""
+        job, k = self._job, self.next_index
+        if job is not None and job.done.is_set() and job.k <= k:
+            self._job = None
+            self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
+            if job.k < k or job.epoch != self._epoch:  # late, or the walk changed: again, further ahead
+                if job.tries >= MAX_TRIES:
+                    self._refuse(job.arrival.command, job.arrival.source, k,
+                                 f"not prepared in time ({MAX_TRIES} tries, {job.cost_s * 1e3:.0f} ms each)")
+                else:
+                    self._cost_s *= 2 if job.k < k else 1
+                    self._submit(job.arrival, job.tries + 1)
+            elif isinstance(job.outcome, _Plan):
+                self._adopt(job.outcome)
+                self._epoch += 1
+                self._record(k, job.arrival.source, job.arrival.command)
+            else:
+                self._refuse(job.arrival.command, job.arrival.source, k, job.outcome)
+        if self._job is None and self._waiting and self._base is not None and self.finale is None:
+            self._submit(self._waiting.popleft(), 1)
+
+    def _submit(self, arrival: Arrival, tries: int) -> None:
+        """Prepare `arrival` in a thread of its own for a frame far enough ahead for what it takes."""
+        assert self._base is not None
+        lead = 1 + math.ceil(LEAD_MARGIN * self._cost_s * self._engine.rate_hz)
+        job = _Job(arrival, self.next_index + lead, self._epoch, tries)
+        self._job = job
+        args = (job, self._base, self._k0, self._left(job.k))
+        threading.Thread(target=self._prepare_job, args=args, name="poda-command", daemon=True).start()
+
+    def _prepare_job(self, job: _Job, base: Engine, k0: int, left: int | None) -> None:
+        """The background's thread: `_prepare` the job's command at its frame, from `base` (frame k0)."""
+        t0 = time.perf_counter()
+        try:
+            at, q_before = snapshot(base), None
+            for _ in range(job.k - k0):
+                q_before = at.step().q
+            job.outcome = self._prepare(at, job.k, job.arrival.command, None, q_before, left)
+        except Exception as e:  # noqa: BLE001 - a bug refuses the command; it must not end the stream
+            job.outcome = f"could not be prepared: {e!r}"
+        job.cost_s = time.perf_counter() - t0
+        job.done.set()
+
+    def finish(self, source: str) -> None:
+        """The controlled stop, from the next frame: `engine.stop()` (the body brakes, every foot plants
+        at its reference), block by block (each checked) until the engine has settled, then the frames
+        end (the stream's end: torque off). Commands after it are refused. When a block of it cannot
+        be made (refused, fails its check, not settled within MAX_FINALE_S) the frames end there,
+        saying why."""
+        k = self.next_index
+        at = self._at(k)
+        self._epoch += 1
+        try:
+            at.stop()
+        except PodaError as e:
+            self.say(f"the controlled stop cannot be made: {e}; the frames end before frame {k}")
+            self.finale, self._pending, self._pos = k, [], 0
+            return
+        self._engine, self._base, self._next_base, self._pending, self._k0, self._pos = at, None, None, [], k, 0
+        self.finale = k
+        self._record(k, source, Command.make("stop"))
+        self.say(f"controlled stop from frame {k}: settled within {at.stop_time_bound_s():.2f} s, then the frames end")
+
+    def _finale_block(self) -> bool:
+        """The controlled stop's next block, checked; False when it is over (settled) or cannot go on."""
+        at, k = self._engine, self.next_index
+        if self.finale is None or at.settled:
+            return False
+        why: object | None = None
+        if (k - self.finale) / at.rate_hz >= MAX_FINALE_S:
+            why = f"not settled within {MAX_FINALE_S:g} s"
+        else:
+            try:
+                frames = [at.step() for _ in range(at.block_frames)]
+                why = self._judge(self._last_q, np.array([f.q for f in frames]), k, at.figure.joint_names)
+            except PodaError as e:
+                why = e
+        if why is not None:
+            self.say(f"the controlled stop cannot go on: {why}; the frames end before frame {k}")
+            return False
+        self._pending, self._k0, self._pos = frames, k, 0
+        return True
+
+    def _record(self, k: int, source: str, command: Command) -> None:
+        self.applied += 1
+        if self.recorder is not None:
+            self.recorder.add_command(k, source, command.to_json())
+
+    def _at(self, k: int) -> Engine:
+        """A fresh engine at frame k, the next to hand out: the pending block's first frame's snapshot,
+        stepped on (the frames it steps over are those already handed out)."""
+        if self._base is None or self._pos == len(self._pending):
+            return snapshot(self._engine)
+        at = snapshot(self._base)
+        for _ in range(k - self._k0):
+            at.step()
+        return at
+
+    def _try(self, at: Engine, k: int, command: Command | None, base: Engine | None = None) -> object | None:
+        """`_prepare` from the next frame k, adopted when it passes, else why (nothing changed)."""
+        plan = self._prepare(at, k, command, base, self._last_q, self._left(k))
+        if not isinstance(plan, _Plan):
+            return plan
+        self._adopt(plan)
+        return None
+
+    def _left(self, k: int) -> int | None:
+        """How many frames are to be handed out from frame k on (None: no end)."""
+        return None if self.limit is None else self.limit - self.sent - (k - self.next_index)
+
+    def _prepare(self, at: Engine, k: int, command: Command | None, base: Engine | None,
+                 q_before: np.ndarray | None, left: int | None) -> _Plan | object:
+        """Apply `command` (None: none) to `at`, an engine at frame k that is the caller's to change
+        (spent when refused), and compute the block after it, checked (after q_before, the frame
+        before k), and for a command the probe past it: the `_Plan`, or why not. `base`: a snapshot of
+        `at` already taken (with no command); `left`: frames still to hand out from k (None: no end).
+        Reads nothing of the performer's that changes: the background's thread runs it too."""
+        try:
+            if command is not None:
+                apply(at, command)
+            if base is None or command is not None:
+                base = snapshot(at)
+            n = at.block_frames if left is None else max(1, min(at.block_frames, left))
+            frames = [at.step() for _ in range(n)]
+        except PodaError as e:
+            return e
+        q = np.array([f.q for f in frames])
+        why = self._judge(q_before, q, k, at.figure.joint_names)
+        if why is None and command is not None:
+            why = self._probe(at, frames[-1], k + n, None if left is None else left - n)
+        return why if why is not None else _Plan(at, base, frames, k)
+
+    def _adopt(self, plan: _Plan) -> None:
+        self._engine, self._base, self._next_base, self._pending = plan.engine, plan.base, None, plan.frames
+        self._k0, self._pos = plan.k, 0
+
+    def _judge(self, q_before: np.ndarray | None, q: np.ndarray, k: int, names: list[str]) -> object | None:
+        """Why frames k … of q (T, n), after q_before (n,) (None: the first), may not be sent, or None."""
+        bad = ~np.isfinite(q[:, self.driven])
+        if bad.any():
+            j, i = np.argwhere(bad)[0]
+            return f"joint {names[int(np.flatnonzero(self.driven)[i])]} is not finite at frame {k + int(j)}"
+        return self.check(q_before, q, k) if self.check is not None else None
+
+    def _probe(self, at: Engine, last: Frame, k: int, left: int | None) -> object | None:
+        """A command's effect outlasts a block (a new gait or period reaches each leg at its next
+        mid-stance): check PROBE_PERIODS gait periods past the block `at` ends at (frame k, after
+        `last`; `left` frames still to come, None: no end) on a copy, keeping none of it."""
+        n = int(np.ceil(PROBE_PERIODS * at.gait.period_s * at.rate_hz))
+        if left is not None:
+            n = min(n, left)
+        probe, q_before = snapshot(at), last.q
+        while n > 0:
+            try:
+                q = np.array([probe.step().q for _ in range(min(n, probe.block_frames))])
+            except PodaError as e:
+                return e
+            why = self._judge(q_before, q, k, probe.figure.joint_names)
+            if why is not None:
+                return why
+            q_before, k, n = q[-1], k + len(q), n - len(q)
+        return None
+
+    def _next_block(self) -> bool:
+        """Compute and check the block after the pending one; when the walk fails the check, a
+        controlled stop from that block's first frame in its place; whether there are frames."""
+        k = self.next_index
+        base = self._next_base if self._next_base is not None else snapshot(self._engine)
+        why = self._try(self._engine, k, None, base)
+        if why is None:
+            return True
+        self.say(f"the walk cannot go on at frame {k}: {why}; stopping")
+        stop = Command.make("stop")
+        failed = self._try(snapshot(base), k, stop)
+        self._epoch += 1
+        if failed is None:
+            self._record(k, "performer", stop)
+            return True
+        self._engine = base
+        self.say(f"the stop cannot be made either: {failed}; the frames end before frame {k}")
+        return False
