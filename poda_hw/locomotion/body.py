@@ -131,8 +131,9 @@ class BodyModel(ABC):
         """Cross-fade the sections' vertical motion to `gait` (its rhythm at `anchor`) over [t0, t1] s."""
 
     @abstractmethod
-    def restart(self, k: int, path: BodyPath) -> None:
-        """From frame k on walk `path`, which starts where the body is at frame k (a live change of path)."""
+    def restart(self, k: int, path: BodyPath, s_m: float = 0.0) -> None:
+        """From frame k on walk `path`, on which the body is at arclength `s_m` at frame k (a live change of
+        path: 0, it starts where the body is; a steered path's regrown window: where the body is on it)."""
 
     @abstractmethod
     def rewind(self, k: int) -> None:
@@ -273,12 +274,12 @@ class KinematicBody(BodyModel):
         for j in [j for j in self._before if j >= k]:
             del self._before[j]
 
-    def restart(self, k: int, path: BodyPath) -> None:
-        """From frame k on walk `path`, which starts where the body is at frame k (a live change of
-        path): the progress along it at frame k is 0."""
+    def restart(self, k: int, path: BodyPath, s_m: float = 0.0) -> None:
+        """From frame k on walk `path`, on which the body is at arclength `s_m` at frame k (a live change
+        of path: 0, it starts where the body is)."""
         self.rewind(k)
         self.path = path
-        self._s.rows("s", k, k + 1)[:] = 0.0
+        self._s.rows("s", k, k + 1)[:] = s_m
 
     def forget_before(self, k: int) -> None:
         """Drop what frames before k stored (memory stays flat over long runs)."""

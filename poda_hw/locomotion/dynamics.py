@@ -279,12 +279,12 @@ class DynamicBody(BodyModel):
         while len(self._regimes) > 1 and self._regimes[1][1] < k * self.dt - 1.0:
             self._regimes.pop(0)          # a finished cross-fade: the older regime is no longer used
 
-    def restart(self, k: int, path: BodyPath) -> None:
-        """From frame k on follow `path`, which starts where the body is at frame k (a live change of
-        path): the state at frame k is kept, its progress along the new path is 0."""
+    def restart(self, k: int, path: BodyPath, s_m: float = 0.0) -> None:
+        """From frame k on follow `path`, on which the body's progress at frame k is `s_m` (a live
+        change of path: 0, it starts where the body is): the state at frame k is kept."""
         self.rewind(k)
         self.path = path
-        self._tstate[4] = 0.0                    # (p, v, s, h): the state at the store's top, frame k
+        self._tstate[4] = s_m                   # (p, v, s, h): the state at the store's top, frame k
 
     def rewind(self, k: int) -> None:
         """Forget every prediction from frame k on (a live change): they are computed again. Frames

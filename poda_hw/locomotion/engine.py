@@ -19,6 +19,7 @@ and hands them out read-only.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
@@ -29,18 +30,19 @@ import numpy as np
 from ..compiled.leg_kernels import LegSolver
 from ..config.bounds import MAX_RATE_HZ, MIN_FRAMES_PER_PERIOD, MIN_RATE_HZ
 from ..config.tomlpos import key_lines
-from ..errors import PodaError
+from ..errors import PodaError, UnreachableError
 from ..figure.model import Dynamics, Figure
 from ..limb.ik import solve_ik
 from .bend import ConnectorBend
-from .body import BodyModel, KinematicBody
+from .body import CHUNK, BodyModel, KinematicBody
 from .dynamics import DynamicBody
 from .footholds import FootholdPlanner, LegChange
-from .gait import Gait
+from .gait import Gait, named_gait
 from .path import BodyPath, parse_path
 from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .reach import LegReach
 from .schedule import Schedule
+from .steer import Steer
 from .step import Step, default_keys
 
 #: IK per frame: at most this many resolved-rate steps, stopping below the tolerance (m)
@@ -55,6 +57,12 @@ STROKE_OF_HEIGHT = 0.4
 STEP_HEIGHT_OF_HEIGHT = 0.2
 #: frames computed ahead in one go (body poses, footholds, targets, one compiled IK call for them all)
 BLOCK_FRAMES = 64
+#: a gait change cross-fades the body's height over this many of the new gait's periods
+FADE_PERIODS = 3
+#: a steered path reaches this many periods (and a block and two body chunks) ahead of the body, with
+#: STEER_MARGIN_M more
+AHEAD_PERIODS = 5
+STEER_MARGIN_M = 0.05
 #: the most recent events kept in `Engine.events` (`Engine.event_counts` counts them all)
 MAX_EVENTS = 10_000
 
@@ -106,6 +114,19 @@ class _Block:
         return len(self.q)
 
 
+@dataclass(frozen=True)
+class _Change:
+    """A live command, checked: the new `plan`, its `steer` (None on a fixed path), whether it
+    re-times the legs (a gait or period) or walks a `new_path`, and the heights it was checked for."""
+
+    plan: WalkPlan
+    steer: Steer | None
+    retimed: bool
+    new_path: bool
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+
+
 def period_origin(fig: Figure, gait: str | Gait, speed: float | None, period: float | None) -> str:
     """Where a walk's period came from, for a message: the argument, the speed that implied it, the
     figure's key (file:line), or the gait's default."""
@@ -134,6 +155,11 @@ class Engine:
     `kinematic=True`, follows the path exactly at the commanded speed (the kinematic model). Unset
     parameters come from the figure's [locomotion] table, then from defaults. Impossible requests
     raise before any frame. Frames are computed `block_frames` at a time (the frames do not depend on it)."""
+
+    #: the velocity steering in force (`command(turn_rate_dps=...)`), None on a fixed path
+    _steer: Steer | None = None
+    #: the heights the last command taken was checked for (`checked_height_m`), None before any
+    _checked: tuple[np.ndarray, np.ndarray] | None = None
 
     def __init__(self, figure: Figure, gait: str | Gait | None = None, path: str | BodyPath | None = None,
                  speed: float | None = None, rate_hz: float = 100.0, *, stroke: float | None = None,
@@ -313,6 +339,7 @@ class Engine:
         k = self.index
         b = self._block
         if b is None or not b.k0 <= k < b.k0 + b.n:
+            self._steer_ahead(k)
             b = self._block = self._compute_block(k, self.block_frames)
             self._forget_before(k - int(np.ceil(2 * self.gait.period_s * self.rate_hz)) - 2)
         j = k - b.k0
@@ -334,49 +361,206 @@ class Engine:
         self._block = None
 
     def command(self, *, gait: str | Gait | None = None, speed: float | None = None,
-                period: float | None = None, path: str | BodyPath | None = None) -> None:
-        """Change the walk while it runs (the paper's live parameters). From the next frame on the
-        body's predictions are computed again; a new gait or period reaches each leg at its next
-        mid-stance, the start of its push (poda_hw.locomotion.schedule), so no foot slips and no joint
-        jumps; a new speed alone keeps the period and duty factor, the stroke follows (eq. 7), and the
-        body reaches it force-limited (eq. 14–15). Under the dynamics the body's height cross-fades from
-        the old gait's superposition to the new one's while the legs shift phase. A new `path` (a
-        CLI spec or a BodyPath, given from the origin heading +x) is walked from where the body is
-        at the next frame, heading where it heads; the feet already placed stay. Refused, changing
-        nothing, when the new walk is out of the legs' reach."""
-        if gait is None and period is None and speed is None and path is None:
+                period: float | None = None, path: str | BodyPath | None = None,
+                turn_rate_dps: float | None = None) -> None:
+        """Change the walk while it runs (the paper's live parameters), validated as a whole: it takes
+        effect from the next frame on, or raises PodaError (one line, why) and changes nothing.
+
+        - `speed` alone keeps the period and duty factor; the stroke follows (eq. 7) and the body
+          reaches it force-limited (eq. 14–15).
+        - `gait` (a name, a figure's [gaits.NAME], a Gait) takes that gait's own timing — its duty and
+          period (the figure's table, else the library's; a [locomotion] period_s overrides them, as
+          at the start) — and keeps the speed: the stroke follows (eq. 7). When the kept speed needs
+          a stroke out of the legs' reach under the new gait's bounce, the speed comes down to the
+          longest stroke that fits (`engine.gait.speed_mps` says it); a `speed` given with the gait
+          is kept exactly or refused. `period` likewise keeps the speed (and the gait). Each leg
+          takes the new rhythm at its next mid-stance (poda_hw.locomotion.schedule); under the
+          dynamics the body's height cross-fades to the new gait's (eq. 12–13).
+        - `path` (a CLI spec or a BodyPath from the origin heading +x) is walked from where the body
+          is at the next frame, heading where it heads; the feet already placed stay.
+        - `turn_rate_dps` steers by velocity: the path grows on line as a turn of curvature W/V from
+          the body's point on its path (`poda_hw.locomotion.steer`), W in deg/s (positive left) at
+          the speed V; a later `speed` keeps the turn rate. A turn rate at speed 0 is refused (the
+          body's yaw follows its motion: it cannot turn in place).
+
+        The new walk is checked (`WalkPlan.check`: strokes, steps, turns in reach) against the body's
+        heights over the cross-fade and a period of the new rhythm (`checked_height_m`)."""
+        if gait is None and period is None and speed is None and path is None and turn_rate_dps is None:
             return
-        k, plan = self.index, self.plan
-        g, stroke_m = plan.gait, plan.stroke_m
-        if gait is None and period is None:
-            if speed is not None:
-                g = plan.gait.with_(speed_mps=float(speed), keep=("duty", "period_s"))
-                stroke_m = g.stroke_m
+        if path is not None and turn_rate_dps is not None:
+            raise PodaError("give a path or a turn rate, not both (a turn rate grows its own path)")
+        k, t, plan = self.index, self.index * self.dt, self.plan
+        retimed = gait is not None or period is not None
+        g = self._commanded_gait(gait, speed, period, None)
+        origin = lambda: period_origin(self.figure, gait if gait is not None else plan.gait, speed, period)  # noqa: E731
+        self._check_period(g, origin)
+        schedule, body = copy.deepcopy((self.schedule, self.body))          # the walk the body will do
+        if retimed:
+            self._shift(schedule, body, g, t)
+        lo, hi = self._heights(body, t, g.period_s)
+        turn = turn_rate_dps if turn_rate_dps is not None else (
+            self._steer.turn_rate_dps if self._steer is not None and path is None else None)
+        new, steer = self._commanded_plan(g, path, turn, k)
+        try:
+            new.check(self._reach, lo, hi)
+        except UnreachableError:
+            if not retimed or speed is not None or g.speed_mps == 0.0:
+                raise
+            fits = self._reach.stroke(hi, new.max_curvature_per_m)        # the speed is kept only when it fits
+            g = self._commanded_gait(gait, speed, period, fits)
+            self._check_period(g, origin)
+            new, steer = self._commanded_plan(g, path, turn, k)
+            new.check(self._reach, lo, hi)
+        change = _Change(new, steer, retimed, path is not None, lo, hi)
+        self._probe(change)
+        self._take(change)
+
+    def _take(self, c: _Change) -> None:
+        """Swap in the change `c` from the current frame on (checked: `command`)."""
+        k, t = self.index, self.index * self.dt
+        self.plan = c.plan
+        self._rewind_block()
+        if c.retimed:
+            self._shift(self.schedule, self.body, c.plan.gait, t)
+        if c.new_path or c.steer is not None:
+            self.body.restart(k, c.plan.path, c.steer.join_progress_m if c.steer is not None else 0.0)
         else:
-            g = plan_gait(self.figure, gait if gait is not None else plan.gait,
-                          speed if speed is not None or period is not None else plan.gait.speed_mps, period,
-                          plan.stroke_m, self._timed)
-        self._check_period(g, lambda: period_origin(self.figure, gait if gait is not None else plan.gait,
-                                                    speed, period))
+            self.body.retime(k, c.plan.path)
+        self._steer = c.steer
+        self.bend.rewind(k)
+        self._checked = (c.z_lo, c.z_hi)
+
+    def _probe(self, c: _Change) -> None:
+        """Walk the change `c` through on a copy of the engine (the very frames it would send) until
+        every leg has finished the support it began on the old plan and a cycle on the new one (or the
+        cross-fade of a new gait): refuse it (UnreachableError) when a foot leaves the legs' reach
+        (IK residual above UNREACHABLE_M) or goes below the ground on the way — the feet planted for
+        the old walk are carried by the new one, which the steady plan's check does not see."""
+        memo = {id(x): x for x in (self.figure, self._solver, self._reach)}
+        trial, ch = copy.deepcopy((self, c), memo)
+        trial._take(ch)
+        old_p, new_p = self.gait.period_s, c.plan.gait.period_s
+        span_s = ((FADE_PERIODS + 1) * new_p if c.retimed else 1.25 * new_p) + 1.25 * old_p
+        floor = self.foot_radius - UNREACHABLE_M
+        for _ in range(int(math.ceil(span_s * self.rate_hz))):
+            f = trial.step()
+            worst = int(np.argmax(f.residual_m))
+            low = int(np.argmin(f.feet_in_world[:, 2] - floor))
+            if f.residual_m[worst] > UNREACHABLE_M or f.feet_in_world[low, 2] < floor[low]:
+                i, what = ((worst, f"{f.residual_m[worst] * 1000:.1f} mm out of reach")
+                           if f.residual_m[worst] > UNREACHABLE_M else
+                           (low, f"{(self.foot_radius[low] - f.feet_in_world[low, 2]) * 1000:.1f} mm below the ground"))
+                raise UnreachableError(
+                    f"leg {self.legs[i].name}: {what} {f.t - self.index * self.dt:.2f} s into the change "
+                    f"(gait {c.plan.gait.name}, period {c.plan.gait.period_s:.3g} s, speed "
+                    f"{c.plan.gait.speed_mps:.3g} m/s, turn {c.steer.turn_rate_dps if c.steer else 0.0:g} deg/s): "
+                    f"the feet planted for the walk so far cannot follow it; change less at once")
+
+    @property
+    def turn_rate_dps(self) -> float:
+        """The commanded turn rate (deg/s, positive left) while steering by velocity; 0 on a fixed path."""
+        return self._steer.turn_rate_dps if self._steer is not None else 0.0
+
+    @property
+    def checked_height_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """(S,), (S,): the lowest and highest height offsets (m, from standing) of each section that the
+        walk in force was checked for (`WalkPlan.check`'s range): the start's bounce over a period, or
+        that of the last command taken over its cross-fade and a period of its rhythm. The body stays
+        inside it (to the sampling of a period in 200 points)."""
+        if self._checked is None:
+            return self.body.vertical_range(0.0, self.gait.period_s)
+        return self._checked
+
+    def _commanded_gait(self, gait: str | Gait | None, speed: float | None, period: float | None,
+                        stroke_cap: float | None) -> Gait:
+        """The gait a command asks for, under the body model's timing: a new speed alone keeps the
+        period and duty; a gait or period keeps the speed (or takes the given one) with the gait's own
+        duty and period (or the given period), its stroke following (eq. 7) — at most stroke_cap (m),
+        when given, the speed then following instead."""
+        cur = self.plan.gait
+        if gait is None and period is None:
+            return cur if speed is None else cur.with_(speed_mps=float(speed), keep=("duty", "period_s"))
+        if gait is None:
+            base = cur
+        elif isinstance(gait, Gait):
+            base = gait
+        elif gait in self.figure.gaits:
+            base = self.figure.gaits[gait]
+        else:
+            base = named_gait(str(gait), self.figure.hips_in_body(), self.figure.leg_names)
+        if base.n_legs != len(self.legs):
+            raise PodaError(f"gait '{base.name}' has {base.n_legs} legs, the figure {len(self.legs)}")
+        loc_period = self.figure.locomotion.period_s if gait is not None else None
+        p = float(period) if period is not None else float(loc_period or base.period_s)
+        v = float(speed) if speed is not None else cur.speed_mps
+        if v == 0.0:
+            g = base.with_(stroke_m=0.0, speed_mps=0.0, period_s=p, keep=("duty",))
+        elif stroke_cap is not None and v * base.duty * p > stroke_cap:
+            g = base.with_(stroke_m=float(stroke_cap), period_s=p, keep=("duty",))
+        else:
+            g = base.with_(speed_mps=v, period_s=p, keep=("duty",))
+        return self._timed(g)
+
+    def _commanded_plan(self, g: Gait, path: str | BodyPath | None, turn_rate_dps: float | None,
+                        k: int) -> tuple[WalkPlan, Steer | None]:
+        """The plan with gait g on the path a command asks for — a new `path` placed where the body is,
+        a steered path (a turn rate, with its Steer), or the same path at g's speed — and the Steer."""
+        plan = self.plan
         walk, kmax = plan.path, plan.max_curvature_per_m
+        steer = None
         if path is not None:
             T = self.body.pose(k)
             shape = parse_path(path) if not isinstance(path, BodyPath) else path
             walk = shape.placed(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
             kmax = max_curvature(walk)
-        if walk.speed_keys is None:
+        elif turn_rate_dps is not None:
+            v = g.speed_mps
+            if turn_rate_dps != 0.0 and v <= 0.0:
+                raise PodaError(f"turn_rate_dps = {turn_rate_dps:g} at speed 0: the body turns by walking a "
+                                f"curve (its yaw follows its motion), it cannot turn in place; give a speed > 0")
+            s_k = float(self.body.progress(k, 1)[0])
+            steer = Steer(plan.path.position(s_k), float(plan.path.heading(s_k)), v, turn_rate_dps,
+                          self._ahead_m(max(v, plan.gait.speed_mps), g.period_s), plan.path.kernels.name)
+            walk = steer.path
+            kmax = max(abs(steer.curvature_per_m), max_curvature(walk))
+        if walk.speed_keys is None and steer is None:
             walk = walk.with_speed(g.speed_mps)
-        new = plan.with_(gait=g, path=walk, stroke_m=stroke_m, max_curvature_per_m=kmax)
-        self._check(new, self.body, k)
-        self.plan = new
-        self._rewind_block()
-        if gait is not None or period is not None:
-            anchor = self.schedule.shift(g, k * self.dt)
-            self.body.shift_vertical(g, anchor, k * self.dt, k * self.dt + 3 * g.period_s)
-        if path is not None:
-            self.body.restart(k, walk)
-        else:
-            self.body.retime(k, walk)
+        return plan.with_(gait=g, path=walk, stroke_m=g.stroke_m, max_curvature_per_m=kmax), steer
+
+    def _shift(self, schedule: Schedule, body: BodyModel, g: Gait, t: float) -> None:
+        """A gait change at time t on `schedule` and `body` (the engine's, or a trial's copies): each
+        leg takes g at its next mid-stance; the body's height cross-fades over three of g's periods."""
+        anchor = schedule.shift(g, t)
+        body.shift_vertical(g, anchor, t, t + FADE_PERIODS * g.period_s)
+
+    def _heights(self, body: BodyModel, t: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(S,), (S,): the lowest and highest section height offsets `body` has from time t over
+        FADE_PERIODS + 1 periods (a cross-fade in progress or just begun, and a period of the rhythm
+        after it, which then repeats), sampled at least every frame and 200 times a period."""
+        times = t + np.arange(0.0, (FADE_PERIODS + 1) * period_s, min(self.dt, period_s / 200))
+        z = body.section_heights(times)
+        return z.min(axis=0), z.max(axis=0)
+
+    def _ahead_m(self, speed_mps: float, period_s: float) -> float:
+        """How far ahead of the body a steered path must reach (m) for every prediction: a block and
+        two body chunks computed ahead, the footholds (eq. 11, f1 = t + transfer + support/2) and
+        the yaw's anticipation of one period, with a cycle's stretch while the legs shift phase."""
+        horizon_s = (self.block_frames + 2 * CHUNK + 2) * self.dt + AHEAD_PERIODS * period_s
+        return 1.5 * speed_mps * horizon_s + STEER_MARGIN_M
+
+    def _steer_ahead(self, k: int) -> None:
+        """Before a block from frame k: regrow the steered path's window when it no longer reaches far
+        enough ahead (the same curve, its points behind the body dropped: memory stays bounded)."""
+        st = self._steer
+        if st is None:
+            return
+        s_k = float(self.body.progress(k, 1)[0])
+        need = self._ahead_m(st.speed_mps, self.gait.period_s)
+        if st.remaining_m(s_k) >= need:
+            return
+        s_new = st.regrow(s_k, 2.0 * need)
+        self.plan = self.plan.with_(path=st.path)
+        self.body.restart(k, st.path, s_new)
         self.bend.rewind(k)
 
     def run(self, seconds: float) -> Iterator[Frame]:

@@ -1,0 +1,95 @@
+"""Steering by velocity: the body path grown on line from a commanded speed and turn rate.
+
+`engine.command(speed=V, turn_rate_dps=W)` asks for a turn of curvature κ = W/V (W in rad/s) from
+where the body is. The path stays what PODA walks — a spline with arclength (`path.BodyPath`, its
+*Horizontal Control*), so the foothold planning (eq. 11, f1 = t + transfer + support/2) and the yaw's
+anticipation (one period ahead) keep their predicted body — but it is endless: a `Steer` holds the
+circle arc (or straight line) of curvature κ through the join point, sampled at control points
+P_j = arc(j Δ), and the body walks a window of them, a uniform Catmull-Rom spline (C1). The window
+reaches far enough ahead of the body for every prediction (`ahead_m`); as the body goes, `regrow`
+drops the points behind it and adds points ahead, so memory stays bounded over an endless steer.
+
+Joins. A new command starts a new arc at the body's progress point on the path it walks, heading
+along that path's tangent there; its window begins one point behind the join (P_-1 = arc(−Δ)), so the
+Catmull-Rom tangent at the join, (P_1 − P_-1)/2, is the old tangent exactly (the arc is symmetric
+about it): the path is C1 at every join (the curvature jumps from the old turn to the new). A regrown
+window keeps one segment behind the body: the segments the body is on and ahead of it are made of the
+same four points, so they are the same curve, and only the progress is counted from a new start.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .path import BodyPath
+from .spline import Spline
+
+#: control points per full turn of the arc (Catmull-Rom through them: radius error below 1e-6 of R)
+POINTS_PER_TURN = 64
+#: the largest control point spacing (m), on a straight or gentle turn
+MAX_SPACING_M = 0.05
+#: control points the window keeps beyond what the predictions reach (the open end's reflected
+#: phantom changes its last segment, and the dynamic body starts braking near an open end)
+END_POINTS = 6
+
+
+class Steer:
+    """The arc of curvature `curvature_per_m` (1/m, positive turning left) from `origin_xy` (2,) heading
+    `heading_rad`, walked at `speed_mps`; `turn_rate_dps` is what was commanded. `path` is the
+    current window (a BodyPath), from control point `j0`."""
+
+    def __init__(self, origin_xy, heading_rad: float, speed_mps: float, turn_rate_dps: float,
+                 ahead_m: float, backend: str | None = None):
+        self.origin = np.asarray(origin_xy, dtype=float).reshape(2)
+        self.heading = float(heading_rad)
+        self.speed_mps = float(speed_mps)
+        self.turn_rate_dps = float(turn_rate_dps)
+        self.curvature_per_m = math.radians(turn_rate_dps) / speed_mps
+        k = abs(self.curvature_per_m)
+        self.spacing_m = MAX_SPACING_M if k == 0 else min(MAX_SPACING_M, 2 * math.pi / POINTS_PER_TURN / k)
+        self.backend = backend
+        self.j0 = -1
+        self.path = self._window(-1, self._count(ahead_m))
+
+    def points(self, j: np.ndarray) -> np.ndarray:
+        """(m, 2) the arc's control points P_j = arc(j Δ) for indices j (m,) (closed form: no drift)."""
+        sigma = np.asarray(j, dtype=float) * self.spacing_m
+        k = self.curvature_per_m
+        if k == 0.0:
+            along, side = sigma, np.zeros_like(sigma)
+        else:
+            along, side = np.sin(k * sigma) / k, (1.0 - np.cos(k * sigma)) / k
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return self.origin + np.c_[c * along - s * side, s * along + c * side]
+
+    def _count(self, ahead_m: float) -> int:
+        return int(math.ceil(ahead_m / self.spacing_m)) + END_POINTS + 2
+
+    def _window(self, j0: int, n: int) -> BodyPath:
+        pts = self.points(np.arange(j0, j0 + n))
+        return BodyPath(Spline(pts, "catmull_rom"), speed_mps=self.speed_mps, name="steer",
+                        backend=self.backend)
+
+    @property
+    def join_progress_m(self) -> float:
+        """The progress along the first window at the join point P_0 (one segment in)."""
+        return float(self.path.arc.s(1.0))
+
+    def remaining_m(self, progress_m: float) -> float:
+        """How far the window reaches beyond `progress_m` before its last END_POINTS points."""
+        end = float(self.path.arc.s(self.path.spline.u_max - END_POINTS))
+        return end - progress_m
+
+    def regrow(self, progress_m: float, ahead_m: float) -> float:
+        """A new window from one segment behind the body (at `progress_m` on the current one) reaching
+        `ahead_m` beyond it; returns the body's progress along the new window (the same point: the
+        segment it is on is the same curve in both)."""
+        old = self.path.arc
+        i = min(int(math.floor(float(old.u_of_s(progress_m)))), self.path.spline.n_segments - 1)
+        behind = max(i - 1, 0)
+        into = progress_m - float(old.s(float(i)))           # along segment i
+        self.j0 += behind
+        self.path = self._window(self.j0, self._count(ahead_m + self.spacing_m * 2))
+        return float(self.path.arc.s(float(i - behind))) + into
