@@ -407,6 +407,8 @@ class Engine:
             if not retimed or speed is not None or g.speed_mps == 0.0:
                 raise
             fits = self._reach.stroke(hi, new.max_curvature_per_m)        # the speed is kept only when it fits
+            if not fits > 0.0:
+                raise
             g = self._commanded_gait(gait, speed, period, fits)
             self._check_period(g, origin)
             new, steer = self._commanded_plan(g, path, turn, k)
@@ -522,7 +524,7 @@ class Engine:
             steer = Steer(plan.path.position(s_k), float(plan.path.heading(s_k)), v, turn_rate_dps,
                           self._ahead_m(max(v, plan.gait.speed_mps), g.period_s), plan.path.kernels.name)
             walk = steer.path
-            kmax = max(abs(steer.curvature_per_m), max_curvature(walk))
+            kmax = max(abs(steer.curvature_per_m), steer.max_curvature_per_m)
         if walk.speed_keys is None and steer is None:
             walk = walk.with_speed(g.speed_mps)
         return plan.with_(gait=g, path=walk, stroke_m=g.stroke_m, max_curvature_per_m=kmax), steer

@@ -65,12 +65,20 @@ class Steer:
         return self.origin + np.c_[c * along - s * side, s * along + c * side]
 
     def _count(self, ahead_m: float) -> int:
-        return int(math.ceil(ahead_m / self.spacing_m)) + END_POINTS + 2
+        return int(math.ceil(ahead_m / self.spacing_m)) + END_POINTS + 3
 
     def _window(self, j0: int, n: int) -> BodyPath:
         pts = self.points(np.arange(j0, j0 + n))
         return BodyPath(Spline(pts, "catmull_rom"), speed_mps=self.speed_mps, name="steer",
                         backend=self.backend)
+
+    @property
+    def max_curvature_per_m(self) -> float:
+        """The largest |curvature| (1/m) the body meets: every segment it walks is the same arc's
+        Catmull-Rom piece (the spline's ripple about |κ| is under 1 %), sampled on one of them."""
+        a = self.path.arc
+        s = np.linspace(float(a.s(1.0)), float(a.s(2.0)), 65)
+        return float(np.max(np.abs(self.path.curvature(s))))
 
     @property
     def join_progress_m(self) -> float:
