@@ -9,7 +9,7 @@ import pytest
 
 from poda_hw import load_figure
 from poda_hw.bridge.recording import support_slip_m
-from poda_hw.errors import UnreachableError
+from poda_hw.errors import PodaError, UnreachableError
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.steer import Steer
 
@@ -94,5 +94,7 @@ def test_a_turn_the_legs_cannot_follow_is_refused():
     eng = Engine(load_figure("servo_quadruped"), kinematic=True)
     list(eng.run(0.5))
     with pytest.raises(UnreachableError, match="out of reach"):
-        eng.command(turn_rate_dps=300.0)
+        eng.command(turn_rate_dps=100.0)                  # a 17 mm radius at 0.03 m/s
+    with pytest.raises(PodaError, match="cannot turn in place"):
+        eng.command(turn_rate_dps=300.0)                  # 5.7 mm: turning in place
     assert eng.turn_rate_dps == 0.0

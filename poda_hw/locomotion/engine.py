@@ -20,6 +20,7 @@ and hands them out read-only.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled import body_kernels
 from ..compiled.leg_kernels import LegSolver
 from ..config.bounds import MAX_RATE_HZ, MIN_FRAMES_PER_PERIOD, MIN_RATE_HZ
 from ..config.tomlpos import key_lines
@@ -394,10 +396,11 @@ class Engine:
         g = self._commanded_gait(gait, speed, period, None)
         origin = lambda: period_origin(self.figure, gait if gait is not None else plan.gait, speed, period)  # noqa: E731
         self._check_period(g, origin)
-        schedule, body = copy.deepcopy((self.schedule, self.body))          # the walk the body will do
+        trial = copy.deepcopy(self, self._copy_memo())            # walks the change through (`_probe`)
         if retimed:
-            self._shift(schedule, body, g, t)
-        lo, hi = self._heights(body, t, g.period_s)
+            trial._rewind_block()
+            self._shift(trial.schedule, trial.body, g, t)
+        lo, hi = self._heights(trial.body, t, g.period_s)
         turn = turn_rate_dps if turn_rate_dps is not None else (
             self._steer.turn_rate_dps if self._steer is not None and path is None else None)
         new, steer = self._commanded_plan(g, path, turn, k)
@@ -414,15 +417,27 @@ class Engine:
             new, steer = self._commanded_plan(g, path, turn, k)
             new.check(self._reach, lo, hi)
         change = _Change(new, steer, retimed, path is not None, lo, hi)
-        self._probe(change)
+        trial._take(dataclasses.replace(change, steer=copy.copy(steer)), shifted=True)   # its own steer
+        self._probe(trial, change)
         self._take(change)
 
-    def _take(self, c: _Change) -> None:
-        """Swap in the change `c` from the current frame on (checked: `command`)."""
+    def _copy_memo(self) -> dict[int, object]:
+        """A deepcopy memo for a trial copy of the engine: the figure, the IK solver and the reach
+        tables shared (never changed by a walk), so are the compiled kernels; the events started
+        afresh (a trial's are its own)."""
+        memo: dict[int, object] = {id(x): x for x in (self.figure, self._solver, self._reach)}
+        memo.update((id(f), f) for f in vars(body_kernels).values() if hasattr(f, "py_func"))  # compiled kernels
+        memo[id(self.events)] = deque(maxlen=MAX_EVENTS)
+        memo[id(self.event_counts)] = Counter()
+        return memo
+
+    def _take(self, c: _Change, shifted: bool = False) -> None:
+        """Swap in the change `c` from the current frame on (checked: `command`); `shifted`: its gait
+        change is already made on the schedule and body."""
         k, t = self.index, self.index * self.dt
         self.plan = c.plan
         self._rewind_block()
-        if c.retimed:
+        if c.retimed and not shifted:
             self._shift(self.schedule, self.body, c.plan.gait, t)
         if c.new_path or c.steer is not None:
             self.body.restart(k, c.plan.path, c.steer.join_progress_m if c.steer is not None else 0.0)
@@ -432,15 +447,13 @@ class Engine:
         self.bend.rewind(k)
         self._checked = (c.z_lo, c.z_hi)
 
-    def _probe(self, c: _Change) -> None:
-        """Walk the change `c` through on a copy of the engine (the very frames it would send) until
-        every leg has finished the support it began on the old plan and a cycle on the new one (or the
-        cross-fade of a new gait): refuse it (UnreachableError) when a foot leaves the legs' reach
-        (IK residual above UNREACHABLE_M) or goes below the ground on the way — the feet planted for
-        the old walk are carried by the new one, which the steady plan's check does not see."""
-        memo = {id(x): x for x in (self.figure, self._solver, self._reach)}
-        trial, ch = copy.deepcopy((self, c), memo)
-        trial._take(ch)
+    def _probe(self, trial: Engine, c: _Change) -> None:
+        """Walk the change `c` through on `trial`, a copy of the engine that has taken it (the very
+        frames it would send), until every leg has finished the support it began on the old plan and a
+        cycle on the new one (or the cross-fade of a new gait): refuse it (UnreachableError) when a
+        foot leaves the legs' reach (IK residual above UNREACHABLE_M) or goes below the ground on the
+        way — the feet planted for the old walk are carried by the new one, which the steady plan's
+        check does not see."""
         old_p, new_p = self.gait.period_s, c.plan.gait.period_s
         span_s = ((FADE_PERIODS + 1) * new_p if c.retimed else 1.25 * new_p) + 1.25 * old_p
         floor = self.foot_radius - UNREACHABLE_M
@@ -517,9 +530,6 @@ class Engine:
             kmax = max_curvature(walk)
         elif turn_rate_dps is not None:
             v = g.speed_mps
-            if turn_rate_dps != 0.0 and v <= 0.0:
-                raise PodaError(f"turn_rate_dps = {turn_rate_dps:g} at speed 0: the body turns by walking a "
-                                f"curve (its yaw follows its motion), it cannot turn in place; give a speed > 0")
             s_k = float(self.body.progress(k, 1)[0])
             steer = Steer(plan.path.position(s_k), float(plan.path.heading(s_k)), v, turn_rate_dps,
                           self._ahead_m(max(v, plan.gait.speed_mps), g.period_s), plan.path.kernels.name)

@@ -23,9 +23,13 @@ import math
 
 import numpy as np
 
+from ..errors import PodaError
 from .path import BodyPath
 from .spline import Spline
 
+#: the tightest turn steered (m): a smaller radius is turning in place, which the body cannot do
+#: (its yaw follows its motion)
+MIN_RADIUS_M = 0.01
 #: control points per full turn of the arc (Catmull-Rom through them: radius error below 1e-6 of R)
 POINTS_PER_TURN = 64
 #: the largest control point spacing (m), on a straight or gentle turn
@@ -36,9 +40,10 @@ END_POINTS = 6
 
 
 class Steer:
-    """The arc of curvature `curvature_per_m` (1/m, positive turning left) from `origin_xy` (2,) heading
-    `heading_rad`, walked at `speed_mps`; `turn_rate_dps` is what was commanded. `path` is the
-    current window (a BodyPath), from control point `j0`."""
+    """The arc of curvature κ = `turn_rate_dps` (in rad/s) / `speed_mps` (1/m, positive turning left)
+    from `origin_xy` (2,) heading `heading_rad`, walked at `speed_mps` (a straight line at turn rate 0,
+    at any speed); `path` is the current window (a BodyPath), from control point `j0`. A turn at
+    speed 0 or tighter than MIN_RADIUS_M is refused (PodaError)."""
 
     def __init__(self, origin_xy, heading_rad: float, speed_mps: float, turn_rate_dps: float,
                  ahead_m: float, backend: str | None = None):
@@ -46,7 +51,12 @@ class Steer:
         self.heading = float(heading_rad)
         self.speed_mps = float(speed_mps)
         self.turn_rate_dps = float(turn_rate_dps)
-        self.curvature_per_m = math.radians(turn_rate_dps) / speed_mps
+        if turn_rate_dps != 0.0 and not speed_mps * 180.0 / (math.pi * abs(turn_rate_dps)) >= MIN_RADIUS_M:
+            raise PodaError(f"turn_rate_dps = {turn_rate_dps:g} at {speed_mps:.3g} m/s is a turn of radius "
+                            f"{speed_mps * 180.0 / (math.pi * abs(turn_rate_dps)) * 1000:.3g} mm, under "
+                            f"{MIN_RADIUS_M * 1000:g} mm: the body turns by walking a curve (its yaw follows "
+                            f"its motion), it cannot turn in place; give more speed or less turn")
+        self.curvature_per_m = 0.0 if turn_rate_dps == 0.0 else math.radians(turn_rate_dps) / speed_mps
         k = abs(self.curvature_per_m)
         self.spacing_m = MAX_SPACING_M if k == 0 else min(MAX_SPACING_M, 2 * math.pi / POINTS_PER_TURN / k)
         self.backend = backend
