@@ -98,3 +98,22 @@ def test_a_turn_the_legs_cannot_follow_is_refused():
     with pytest.raises(PodaError, match="cannot turn in place"):
         eng.command(turn_rate_dps=300.0)                  # 5.7 mm: turning in place
     assert eng.turn_rate_dps == 0.0
+
+
+@pytest.mark.slow
+def test_steered_frames_do_not_depend_on_the_block_size():
+    """The window is regrown before a block, so at other frames for other block sizes: the same curve."""
+    fig = load_figure("hexapod")
+    out = []
+    for block in (1, 64):
+        eng = Engine(fig, block_frames=block)
+        frames = []
+        for k in range(400):
+            if k == 37:
+                eng.command(turn_rate_dps=25.0)
+            if k == 250:
+                eng.command(speed=0.8 * eng.gait.speed_mps)
+            f = eng.step()
+            frames.append(np.concatenate([f.q, f.feet_in_world.ravel(), f.body_in_world.ravel()]))
+        out.append(np.array(frames))
+    assert np.abs(out[0] - out[1]).max() <= 1e-9
