@@ -53,15 +53,17 @@ def _engine(path: Path, kinematic: bool) -> Engine:
     return copy.deepcopy(base, {id(x): x for x in (base.figure, base._solver, base._reach)})
 
 
+def _fits(fig, name: str) -> bool:
+    try:
+        gait_pattern(name, fig.hips_in_body(), fig.leg_names)
+    except PodaError:
+        return False
+    return True
+
+
 def _gaits(fig) -> list[str]:
-    names = list(fig.gaits)
-    for name in NAMES:
-        try:
-            gait_pattern(name, fig.hips_in_body(), fig.leg_names)
-        except PodaError:
-            continue
-        names.append(name)
-    return sorted(set(names))
+    """The figure's own gaits and the library's that fit it."""
+    return sorted(set(fig.gaits) | {name for name in NAMES if _fits(fig, name)})
 
 
 def _commands(gaits: list[str], v0: float):
@@ -82,10 +84,11 @@ def _check_frames(eng: Engine, n: int, prev):
     lo, hi = eng.checked_height_m
     for _ in range(n):
         f = eng.step()
-        assert np.all(f.feet_in_world[:, 2] >= eng.foot_radius - TOL_M), f"frame {f.index}: a foot below the ground"
+        assert np.all(f.feet_in_world[:, 2] >= eng.foot_radius - TOL_M), f"frame {f.index}: a foot underground"
         assert f.residual_m.max() <= TOL_M, f"frame {f.index}: IK residual {f.residual_m.max():.2e} m"
         z = f.body_in_world[2, 3] - eng.height_m
-        assert lo[0] - TOL_M <= z <= hi[0] + TOL_M, f"frame {f.index}: body height {z:+.4f} m outside [{lo[0]:+.4f}, {hi[0]:+.4f}]"
+        assert lo[0] - TOL_M <= z <= hi[0] + TOL_M, \
+            f"frame {f.index}: body height {z:+.4f} m outside [{lo[0]:+.4f}, {hi[0]:+.4f}]"
         if prev is not None:
             feet0, contact0 = prev
             held = contact0 & f.contact
