@@ -61,6 +61,8 @@ STEP_HEIGHT_OF_HEIGHT = 0.2
 BLOCK_FRAMES = 64
 #: a gait change cross-fades the body's height over this many of the new gait's periods
 FADE_PERIODS = 3
+#: a gait change whose kept speed is out of reach: checks to find the longest stroke that fits
+CAP_STEPS = 5
 #: a steered path reaches this many periods (and a block and two body chunks) ahead of the body, with
 #: STEER_MARGIN_M more
 AHEAD_PERIODS = 5
@@ -409,13 +411,10 @@ class Engine:
         except UnreachableError:
             if not retimed or speed is not None or g.speed_mps == 0.0:
                 raise
-            fits = self._reach.stroke(hi, new.max_curvature_per_m)        # the speed is kept only when it fits
-            if not fits > 0.0:
-                raise
-            g = self._commanded_gait(gait, speed, period, fits)
-            self._check_period(g, origin)
-            new, steer = self._commanded_plan(g, path, turn, k)
-            new.check(self._reach, lo, hi)
+            slowed = self._slowed(gait, period, path, turn, k, lo, hi, new.max_curvature_per_m)
+            if slowed is None:
+                raise                                   # not even a short stroke: the bounce is out of reach
+            new, steer = slowed
         change = _Change(new, steer, retimed, path is not None, lo, hi)
         trial._take(dataclasses.replace(change, steer=copy.copy(steer)), shifted=True)   # its own steer
         self._probe(trial, change)
@@ -538,6 +537,31 @@ class Engine:
         if walk.speed_keys is None and steer is None:
             walk = walk.with_speed(g.speed_mps)
         return plan.with_(gait=g, path=walk, stroke_m=g.stroke_m, max_curvature_per_m=kmax), steer
+
+    def _slowed(self, gait: str | Gait | None, period: float | None, path: str | BodyPath | None,
+                turn: float | None, k: int, lo: np.ndarray, hi: np.ndarray, kmax: float
+                ) -> tuple[WalkPlan, Steer | None] | None:
+        """A gait or period change whose kept speed is out of reach: the plan with the longest stroke
+        that passes `WalkPlan.check` with heights lo, hi (S,) — the legs' reach under the bounce
+        (`LegReach.stroke`), or less, bisected over CAP_STEPS checks — the speed following (eq. 7).
+        None when not even a short stroke fits (a bounce out of reach)."""
+        fits = self._reach.stroke(hi, kmax)
+        lo_m, hi_m, best = 0.0, fits, None
+        stroke = fits
+        for _ in range(CAP_STEPS):
+            if stroke > 0.0:
+                cand = self._commanded_plan(self._commanded_gait(gait, None, period, stroke), path, turn, k)
+                try:
+                    cand[0].check(self._reach, lo, hi)
+                    best, lo_m = cand, stroke
+                except UnreachableError:
+                    hi_m = stroke
+                if best is not None and stroke == fits:
+                    break
+            stroke = 0.5 * (lo_m + hi_m)
+        if best is not None:
+            self._check_period(best[0].gait, lambda: f"the longest stroke that fits, {lo_m:.3g} m")
+        return best
 
     def _shift(self, schedule: Schedule, body: BodyModel, g: Gait, t: float) -> None:
         """A gait change at time t on `schedule` and `body` (the engine's, or a trial's copies): each
