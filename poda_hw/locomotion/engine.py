@@ -388,7 +388,8 @@ class Engine:
           body's yaw follows its motion: it cannot turn in place).
 
         The new walk is checked (`WalkPlan.check`: strokes, steps, turns in reach) against the body's
-        heights over the cross-fade and a period of the new rhythm (`checked_height_m`)."""
+        heights over the cross-fade and a period of the new rhythm (`checked_height_m`), then walked
+        through on a copy of the engine until the feet planted for the old walk have lifted (`_probe`)."""
         if gait is None and period is None and speed is None and path is None and turn_rate_dps is None:
             return
         if path is not None and turn_rate_dps is not None:
@@ -399,7 +400,7 @@ class Engine:
         origin = lambda: period_origin(self.figure, gait if gait is not None else plan.gait, speed, period)  # noqa: E731
         self._check_period(g, origin)
         trial = copy.deepcopy(self, self._copy_memo())            # walks the change through (`_probe`)
-        if retimed:
+        if retimed:                 # (a speed `_slowed` later has the same timing: the same shift)
             trial._rewind_block()
             self._shift(trial.schedule, trial.body, g, t)
         lo, hi = self._heights(trial.body, t, g.period_s)
