@@ -284,14 +284,15 @@ class StanceBody(BodyModel):
         if kw is not None:
             self.walking.retime(kw, path)
 
-    def restart(self, k: int, path) -> None:
-        """A new path from where the body is: walked from the start (or at once when walking again)."""
+    def restart(self, k: int, path, s_m: float = 0.0) -> None:
+        """A new path from where the body is (progress `s_m` along it: a steered path regrown): walked
+        from there when walking again, or at once."""
         self.path = path
         kw = self._walking_from(k)
         if kw is None:
-            self.s_resume = 0.0
+            self.s_resume = s_m
         else:
-            self.walking.restart(kw, path)
+            self.walking.restart(kw, path, s_m)
 
     def rewind(self, k: int) -> None:
         kw = self._walking_from(k)
