@@ -16,11 +16,12 @@ import numpy as np
 
 from ..config import bounds
 from ..config.schema import Source, Table
+from ..errors import PodaError
 from ..figure.model import Dynamics
 from ..limb.ik import solve_ik
 from ..limb.kinematics import Chain, pose
 from ..locomotion.step import KeyPosition
-from .model import Figure, Locomotion, Section
+from .model import Figure, Locomotion, Posture, Section
 
 #: the residual (m) above which a reference leg position counts as out of reach
 REFERENCE_TOL_M = 1e-4
@@ -83,6 +84,7 @@ def figure_from_source(src: Source) -> Figure:
     figure.locomotion = parts.locomotion
     figure.dynamics = parts.dynamics
     figure.gaits = _gaits(parts.gaits, figure)
+    figure.postures = _postures(parts.postures, figure)
     src.raise_if_any()
     return figure
 
@@ -100,6 +102,7 @@ class _Parts:
     locomotion: Locomotion
     dynamics: Dynamics
     gaits: Table
+    postures: Table
 
 
 def _read(src: Source) -> _Parts | None:
@@ -120,15 +123,16 @@ def _read(src: Source) -> _Parts | None:
     locomotion = _locomotion(root.table("locomotion", {}))
     dynamics = _dynamics(root.table("dynamics", {}))
     gait_tables = root.table("gaits", {})
+    posture_tables = root.table("postures", {})
     root.done()
     carried_by = _connectivity(src, section_names, specs) if complete else {}
     if complete and not any(s.leg for s in specs):
         src.problem(("chain",), "the figure has no leg (a chain with kind = \"leg\")")
     chains = [(c, s.path) for s in specs if (c := s.build()) is not None]
     if (name is None or description is None or locomotion is None or dynamics is None or gait_tables is None
-            or not complete or len(sections) != len(names) or len(chains) != len(specs)):
+            or posture_tables is None or not complete or len(sections) != len(names) or len(chains) != len(specs)):
         return None
-    return _Parts(name, description, sections, chains, carried_by, locomotion, dynamics, gait_tables)
+    return _Parts(name, description, sections, chains, carried_by, locomotion, dynamics, gait_tables, posture_tables)
 
 
 # -- sections -----------------------------------------------------------------------------------
@@ -463,6 +467,75 @@ def _gaits(t: Table, figure: Figure) -> dict:
         g = gait_from_table(sub, figure.leg_names, figure.hips_in_body(), name=name)
         if g is not None:
             out[name] = g
+    t.done()
+    return out
+
+
+def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
+    """`[postures.NAME]` tables: named poses (poda_hw.locomotion.posture), each checked from the
+    standing pose: its joints known and within their limits, the move there reachable with the
+    planted feet, no foot under the ground."""
+    from ..locomotion.posture import LOAD_SAMPLES, Pose, Poser
+    out = {}
+    joint_index = {n: j for j, n in enumerate(figure.joint_names)}
+    leg_of = {j: i for i, c in enumerate(figure.legs) for j in range(figure.n_joints)
+              if figure.slices[c.name].start <= j < figure.slices[c.name].stop}
+    feet = None
+    for name in t.keys():
+        sub = t.table(name)
+        if sub is None:
+            continue
+        height_m = sub.num("height_m", None, lo=-bounds.MAX_LENGTH_M, hi=bounds.MAX_LENGTH_M)
+        rel = sub.num("height", None, lo=0.0, lo_open=True, hi=2.0)
+        pitch = sub.num("pitch_deg", 0.0, lo=-90.0, hi=90.0)
+        roll = sub.num("roll_deg", 0.0, lo=-90.0, hi=90.0)
+        seconds = sub.num("seconds", None, lo=0.0, lo_open=True, hi=bounds.MAX_DURATION_S)
+        jt = sub.table("joints", {})
+        joints: dict[int, float] = {}
+        ok = height_m is not None or "height_m" not in sub
+        if height_m is not None and rel is not None:
+            sub.problem("height", "give height (of the standing height) or height_m, not both")
+            ok = False
+        if jt is not None:
+            for jn in jt.keys():
+                v = jt.num(jn, lo=-bounds.MAX_ANGLE_DEG, hi=bounds.MAX_ANGLE_DEG)
+                if jn not in joint_index:
+                    some = ", ".join(figure.joint_names[:6])
+                    jt.problem(jn, f"unknown joint '{jn}' (joints are chain.joint: {some}, …)")
+                    ok = False
+                    continue
+                if v is None:
+                    ok = False
+                    continue
+                j = joint_index[jn]
+                val = v if figure.prismatic[j] else np.radians(v)
+                if not figure.lower[j] - 1e-9 <= val <= figure.upper[j] + 1e-9:
+                    unit, conv = ("m", 1.0) if figure.prismatic[j] else ("deg", 180 / np.pi)
+                    jt.problem(jn, f"{v:g} is outside the joint's limits "
+                                   f"[{figure.lower[j] * conv:g}, {figure.upper[j] * conv:g}] {unit}")
+                    ok = False
+                    continue
+                joints[j] = float(val)
+            jt.done()
+        sub.done()
+        if not ok or pitch is None or roll is None or (rel is None and "height" in sub):
+            continue
+        if feet is None:
+            poser = Poser(figure, np.zeros((len(figure.legs), 3)))
+            feet = poser.feet(np.zeros(3), figure.reference_q)
+        stand_m = float(-np.mean(feet[:, 2] - [c.foot_radius_m for c in figure.legs]))
+        dz = height_m if height_m is not None else ((rel - 1.0) * stand_m if rel is not None else 0.0)
+        planted = np.array([not any(leg_of.get(j) == i for j in joints) for i in range(len(figure.legs))])
+        p = Posture(name, float(dz), float(np.radians(pitch)), float(np.radians(roll)), joints, seconds, planted)
+        poser = Poser(figure, feet)
+        stand = Pose(np.zeros(3), figure.reference_q.copy(), np.ones(len(figure.legs), dtype=bool))
+        try:
+            if dz or pitch or roll or joints:
+                poser.check(stand, poser.target(p, stand), name, LOAD_SAMPLES)
+        except PodaError as e:
+            sub.problem(None, str(e))
+            continue
+        out[name] = p
     t.done()
     return out
 

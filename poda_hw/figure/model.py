@@ -57,6 +57,24 @@ class Dynamics:
     path_gain_per_s: float = 2.0
 
 
+@dataclass(frozen=True)
+class Posture:
+    """A named pose of the standing figure (`[postures.NAME]`, docs/config.md): the body `height_m`
+    above (< 0: below) its standing height, `pitch_rad` (nose down > 0) and `roll_rad` (right side
+    down > 0) about the root section's origin, `joints` {joint index: angle (rad, m if prismatic)} the
+    angles it names (the others stay as they stand), `seconds` the move's default duration (None:
+    as fast as the joints' speed limits allow), `planted` (n_legs,) the legs none of whose joints it
+    names: their feet stay where they stand."""
+
+    name: str
+    height_m: float
+    pitch_rad: float
+    roll_rad: float
+    joints: dict[int, float]
+    seconds: float | None
+    planted: np.ndarray
+
+
 @dataclass
 class Figure:
     """Sections, chains in file order, and the standing pose `reference_q` (n_joints,) that puts every
@@ -73,6 +91,7 @@ class Figure:
     locomotion: Locomotion = field(default_factory=Locomotion)
     dynamics: Dynamics = field(default_factory=Dynamics)
     gaits: dict = field(default_factory=dict)
+    postures: dict[str, Posture] = field(default_factory=dict)
 
     def __post_init__(self):
         self._by_name = {c.name: c for c in self.chains}

@@ -39,6 +39,7 @@ from .footholds import FootholdPlanner, LegChange
 from .gait import Gait
 from .path import BodyPath, parse_path
 from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
+from .posture import Move, Pose, Poser, body_offset
 from .reach import LegReach
 from .schedule import Schedule
 from .stance import StanceBody, braking_limit
@@ -56,6 +57,9 @@ STROKE_OF_HEIGHT = 0.4
 STEP_HEIGHT_OF_HEIGHT = 0.2
 #: frames computed ahead in one go (body poses, footholds, targets, one compiled IK call for them all)
 BLOCK_FRAMES = 64
+#: a joint's speed limit when neither the caller nor the rig says (rad/s): about half a hobby servo's
+#: no-load speed (an XL430-W250 turns 5.97 rad/s at 11.1 V)
+DEFAULT_JOINT_SPEED_RAD_S = 3.0
 #: the most recent events kept in `Engine.events` (`Engine.event_counts` counts them all)
 MAX_EVENTS = 10_000
 
@@ -153,12 +157,20 @@ class Engine:
     def __init__(self, figure: Figure, gait: str | Gait | None = None, path: str | BodyPath | None = None,
                  speed: float | None = None, rate_hz: float = 100.0, *, stroke: float | None = None,
                  period: float | None = None, step_height: float | None = None, kinematic: bool = False,
-                 dynamics: Dynamics | None = None, block_frames: int = BLOCK_FRAMES):
+                 dynamics: Dynamics | None = None, block_frames: int = BLOCK_FRAMES,
+                 joint_speed_rad_s: np.ndarray | None = None):
         if not MIN_RATE_HZ <= rate_hz <= MAX_RATE_HZ:
             raise PodaError(f"rate {rate_hz:g} Hz: the frame rate must be {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz "
                             f"(config/bounds.py says why)")
         if not block_frames >= 1:
             raise PodaError(f"block_frames must be ≥ 1, got {block_frames}")
+        n_joints = figure.n_joints
+        speeds = np.full(n_joints, DEFAULT_JOINT_SPEED_RAD_S) if joint_speed_rad_s is None else \
+            np.asarray(joint_speed_rad_s, dtype=float)
+        if speeds.shape != (n_joints,) or not np.all(np.isfinite(speeds)) or not np.all(speeds > 0):
+            raise PodaError(f"joint_speed_rad_s must be {n_joints} positive finite speeds (rad/s), one per joint")
+        #: (n_joints,) each joint's speed limit (rad/s) for postures and look-at moves
+        self.joint_speed_rad_s = speeds
         self.figure = figure
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -186,6 +198,16 @@ class Engine:
         self.q = figure.reference_q.copy()
         self._block: _Block | None = None
         self._forces: tuple[np.ndarray, float] | None = None     # (f_max (L,) N, mass kg) for a stop
+        # postures (poda_hw.locomotion.posture): the move under way, a posture asked for while stopping
+        # (posture, seconds, first frame), the pose of the last frame handed out while posing
+        self._move: Move | None = None
+        self._pending: tuple | None = None
+        self._pose_last: Pose | None = None
+        self._poser: Poser | None = None
+        self._stand_q: np.ndarray | None = None
+        self._rest_pose = np.eye(4)
+        #: the posture being moved to or held (None when standing or walking)
+        self.posture_name: str | None = None
         self._start()
 
     # -- the walk plan -------------------------------------------------------------------------
@@ -327,6 +349,13 @@ class Engine:
         """The next frame (computed with the block_frames − 1 after it, when it is the first of a
         block). Its arrays are read-only views: what a caller wants to change it copies."""
         k = self.index
+        if self._pending is not None and k >= self._pending[2]:
+            self._begin_move(*self._pending[:2])
+        if self._move is not None:
+            if self._move.name is None and k >= self._move.k_end:
+                self._move = self._pose_last = None                  # back standing: walking resumes
+            else:
+                return self._posed_frame(k)
         b = self._block
         if b is None or not b.k0 <= k < b.k0 + b.n:
             b = self._block = self._compute_block(k, self.block_frames)
@@ -454,7 +483,11 @@ class Engine:
         b = self.body
         if not isinstance(b, StanceBody) or b.k1 is not None:
             return
+        self._pending, self.posture_name = None, None
         k1 = max(self.index, int(math.ceil(b.t_settled / self.dt - 1e-9)))
+        if self._move is not None:                   # back to standing first, then walk
+            self._begin_move(None, None)
+            k1 = self._move.k_end
         self._rewind_block()
         self.schedule.resume(k1 * self.dt)
         duty = min(self.schedule.gait_of(i).duty for i in range(len(self.legs)))
@@ -477,11 +510,103 @@ class Engine:
         brake = v / a + P if a > 0 else math.inf
         return max(brake, P) + 2 * P + 2 * self.dt
 
+    # -- postures (poda_hw.locomotion.posture) -----------------------------------------------
+    def _standing(self) -> tuple[Poser, Pose]:
+        """The poser of the figure standing as it is (or will be, once settled) and its pose now."""
+        if self._poser is not None and self._pose_last is not None:
+            return self._poser, self._pose_last
+        q = self.q if self.settled else self.figure.reference_q
+        poser = Poser(self.figure, np.zeros((len(self.legs), 3)))
+        poser = Poser(self.figure, poser.feet(np.zeros(3), q))
+        return poser, Pose(np.zeros(3), q.copy(), np.ones(len(self.legs), dtype=bool))
+
+    def _begin_move(self, posture, seconds: float | None) -> None:
+        """Start the move to `posture` (None: back to standing) from the frame before this one."""
+        self._pending = None
+        k = self.index
+        if self._poser is None or self._pose_last is None:
+            rest = self.body.pose(k - 1)
+            self._poser = Poser(self.figure, self._feet_in_rest(rest))
+            self._stand_q = self.q.copy()
+            self._pose_last = Pose(np.zeros(3), self.q.copy(), np.ones(len(self.legs), dtype=bool))
+            self._rest_pose = rest.copy()
+            self._rewind_block()
+        a = self._pose_last
+        assert self._stand_q is not None
+        b = (Pose(np.zeros(3), self._stand_q, np.ones(len(self.legs), dtype=bool)) if posture is None
+             else self._poser.target(posture, a))
+        least = self._poser.duration_s(a, b, self.joint_speed_rad_s)
+        want = seconds if seconds is not None else (posture.seconds if posture is not None else None)
+        T = max(least, want if want is not None else least)
+        name = None if posture is None else posture.name
+        self._move = Move(self._poser, a, b, k, int(math.ceil(T * self.rate_hz)), name)
+
+    def _feet_in_rest(self, rest: np.ndarray) -> np.ndarray:
+        """(n_legs, 3) the feet of joints self.q in the frame of the body at rest pose `rest`."""
+        sections = self.figure.section_poses(self.q)
+        out = np.empty((len(self.legs), 3))
+        for i, c in enumerate(self.legs):
+            S = sections[c.parent]
+            out[i] = S[:3, :3] @ c.position(self.q[self.figure.slices[c.name]]) + S[:3, 3]
+        return out
+
+    def _posed_frame(self, k: int) -> Frame:
+        """Frame k of the move under way (holding its end once there)."""
+        mv, poser = self._move, self._poser
+        assert mv is not None and poser is not None
+        offset, q, planted = mv.at(k)
+        planted = planted.copy()
+        body = self._rest_pose @ body_offset(*offset)
+        feet = poser.feet(offset, q) @ self._rest_pose[:3, :3].T + self._rest_pose[:3, 3]
+        residual = np.linalg.norm(feet - (poser.feet_root @ self._rest_pose[:3, :3].T + self._rest_pose[:3, 3]), axis=1)
+        residual = np.where(planted, residual, 0.0)
+        _read_only(body, q, feet, planted, residual)
+        self._pose_last = Pose(offset, q, planted.copy())
+        self.q = q
+        self.index += 1
+        return Frame(k * self.dt, k, body, q, feet, planted, residual)
+
+    @property
+    def posed(self) -> bool:
+        """At a posture: its move is over (from the last frame handed out on)."""
+        return (self._pending is None and self._move is not None and self._move.name is not None
+                and self.index > self._move.k_end)
+
+    def posture(self, name: str, seconds: float | None = None) -> None:
+        """Move to the figure's posture `name` (`[postures.NAME]`) — from walking a controlled stop
+        first (`stop`), then the move, planted feet staying where they stand — over `seconds`, or,
+        when that is too short for the joints' speed limits (`joint_speed_rad_s`) or not given, the
+        least time they allow (the move is lengthened, not refused). Refused, changing nothing, for an
+        unknown name or a move the feet cannot follow (out of reach, under the ground)."""
+        posture = self.figure.postures.get(name)
+        if posture is None:
+            have = ", ".join(self.figure.postures) or "none"
+            raise PodaError(f"figure {self.figure.name} has no posture '{name}' (postures: {have})")
+        if seconds is not None and not (math.isfinite(seconds) and 0 < seconds <= 3600):
+            raise PodaError(f"posture {name}: seconds must be in (0, 3600], got {seconds}")
+        poser, a = self._standing()
+        poser.check(a, poser.target(posture, a), name)
+        self.stop()
+        self.posture_name = name
+        b = self.body
+        assert isinstance(b, StanceBody)
+        if self._move is None and not self.settled:
+            self._pending = (posture, seconds, max(self.index, int(math.ceil(b.t_settled / self.dt - 1e-9)) + 1))
+        else:
+            self._pending = (posture, seconds, self.index)
+
+    def rest(self) -> None:
+        """The controlled stop into the figure's `rest` posture, or the standing stop when it has none."""
+        if "rest" in self.figure.postures:
+            self.posture("rest")
+        else:
+            self.stop()
+
     def state(self) -> EngineState:
         """The engine's `EngineState` now (after the frames handed out)."""
         b = self.body
-        posture = getattr(self, "posture_name", None)
-        if posture is not None:
+        posture = self.posture_name
+        if posture is not None or self._move is not None:
             mode = "posing"
         elif not isinstance(b, StanceBody):
             mode = "walking"
