@@ -32,6 +32,7 @@ from ..config.tomlpos import key_lines
 from ..errors import PodaError
 from ..figure.model import Dynamics, Figure
 from ..limb.ik import solve_ik
+from .aim import Aim
 from .bend import ConnectorBend
 from .body import BodyModel, KinematicBody
 from .dynamics import DynamicBody
@@ -196,6 +197,8 @@ class Engine:
         self.footholds = FootholdPlanner(figure, self.schedule, self.body, self.bend, self.plan.steps, self.dt)
         self.connector_residual_m = {name: 0.0 for name in self.bend.connector_names}
         self.q = figure.reference_q.copy()
+        #: the chains that are not legs pointing at a look-at target (`look_at`)
+        self.aim = Aim(figure, self.joint_speed_rad_s, self.dt)
         self._block: _Block | None = None
         self._forces: tuple[np.ndarray, float] | None = None     # (f_max (L,) N, mass kg) for a stop
         # postures (poda_hw.locomotion.posture): the move under way, a posture asked for while stopping
@@ -325,6 +328,11 @@ class Engine:
                                  fade_of_reach=DAMPING_FADE_OF_REACH, q_out=q, residual_out=residual,
                                  locked_out=locked, feet_out=feet_s)
         connector = self.bend.track(self.q, offsets, q)
+        if self.aim.active:
+            for j in range(n):
+                secs = {c.parent: body[j] @ (offsets[c.parent][j] if c.parent in offsets else
+                                             self.section_in_root[c.parent]) for c in self.aim.chains}
+                self.aim.frame(self.q if j == 0 else q[j - 1], q[j], secs)
         events: dict[int, list[Event]] = {}
         for name, r_c in connector.items():
             for jc in np.flatnonzero(r_c > CONNECTOR_TOL_M):
@@ -557,6 +565,10 @@ class Engine:
         offset, q, planted = mv.at(k)
         planted = planted.copy()
         body = self._rest_pose @ body_offset(*offset)
+        if self.aim.active:
+            sections = self.figure.section_poses(q)
+            q = q.copy()
+            self.aim.frame(self.q, q, {c.parent: body @ sections[c.parent] for c in self.aim.chains})
         feet = poser.feet(offset, q) @ self._rest_pose[:3, :3].T + self._rest_pose[:3, 3]
         residual = np.linalg.norm(feet - (poser.feet_root @ self._rest_pose[:3, :3].T + self._rest_pose[:3, 3]), axis=1)
         residual = np.where(planted, residual, 0.0)
@@ -601,6 +613,25 @@ class Engine:
             self.posture("rest")
         else:
             self.stop()
+
+    def look_at(self, xyz_world=None) -> None:
+        """Point the ends of the chains that are neither legs nor connectors (the PODA animal's
+        neck) at the world point xyz_world (3,) m, from the next frame, smoothly and under the
+        joints' speed limits (poda_hw.locomotion.aim); None releases them back to their centre
+        angles. Refused, changing nothing, for a figure with no such chain or a bad point."""
+        if not self.aim.chains:
+            raise PodaError(f"figure {self.figure.name} has no chain to aim (a chain that is neither a leg "
+                            f"nor carries a section, like a neck)")
+        target = None
+        if xyz_world is not None:
+            try:
+                target = np.array(xyz_world, dtype=float).reshape(3)
+            except (TypeError, ValueError):
+                raise PodaError(f"look_at: a point is three numbers (x, y, z) m, got {xyz_world!r}") from None
+            if not np.all(np.isfinite(target)) or np.any(np.abs(target) > 1e4):
+                raise PodaError(f"look_at: the point must be finite and within 10 km, got {xyz_world!r}")
+        self._rewind_block()
+        self.aim.target, self.aim.active = target, True
 
     def state(self) -> EngineState:
         """The engine's `EngineState` now (after the frames handed out)."""
