@@ -139,3 +139,50 @@ def test_state_follows_the_stop_and_the_start():
     assert eng.state().mode == "standing"
     eng.start()
     assert eng.state().mode == "walking" and eng.state().speed_mps == eng.gait.speed_mps
+
+
+def _random_session(name, seed, n_ops=8):
+    """Stops, starts, postures, speed changes (and look-ats on a figure with a neck) at random frames:
+    (worst support slip, lowest foot)."""
+    fig = _figure(name)
+    rng = np.random.default_rng(seed)
+    eng = Engine(fig, kinematic=bool(rng.integers(2)))
+    ops = ["stop", "start", "rest", "sit", "stand", "speed"] + (["look", "unlook"] if eng.aim.chains else [])
+    w = Watch(eng)
+    for _ in range(n_ops):
+        w.run(int(rng.integers(1, 250)))
+        op = ops[int(rng.integers(len(ops)))]
+        if op in ("stop", "start", "rest"):
+            getattr(eng, op)()
+        elif op in ("sit", "stand"):
+            eng.posture(op)
+        elif op == "speed":
+            eng.command(speed=float(rng.uniform(0.3, 1.0)) * eng.gait.speed_mps)
+        else:
+            eng.look_at([3.0, 1.0, 0.5] if op == "look" else None)
+    w.run(200)
+    return w.slip, w.low
+
+
+@pytest.mark.parametrize("name,seed", [("servo_quadruped", 0)] + [
+    pytest.param(n, s, marks=pytest.mark.slow) for n in ("servo_quadruped", "poda_quadruped", "hexapod")
+    for s in range(1, 7)])
+def test_random_sessions_never_slip_nor_sink(name, seed):
+    slip, low = _random_session(name, seed)
+    assert slip <= SLIP_M and low >= -GROUND_M
+
+
+@pytest.mark.slow
+def test_a_second_stop_soon_after_a_start_keeps_the_frames_it_needs():
+    """A posture asked shortly after walking off again (seed 6 once asked the walking model for frames
+    from before it took over)."""
+    eng = Engine(_figure("poda_quadruped"))
+    w = Watch(eng)
+    w.run(135)
+    eng.posture("stand")
+    w.run(270)
+    eng.start()
+    w.run(160)
+    eng.posture("sit")
+    w.run(300)
+    assert w.slip <= SLIP_M and w.low >= -GROUND_M

@@ -472,7 +472,10 @@ class Engine:
         k = self.index
         source = self.body
         walking = source.walking if isinstance(source, StanceBody) else source
-        if isinstance(source, StanceBody) and k >= source.own_until:
+        # an earlier stance whose frames are no longer asked for (the engine looks back at most two
+        # periods and a block) is dropped: the walking model answers for everything after it
+        look_back = 2 * int(math.ceil(self._period_s() * self.rate_hz)) + 2 * self.block_frames + 2
+        if isinstance(source, StanceBody) and k - look_back >= source.own_until:
             source = walking
         assert isinstance(walking, (KinematicBody, DynamicBody))
         self._rewind_block()
