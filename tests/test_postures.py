@@ -63,10 +63,12 @@ def _watch(eng, n=None, until=None):
 def test_rest_from_walking_then_sit_then_walk_off(name):
     eng = Engine(load_figure(resolve_figure(name)))
     _watch(eng, 100)
+    bound, k0 = eng.rest_time_bound_s(), eng.index
     eng.rest()
     assert eng.state().mode == "posing" and eng.state().posture == "rest"
     _watch(eng, until=lambda: eng.settled)                 # the stop (the walk's own joint speeds)
     f, slip, low, fastest = _watch(eng, until=lambda: eng.posed)
+    assert (eng.index - k0) * eng.dt <= bound
     assert slip <= SLIP_M and low >= -SLIP_M and fastest <= 1.0 + 1e-9
     rest = eng.figure.postures["rest"]
     assert f.body_in_world[2, 3] == pytest.approx(eng.height_m + rest.height_m, abs=1e-9)

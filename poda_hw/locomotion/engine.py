@@ -610,6 +610,18 @@ class Engine:
         else:
             self._pending = (posture, seconds, self.index)
 
+    def rest_time_bound_s(self) -> float:
+        """A bound on the time (s) `rest()` takes from now until the rest posture is reached: the
+        stop's (`stop_time_bound_s`), then the move from standing to `rest` under the joints' speed
+        limits (or its `seconds`), a frame to start it and one to show its end."""
+        bound = self.stop_time_bound_s()
+        p = self.figure.postures.get("rest")
+        if p is None:
+            return bound
+        poser, a = self._standing()
+        move = max(poser.duration_s(a, poser.target(p, a), self.joint_speed_rad_s), p.seconds or 0.0)
+        return bound + math.ceil(move * self.rate_hz) * self.dt + 3 * self.dt
+
     def rest(self) -> None:
         """The controlled stop into the figure's `rest` posture, or the standing stop when it has none."""
         if "rest" in self.figure.postures:
