@@ -58,8 +58,8 @@ def _watch(eng, n=None, until=None):
     return prev, slip, low, fastest * eng.rate_hz
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=() if n == "servo_quadruped" else pytest.mark.slow)
-                                  for n in FIGURES])
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FIGURES)
 def test_rest_from_walking_then_sit_then_walk_off(name):
     eng = Engine(load_figure(resolve_figure(name)))
     _watch(eng, 100)

@@ -164,9 +164,9 @@ def _random_session(name, seed, n_ops=8):
     return w.slip, w.low
 
 
-@pytest.mark.parametrize("name,seed", [("servo_quadruped", 0)] + [
-    pytest.param(n, s, marks=pytest.mark.slow) for n in ("servo_quadruped", "poda_quadruped", "hexapod")
-    for s in range(1, 7)])
+@pytest.mark.slow
+@pytest.mark.parametrize("name,seed", [(n, s) for n in ("servo_quadruped", "poda_quadruped", "hexapod")
+                                       for s in range(7)])
 def test_random_sessions_never_slip_nor_sink(name, seed):
     slip, low = _random_session(name, seed)
     assert slip <= SLIP_M and low >= -GROUND_M
