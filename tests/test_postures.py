@@ -108,3 +108,17 @@ def test_joint_speed_limits_are_checked():
     _watch(eng, until=lambda: eng.settled)
     slow = _watch(eng, until=lambda: eng.posed)
     assert slow[3] <= 1.0 + 1e-9
+
+
+@pytest.mark.slow
+def test_a_move_along_which_the_ik_jumps_is_refused():
+    """The PODA animal lowered to 0.6 of its height: a hip changes IK solution on the way (once
+    measured at 1.7× its speed limit in a single frame)."""
+    fig = _with("[postures.low]\nheight = 0.6", "poda_quadruped")
+    a, b = Engine(fig), Engine(fig)
+    for e in (a, b):
+        list(e.run(0.3))
+    with pytest.raises(PodaError, match="posture low: joint .* would jump"):
+        a.posture("low")
+    for fa, fb in zip(a.run(1.0), b.run(1.0)):
+        assert np.array_equal(fa.q, fb.q)

@@ -531,7 +531,7 @@ def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
         stand = Pose(np.zeros(3), figure.reference_q.copy(), np.ones(len(figure.legs), dtype=bool))
         try:
             if dz or pitch or roll or joints:
-                poser.check(stand, poser.target(p, stand), name, LOAD_SAMPLES)
+                poser.check(stand, poser.target(p, stand), name, samples=LOAD_SAMPLES)
         except PodaError as e:
             sub.problem(None, str(e))
             continue

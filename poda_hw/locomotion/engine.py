@@ -82,8 +82,9 @@ class Frame:
 
 @dataclass
 class Event:
-    """Something the animator should hear about: `kind` ("unreachable", "limit", "connector"), frame,
-    leg (or connector), value."""
+    """Something the animator should hear about: `kind` ("unreachable", "limit", "connector", "posture":
+    a posture's move that failed its checks from where it really started), frame, leg (or connector,
+    or posture), value."""
 
     kind: str
     index: int
@@ -546,11 +547,17 @@ class Engine:
         assert self._stand_q is not None
         b = (Pose(np.zeros(3), self._stand_q, np.ones(len(self.legs), dtype=bool)) if posture is None
              else self._poser.target(posture, a))
-        least = self._poser.duration_s(a, b, self.joint_speed_rad_s)
+        name = "stand" if posture is None else posture.name
+        try:
+            least = self._poser.check(a, b, name, self.joint_speed_rad_s)
+        except PodaError:       # checked when asked from the pose predicted then: heard as an event
+            self.events.append(Event("posture", k, name, 0.0))
+            self.event_counts["posture"] += 1
+            least = self._poser.duration_s(a, b, self.joint_speed_rad_s)
         want = seconds if seconds is not None else (posture.seconds if posture is not None else None)
         T = max(least, want if want is not None else least)
-        name = None if posture is None else posture.name
-        self._move = Move(self._poser, a, b, k, int(math.ceil(T * self.rate_hz)), name)
+        self._move = Move(self._poser, a, b, k, int(math.ceil(T * self.rate_hz)),
+                          None if posture is None else posture.name)
 
     def _feet_in_rest(self, rest: np.ndarray) -> np.ndarray:
         """(n_legs, 3) the feet of joints self.q in the frame of the body at rest pose `rest`."""

@@ -28,10 +28,16 @@ from ..limb.ik import solve_ik
 #: points along a move's path where its joint speeds (and the feet's heights) are checked
 MOVE_SAMPLES = 64
 #: a move's speed is this fraction under the joints' limits (the sampling's spare)
-MOVE_MARGIN = 0.9
+MOVE_MARGIN = 0.85
 #: no move is shorter than this (s)
 MIN_MOVE_S = 0.1
-#: points where the loader checks a posture's move from standing (the engine checks MOVE_SAMPLES)
+#: a joint changing more than JUMP_RAD over one sample interval is looked at closer: the interval is
+#: split in JUMP_SPLIT, at most JUMP_CHECKS intervals a move (`Poser._jump`)
+JUMP_RAD = 0.05
+JUMP_SPLIT = 8
+JUMP_CHECKS = 4
+#: points where the loader checks a posture's move from standing: its ends (the engine checks the
+#: whole move, jumps too, at MOVE_SAMPLES when it is asked for)
 LOAD_SAMPLES = 2
 #: a planted foot farther than this from its place is out of reach (m)
 REACH_TOL_M = 1e-4
@@ -122,9 +128,12 @@ class Poser:
             qs[j] = q
         return offsets, qs, res
 
-    def check(self, a: Pose, b: Pose, name: str, samples: int = MOVE_SAMPLES) -> None:
+    def check(self, a: Pose, b: Pose, name: str, speed_rad_s: np.ndarray | None = None,
+              samples: int = MOVE_SAMPLES) -> float:
         """Refuse (PodaError) a move from a to b that a planted foot cannot follow, that puts a foot
-        under the ground or a joint outside its limits (checked at `samples` points)."""
+        under the ground or a joint outside its limits, or along which the IK jumps from one solution
+        to another (`_jump`: no duration would keep that joint under its speed limit). Returns
+        the move's least duration (s) under speed_rad_s (n_joints,) (module doc), 0 without."""
         offsets, qs, res = self.path(a, b, samples)
         legs = [c.name for c in self.legs]
         worst = np.unravel_index(np.argmax(res), res.shape)
@@ -142,12 +151,40 @@ class Poser:
                 i = int(np.argmin(low))
                 raise PodaError(f"posture {name}: the foot of leg {legs[i]} would go "
                                 f"{-low[i] * 1e3:.1f} mm below the ground")
+        jumping = self._jump(a, b, qs, samples) if samples > 2 else None
+        if jumping is not None:
+            raise PodaError(f"posture {name}: joint {fig.joint_names[jumping]} would jump (the IK changes "
+                            f"solution on the way): try a posture nearer the standing one")
+        return 0.0 if speed_rad_s is None else _least_s(qs, speed_rad_s)
+
+    def _jump(self, a: Pose, b: Pose, qs: np.ndarray, samples: int) -> int | None:
+        """The joint that jumps along the path qs (samples, n_joints) from a to b, or None: over the
+        JUMP_CHECKS intervals where a joint changes most (above JUMP_RAD), the path is solved again at
+        JUMP_SPLIT points; a smooth path's change shrinks with the interval, a jump's stays in one."""
+        step = np.abs(np.diff(qs, axis=0))                                   # (samples − 1, n_joints)
+        planted = a.planted & b.planted
+        for i in np.argsort(step.max(axis=1))[::-1][:JUMP_CHECKS]:
+            if step[i].max() <= JUMP_RAD:
+                break
+            q, sub = qs[i], []
+            for u in (i + np.arange(1, JUMP_SPLIT + 1) / JUMP_SPLIT) / (samples - 1):
+                q_new, _ = self.solve(a.offset + u * (b.offset - a.offset), a.q + u * (b.q - a.q), planted, q)
+                sub.append(np.abs(q_new - q))
+                q = q_new
+            ratio = np.where(step[i] > JUMP_RAD, np.max(sub, axis=0) / np.maximum(step[i], 1e-12), 0.0)
+            if ratio.max() > 0.5:
+                return int(np.argmax(ratio))
+        return None
 
     def duration_s(self, a: Pose, b: Pose, speed_rad_s: np.ndarray) -> float:
-        """The least time (s) of the move from a to b under the joints' speed limits (module doc)."""
-        _, qs, _ = self.path(a, b, MOVE_SAMPLES)
-        dq_du = np.abs(np.diff(qs, axis=0)).max(axis=0) * (MOVE_SAMPLES - 1)          # (n_joints,)
-        return max(MIN_MOVE_S, 1.5 * float(np.max(dq_du / speed_rad_s)) / MOVE_MARGIN)
+        """The move's least duration (s) under the joints' speed limits, unchecked (module doc)."""
+        return _least_s(self.path(a, b, MOVE_SAMPLES)[1], speed_rad_s)
+
+
+def _least_s(qs: np.ndarray, speed_rad_s: np.ndarray) -> float:
+    """T = 1.5 · max_j max_u |dq_j/du| / ω_j / MOVE_MARGIN for joints qs (samples, n_joints) along u."""
+    dq_du = np.abs(np.diff(qs, axis=0)).max(axis=0) * (len(qs) - 1)
+    return max(MIN_MOVE_S, 1.5 * float(np.max(dq_du / speed_rad_s)) / MOVE_MARGIN)
 
 
 def smoothstep(x):
