@@ -12,7 +12,6 @@ import numpy as np
 
 from ..errors import PodaError, UnreachableError
 from ..figure.model import Figure
-from ..limb.ik import solve_ik
 from .gait import Gait, named_gait
 from .path import BodyPath
 from .reach import STROKE_MARGIN, LegReach
@@ -76,15 +75,21 @@ class WalkPlan:
         z_lo and z_hi (S,) m, transfers faster than the figure's feet may move."""
         g, fig = self.gait, reach.figure
         loc = fig.locomotion
+        names = ("rear end of the stroke", "front end of the stroke", "top of the step")
+        targets = []
         for c, step in zip(reach.legs, self.steps):
             half = 0.5 * g.stroke_m * reach.turn_factor(c, self.max_curvature_per_m) * STROKE_MARGIN
             ref = c.reference_in_parent
             lo, hi = z_lo[reach.section_index(c)], z_hi[reach.section_index(c)]
-            for name, offset in (("rear end of the stroke", [-half, 0, -hi]),
-                                 ("front end of the stroke", [half, 0, -hi]),
-                                 ("top of the step", [0, 0, step.height_m - lo])):
-                target = ref + np.array(offset)
-                _, residual = solve_ik(c, target, fig.q_of(fig.reference_q, c.name))
+            targets += [ref + np.array(offset) for offset in ([-half, 0, -hi], [half, 0, -hi],
+                                                               [0, 0, step.height_m - lo])]
+        L = len(reach.legs)
+        legs = np.repeat(np.arange(L), len(names))
+        residuals = reach.descent.solve(legs, np.array(targets), reach.q_ref[legs])   # solve_ik's, batched
+        for i, (c, step) in enumerate(zip(reach.legs, self.steps)):
+            lo, hi = z_lo[reach.section_index(c)], z_hi[reach.section_index(c)]
+            for j, name in enumerate(names):
+                target, residual = targets[len(names) * i + j], residuals[len(names) * i + j]
                 if residual > UNREACHABLE_M:
                     bob = (f"; the body rises {hi * 1000:.0f} mm and sinks {-lo * 1000:.0f} mm under this gait's "
                            f"dynamics (the bounce grows with the period squared: try a shorter --period, "

@@ -1,26 +1,40 @@
 """How far a figure's legs reach, within their joint limits: the continuation that finds it, and the
-longest stroke every leg makes on a path's tightest turn with its section raised."""
+longest stroke every leg makes on a path's tightest turn with its section raised.
+
+The searches run every leg's continuation side by side: each round is one batched descent
+(`compiled.descent_kernels.LegDescent`, `ik._descend` compiled) for every search still going."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from ..compiled.descent_kernels import LegDescent
+from ..compiled.leg_kernels import LegSolver
 from ..figure.model import Figure
-from ..limb.ik import solve_ik
 from ..limb.kinematics import Chain
 
 #: the transfer's horizontal overshoot beyond the stroke's ends (step.Step.adapt): checked before a run
 STROKE_MARGIN = 1.1
+#: a continuation's start counts as reached, and each stride's end, below this residual (m)
+REACHED_M = 1e-5
 
 
 class LegReach:
     """Reach of each leg of `figure` from its reference foot position, in its section's frame."""
 
-    def __init__(self, figure: Figure):
+    def __init__(self, figure: Figure, solver: LegSolver | None = None):
         self.figure = figure
         self.legs = figure.legs
         self.section_in_root = figure.section_poses(figure.reference_q)
         self.section_names = [s.name for s in figure.sections]
+        self.descent = LegDescent(solver if solver is not None else LegSolver(figure))
+        #: each leg's reference joints (L, n_max), the searches' start
+        self.q_ref = np.zeros((len(self.legs), self.descent.solver.n_max))
+        for i, c in enumerate(self.legs):
+            self.q_ref[i, :c.n] = figure.q_of(figure.reference_q, c.name)
+        self._index = {c.name: i for i, c in enumerate(self.legs)}
         self._strokes: dict[tuple[tuple[float, ...], float], float] = {}
 
     def section_index(self, c: Chain) -> int:
@@ -31,21 +45,29 @@ class LegReach:
         """How far (m) the foot can go along `direction` (3,) in its section from its reference +
         `start` (3,), within the joint limits, to within step_m (continuation from the standing pose in
         strides that halve where they fail; 0 if the start is out of reach)."""
-        d = np.asarray(direction, dtype=float)
-        origin = c.reference_in_parent + np.asarray(start, dtype=float)
-        q, residual = solve_ik(c, origin, self.figure.q_of(self.figure.reference_q, c.name), tol=1e-7,
-                               max_iter=60, restarts=0)
-        if residual > 1e-5:
-            return 0.0
-        t, reach = 0.0, c.reach()
-        stride = 8 * step_m
-        while t < reach and stride >= step_m:
-            q_next, residual = solve_ik(c, origin + (t + stride) * d, q, tol=1e-7,
-                                        max_iter=30, restarts=0)
-            if residual > 1e-5:
-                stride /= 2
-                continue
-            t, q = t + stride, q_next
+        return float(self.along_many([c], [direction], [start], step_m)[0])
+
+    def along_many(self, chains: Sequence[Chain], directions, starts, step_m: float = 0.002) -> np.ndarray:
+        """`along` for legs chains (P,), directions and starts (P, 3), side by side: (P,) m."""
+        legs = np.array([self._index[c.name] for c in chains], dtype=np.int64)
+        d = np.asarray(directions, dtype=float).reshape(len(legs), 3)
+        origin = np.array([c.reference_in_parent for c in chains]).reshape(len(legs), 3) \
+            + np.asarray(starts, dtype=float).reshape(len(legs), 3)
+        q, residual = self.descent.descend(legs, origin, self.q_ref[legs], 1e-7, 60)
+        t = np.zeros(len(legs))
+        reach = np.array([c.reach() for c in chains])
+        stride = np.where(residual > REACHED_M, 0.0, 8 * step_m)        # an unreached start: 0
+        going = (t < reach) & (stride >= step_m)
+        while going.any():
+            i = np.flatnonzero(going)
+            q_next, residual = self.descent.descend(legs[i], origin[i] + (t[i] + stride[i])[:, None] * d[i],
+                                                    q[i], 1e-7, 30)
+            failed = residual > REACHED_M
+            stride[i[failed]] /= 2
+            ok = i[~failed]
+            t[ok] += stride[ok]
+            q[ok] = q_next[~failed]
+            going = (t < reach) & (stride >= step_m)
         return t
 
     def turn_factor(self, c: Chain, max_curvature_per_m: float) -> float:
@@ -61,9 +83,11 @@ class LegReach:
         return self._strokes[key]
 
     def _stroke(self, rise_m: np.ndarray, max_curvature_per_m: float) -> float:
+        L = len(self.legs)
+        low = [[0.0, 0.0, -float(rise_m[self.section_index(c)])] for c in self.legs]
+        t = self.along_many(list(self.legs) * 2, [[1, 0, 0]] * L + [[-1, 0, 0]] * L, low * 2)
         out = np.inf
-        for c in self.legs:
-            low = [0.0, 0.0, -float(rise_m[self.section_index(c)])]
-            fore_aft = min(self.along(c, [1, 0, 0], low), self.along(c, [-1, 0, 0], low))
+        for i, c in enumerate(self.legs):
+            fore_aft = min(t[i], t[L + i])
             out = min(out, 2 * fore_aft / (STROKE_MARGIN * self.turn_factor(c, max_curvature_per_m) * 1.05))
         return float(out)
