@@ -66,7 +66,7 @@ def test_descend_and_solve_give_solve_ik_answers(name, backend):
     legs, targets, q0 = problems(fig, np.random.default_rng(3))
     search = LegDescent(LegSolver(fig, backend))
     q, residual = search.descend(legs, targets, q0, 1e-7, 60)
-    solved = search.solve(legs, targets, q0)
+    _, solved = search.solve(legs, targets, q0)
     for k, i in enumerate(legs):
         c = fig.legs[i]
         q_ref, r_ref = solve_ik(c, targets[k], q0[k, :c.n], tol=1e-7, max_iter=60, restarts=0)

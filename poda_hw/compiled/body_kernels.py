@@ -24,6 +24,7 @@ import types
 
 from . import backend as _backend
 from .backend import jit
+from .sharing import Kernels
 
 #: the schedule's tolerance on times (s), here for its kernels and for `locomotion.schedule`: a time
 #: within this of a cycle's edge counts as past it (support from t ≥ t_touch − EPS_S)
@@ -37,12 +38,12 @@ def _jit(fn):
     return jit(fn)
 
 
-def kernels(backend: str | None = None) -> types.SimpleNamespace:
+def kernels(backend: str | None = None) -> Kernels:
     """The kernels of `backend` ("numba", "numpy", or None: numba when available; `backend.use_numba`),
     by name, and `name` the back end's; compiled on first use of numba."""
     if not _backend.use_numba(backend):
         return _PY
-    return types.SimpleNamespace(**{n: globals()[n] for n in _py}, name="numba")
+    return Kernels(**{n: globals()[n] for n in _py}, name="numba")
 
 
 # -- spline and arclength ------------------------------------------------------------------------
@@ -456,6 +457,6 @@ def yaw(cyc, cnt, vel, vbase, j0, dt, ys, alpha, committed, out_yaw, out_omega, 
 
 # the uncompiled back end: copies of the kernels that call each other uncompiled, whatever numba did
 _py_globals = dict(globals())
-_PY = types.SimpleNamespace(**{n: types.FunctionType(f.__code__, _py_globals, n, f.__defaults__)
+_PY = Kernels(**{n: types.FunctionType(f.__code__, _py_globals, n, f.__defaults__)
                                for n, f in _py.items()}, name="numpy")
 _py_globals.update({n: getattr(_PY, n) for n in _py})

@@ -23,6 +23,7 @@ from ..limb.ik import step_batch
 from .backend import jit, use_numba
 from .chain_kernels import forward, jacobian
 from .eq6_kernel import ik_step
+from .sharing import SharesTables
 
 #: the engine's per-frame IK defaults (engine.IK_STEPS_PER_FRAME, IK_TOL_M, DAMPING_FADE_OF_REACH)
 TRACK_STEPS, TRACK_TOL_M, TRACK_FADE_OF_REACH = 4, 1e-7, 0.01
@@ -178,12 +179,15 @@ def _out(a, shape, dtype, name):
     return a
 
 
-class LegSolver:
+class LegSolver(SharesTables):
     """Feet, Jacobians and the IK step of eq. 6 for every leg of `figure` in one call.
 
     `backend` is "numba", "numpy" or None (numba when available and not PODA_HW_NO_NUMBA=1).
     Joint vectors are the figure's (n_joints,); feet and targets (n_legs, 3) in each leg's section frame.
+    A deep copy shares the figure and the tables, not the workspaces (`sharing.SharesTables`).
     """
+
+    _scratch = ("_residual", "_feet", "_locked", "_factors", "_wn", "_wm", "_wb")
 
     def __init__(self, figure, backend: str | None = None):
         self.backend = "numba" if use_numba(backend) else "numpy"

@@ -21,6 +21,7 @@ from ..limb.ik import MAX_ROTATION_STEP, MAX_STEP, solve_ik
 from .backend import jit, use_numba
 from .chain_kernels import forward, jacobian
 from .eq6_kernel import ik_step
+from .sharing import SharesTables
 
 
 # -- numba kernels -----------------------------------------------------------------------------
@@ -136,13 +137,16 @@ def _output(a, shape, name):
     return a
 
 
-class ConnectorSolver:
+class ConnectorSolver(SharesTables):
     """Full-pose IK of one chain (a connector), frame after frame, equal to `ik.solve_ik(chain,
     target, q_prev, tol, max_iter, restarts=0)` with the chain's centre angles and gains.
 
     Targets are (4, 4) poses of the chain's end in its parent frame; joint vectors (chain.n,).
     `backend` is "numba", "numpy" or None (numba when available and not PODA_HW_NO_NUMBA=1).
+    A deep copy shares the chain and the tables, not the workspaces (`sharing.SharesTables`).
     """
+
+    _scratch = ("_wv", "_wm", "_wb")
 
     def __init__(self, chain, backend: str | None = None):
         self.backend = "numba" if use_numba(backend) else "numpy"

@@ -19,6 +19,7 @@ and hands them out read-only.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
@@ -31,7 +32,6 @@ from ..config.bounds import MAX_RATE_HZ, MIN_FRAMES_PER_PERIOD, MIN_RATE_HZ
 from ..config.tomlpos import key_lines
 from ..errors import PodaError
 from ..figure.model import Dynamics, Figure
-from ..limb.ik import solve_ik
 from .bend import ConnectorBend
 from .body import BodyModel, KinematicBody
 from .dynamics import DynamicBody
@@ -214,8 +214,7 @@ class Engine:
         elif loc.step_height_m is not None:
             step_height_m = float(loc.step_height_m)
         else:
-            up = min(reach.along(c, [0, 0, 1]) for c in self.legs)
-            step_height_m = min(STEP_HEIGHT_OF_HEIGHT * scale, up / 1.05)
+            step_height_m = min(STEP_HEIGHT_OF_HEIGHT * scale, reach.lift() / 1.05)
         gait_name = gait if gait is not None else loc.gait
         for _ in range(6):
             g = plan_gait(fig, gait_name, speed, period, stroke_m, self._timed)
@@ -255,9 +254,7 @@ class Engine:
         T_ws = (body @ np.array([self.bend.offset(0, c.parent) for c in self.legs]))[None]
         targets, _, _ = self.footholds.targets(np.zeros(1, dtype=int), T_ws,
                                                [[(0, s)] for s in self.footholds.states])
-        for i, c in enumerate(self.legs):
-            sl = self.figure.slices[c.name]
-            self.q[sl], _ = solve_ik(c, targets[0, i], self.q[sl], tol=1e-9, max_iter=200)
+        self.q, _ = self._reach.descent.solve_legs(self.q, targets[0], tol=1e-9, max_iter=200)
 
     # -- per frame, in blocks of frames -------------------------------------------------------
     def _compute_block(self, k0: int, n: int) -> _Block:
@@ -378,6 +375,21 @@ class Engine:
         else:
             self.body.retime(k, walk)
         self.bend.rewind(k)
+
+    def __deepcopy__(self, memo: dict) -> Engine:
+        """A copy that goes on exactly as this engine would (the live frame source's snapshot before a
+        command): it shares what no frame changes — the figure, its sections and chains, the walk plan
+        (frozen; its gait, path and steps are never changed in place), the solvers' tables and the
+        kernels (`compiled.sharing`) — and copies the rest (the legs' states, the schedule's and the body's
+        per-frame stores, the block computed ahead)."""
+        fig, plan = self.figure, self.plan
+        for shared in (fig, *fig.sections, *fig.chains, plan, plan.gait, plan.path, *plan.steps):
+            memo[id(shared)] = shared
+        new = object.__new__(type(self))
+        memo[id(self)] = new
+        for name, value in vars(self).items():
+            setattr(new, name, copy.deepcopy(value, memo))
+        return new
 
     def run(self, seconds: float) -> Iterator[Frame]:
         """Frames for `seconds` of animation (round(seconds × rate_hz) frames)."""

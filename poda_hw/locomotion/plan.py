@@ -85,7 +85,7 @@ class WalkPlan:
                                                                [0, 0, step.height_m - lo])]
         L = len(reach.legs)
         legs = np.repeat(np.arange(L), len(names))
-        residuals = reach.descent.solve(legs, np.array(targets), reach.q_ref[legs])   # solve_ik's, batched
+        _, residuals = reach.descent.solve(legs, np.array(targets), reach.q_ref[legs])   # solve_ik's, batched
         for i, (c, step) in enumerate(zip(reach.legs, self.steps)):
             lo, hi = z_lo[reach.section_index(c)], z_hi[reach.section_index(c)]
             for j, name in enumerate(names):

@@ -1,8 +1,8 @@
 """How far a figure's legs reach, within their joint limits: the continuation that finds it, and the
 longest stroke every leg makes on a path's tightest turn with its section raised.
 
-The searches run every leg's continuation side by side: each round is one batched descent
-(`compiled.descent_kernels.LegDescent`, `ik._descend` compiled) for every search still going."""
+The searches run on `compiled.descent_kernels.LegDescent` (`ik._descend` compiled, every leg's
+continuation in one call), as `solve_ik` one target at a time gave them."""
 
 from __future__ import annotations
 
@@ -50,25 +50,14 @@ class LegReach:
     def along_many(self, chains: Sequence[Chain], directions, starts, step_m: float = 0.002) -> np.ndarray:
         """`along` for legs chains (P,), directions and starts (P, 3), side by side: (P,) m."""
         legs = np.array([self._index[c.name] for c in chains], dtype=np.int64)
-        d = np.asarray(directions, dtype=float).reshape(len(legs), 3)
-        origin = np.array([c.reference_in_parent for c in chains]).reshape(len(legs), 3) \
+        origins = np.array([c.reference_in_parent for c in chains]).reshape(len(legs), 3) \
             + np.asarray(starts, dtype=float).reshape(len(legs), 3)
-        q, residual = self.descent.descend(legs, origin, self.q_ref[legs], 1e-7, 60)
-        t = np.zeros(len(legs))
-        reach = np.array([c.reach() for c in chains])
-        stride = np.where(residual > REACHED_M, 0.0, 8 * step_m)        # an unreached start: 0
-        going = (t < reach) & (stride >= step_m)
-        while going.any():
-            i = np.flatnonzero(going)
-            q_next, residual = self.descent.descend(legs[i], origin[i] + (t[i] + stride[i])[:, None] * d[i],
-                                                    q[i], 1e-7, 30)
-            failed = residual > REACHED_M
-            stride[i[failed]] /= 2
-            ok = i[~failed]
-            t[ok] += stride[ok]
-            q[ok] = q_next[~failed]
-            going = (t < reach) & (stride >= step_m)
-        return t
+        return self.descent.along(legs, origins, directions, self.q_ref[legs], [c.reach() for c in chains],
+                                  step_m, 1e-7, 60, 30, REACHED_M)
+
+    def lift(self) -> float:
+        """How far (m) every leg's foot can rise straight up from its reference position (the least)."""
+        return float(self.along_many(self.legs, [[0, 0, 1]] * len(self.legs), [[0, 0, 0]] * len(self.legs)).min())
 
     def turn_factor(self, c: Chain, max_curvature_per_m: float) -> float:
         """How much farther than the stroke leg c's foot travels on a turn of the given curvature."""
