@@ -1,10 +1,11 @@
 """`python -m bench` (make bench): the benchmark suite of issue 8, printed as markdown tables and written
 to bench/results.json (medians of repeated timings, ratios, the issue's targets met or missed).
 
-    python -m bench [--quick] [--only engine,ik,stream,memory] [--out bench/results.json]
+    python -m bench [--quick] [--only engine,setup,ik,stream,memory] [--out bench/results.json]
                     [--frames 1000000] [--engine-seconds 20]
 
-Sections: engine frames/s for every shipped figure (bench/engine_fps.py); the leg IK step on the PODA
+Sections: engine frames/s for every shipped figure (bench/engine_fps.py); engine set-up, live commands
+and the engine's deep copy per figure (bench/setup.py, issue 18); the leg IK step on the PODA
 animal against pinocchio, roboticstoolbox, ikpy and batched NumPy (bench/ik_step.py); the stream's
 highest sustainable rate on the emulated bus against the wire limit (bench/stream_rate.py); memory
 over 10⁶ frames (bench/memory.py). The peers are the optional extra `bench` (pip install '.[bench]');
@@ -23,7 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-SECTIONS = ("engine", "ik", "stream", "memory")
+from . import setup
+
+SECTIONS = ("engine", "setup", "ik", "stream", "memory")
 
 
 def _engine_table(r) -> list[str]:
@@ -93,7 +96,7 @@ def _memory_table(r) -> list[str]:
 
 
 def _targets(results) -> list[str]:
-    lines = ["| target (issue 8) | measured | met |", "|---|---|---|"]
+    lines = ["| target (issue 8, 18) | measured | met |", "|---|---|---|"]
     ik = results.get("ik", {}).get("target")
     if ik:
         lines.append(f"| leg IK step ≥ 5× pinocchio's best path | {ik['speedup']:.1f}× | "
@@ -103,6 +106,17 @@ def _targets(results) -> list[str]:
             lines.append(f"| engine ≥ {row['target_fps']:,} frames/s on {row['figure']} | {row['fps']:,.0f} "
                          f"({row['of_target']:.1%}; {row['cpu_fps']:,.0f} per CPU second) | "
                          f"{'yes' if row['of_target'] >= 1 else 'NO'} |")
+    su = results.get("setup")
+    if su:
+        rows = su["rows"].values()
+        worst = max(rows, key=lambda r: r["setup_s"])
+        lines.append(f"| Engine set-up ≤ {su['setup_target_s'] * 1e3:.0f} ms, every figure (issue 18) | worst "
+                     f"{worst['figure']} {worst['setup_s'] * 1e3:.1f} ms (CPU {worst['setup_cpu_s'] * 1e3:.1f}) | "
+                     f"{'yes' if all(r['setup_met'] for r in rows) else 'NO'} |")
+        kind, row = max(((k, r) for r in rows for k in r["command_s"]), key=lambda kr: kr[1]["command_s"][kr[0]])
+        lines.append(f"| re-validating command ≤ {su['command_target_s'] * 1e3:.0f} ms (issue 18) | worst "
+                     f"{row['figure']} {kind} {row['command_s'][kind] * 1e3:.1f} ms | "
+                     f"{'yes' if all(r['command_met'] for r in rows) else 'NO'} |")
     st = results.get("stream", {}).get("target")
     if st:
         lines.append(f"| stream ≥ 90 % of the wire limit | {st['of_wire_limit']:.0%} | "
@@ -119,10 +133,18 @@ def _targets(results) -> list[str]:
     return lines
 
 
+#: each section's markdown table: title, function of its results
+TABLES = {"engine": ("Engine frames per second", _engine_table),
+          "setup": ("Engine set-up and live commands (medians)", setup.table),
+          "ik": ("Leg IK step", _ik_table), "stream": ("Stream rate", _stream_table),
+          "memory": ("Memory", _memory_table)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats, shorter runs (a smoke run)")
-    ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated subset of {','.join(SECTIONS)}")
+    ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma-separated subset of {','.join(SECTIONS)} "
+                    "(the other sections already in --out are kept)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     ap.add_argument("--frames", type=int, default=None, help="fast-path memory run length (default 10⁶)")
     ap.add_argument("--engine-seconds", type=float, default=None, help="public-engine memory run (default 60 s)")
@@ -136,40 +158,49 @@ def main(argv=None) -> int:
     results = {"machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
                            "load_average": os.getloadavg(), "numba": HAVE_NUMBA,
                            "time": time.strftime("%Y-%m-%d %H:%M:%S %Z")}, "repeats": repeats}
-    tables = []
+    out = Path(args.out)
+    kept = {}
+    if set(only) != set(SECTIONS) and out.exists():      # a partial run keeps the other sections' results
+        old = json.loads(out.read_text())
+        kept = {k: old[k] for k in SECTIONS if k in old and k not in only}
     t0 = time.perf_counter()
     if "engine" in only:
         from . import engine_fps
         print("engine frames per second (public API):", flush=True)
         results["engine"] = engine_fps.run(repeats, 0.05 if args.quick else 0.2)
-        tables += ["## Engine frames per second", ""] + _engine_table(results["engine"]) + [""]
+    if "setup" in only:
+        print("engine set-up, live commands, deep copy:", flush=True)
+        results["setup"] = setup.run(5 if args.quick else 15)
     if "ik" in only:
         from . import ik_step
         print("leg IK step, PODA animal:", flush=True)
         results["ik"] = ik_step.run(repeats, 0.02 if args.quick else 0.1)
-        tables += ["## Leg IK step", ""] + _ik_table(results["ik"]) + [""]
     if "stream" in only:
         from . import stream_rate
         print("stream rate on the emulated bus:", flush=True)
         results["stream"] = stream_rate.run(seconds=0.7 if args.quick else 1.5)
-        tables += ["## Stream rate", ""] + _stream_table(results["stream"]) + [""]
     if "memory" in only:
         from . import memory
         print("memory over a long run:", flush=True)
         frames = args.frames or (100_000 if args.quick else 1_000_000)
         results["memory"] = memory.run(frames, args.engine_seconds or (5.0 if args.quick else 60.0))
-        tables += ["## Memory", ""] + _memory_table(results["memory"]) + [""]
     results["elapsed_s"] = time.perf_counter() - t0
+    results.update(kept)
+    tables = []
+    for section, (title, table) in TABLES.items():
+        if section in results:
+            tables += [f"## {title}" + (" (kept from the last run)" if section in kept else ""), ""] \
+                + table(results[section]) + [""]
     m = results["machine"]
     header = [f"# poda_hw benchmarks — Python {m['python']}, NumPy {m['numpy']}, {m['cpus']} CPUs, "
               f"load average {m['load_average'][0]:.1f} at the start, numba {'on' if m['numba'] else 'off'}, "
               f"{repeats} repeats (medians)", ""]
     text = "\n".join(header + ["## Targets", ""] + _targets(results) + [""] + tables)
     results["markdown"] = text
-    Path(args.out).write_text(json.dumps(results, indent=1, default=float) + "\n")
+    out.write_text(json.dumps(results, indent=1, default=float) + "\n")
     print()
     print(text)
-    print(f"(written to {args.out}; {results['elapsed_s']:.0f} s)")
+    print(f"(written to {out}; {results['elapsed_s']:.0f} s)")
     return 0
 
 

@@ -2,7 +2,9 @@
 figure loaded): `Engine(figure)` set-up, each live `engine.command(...)` that re-validates the walk alone
 and with the next block of frames it makes the engine compute, and `copy.deepcopy(engine)` (the live frame
 source's snapshot before a command). Medians of `repeats` timings; each command is timed on a fresh
-deep copy of an engine that has walked one block, so every timing sees the same state."""
+deep copy of an engine that has walked one block, so every timing sees the same state. Wall-clock
+medians, and set-up's CPU-time median beside (on a loaded machine the wall clock also counts the time
+other processes held the CPU)."""
 
 from __future__ import annotations
 
@@ -27,24 +29,27 @@ def commands(name: str, engine: Engine) -> dict[str, dict]:
             "gait": dict(gait=OTHER_GAIT[name]), "path": dict(path="circle:2.0")}
 
 
-def _median(fn, repeats: int) -> float:
-    times = []
+def _medians(fn, repeats: int) -> tuple[float, float]:
+    """(wall, CPU) medians (s) of `repeats` calls of fn()."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def figure_row(name: str, repeats: int) -> dict:
-    """{"setup_s", "deepcopy_s", "command_s": {kind: s}, "command_block_s": {kind: s}, "block_s"} medians."""
+    """{"setup_s", "setup_cpu_s", "deepcopy_s", "command_s": {kind: s}, "command_block_s": {kind: s},
+    "block_s"} medians."""
     fig = load_figure(name)
     Engine(fig)                                             # warm-up (kernels, caches)
-    setup_s = _median(lambda: Engine(fig), repeats)
+    setup_s, setup_cpu_s = _medians(lambda: Engine(fig), repeats)
     walked = Engine(fig)
     for _ in range(walked.block_frames):
         walked.step()
-    deepcopy_s = _median(lambda: copy.deepcopy(walked), repeats)
+    deepcopy_s = _medians(lambda: copy.deepcopy(walked), repeats)[0]
     command_s, command_block_s = {}, {}
     for kind, kw in commands(name, walked).items():
         alone, with_block = [], []
@@ -64,7 +69,7 @@ def figure_row(name: str, repeats: int) -> dict:
         e.step()
         return time.perf_counter() - t
     block_s = statistics.median(block() for _ in range(repeats))
-    return dict(figure=name, setup_s=setup_s, deepcopy_s=deepcopy_s, command_s=command_s,
+    return dict(figure=name, setup_s=setup_s, setup_cpu_s=setup_cpu_s, deepcopy_s=deepcopy_s, command_s=command_s,
                 command_block_s=command_block_s, block_s=block_s,
                 setup_met=setup_s <= SETUP_TARGET_S, command_met=max(command_s.values()) <= COMMAND_TARGET_S)
 
@@ -73,7 +78,7 @@ def run(repeats: int = 7, figures=FIGURES, log=print) -> dict:
     rows = {}
     for name in figures:
         r = rows[name] = figure_row(name, repeats)
-        log(f"  {name}: set-up {r['setup_s'] * 1e3:.1f} ms, commands "
+        log(f"  {name}: set-up {r['setup_s'] * 1e3:.1f} ms (CPU {r['setup_cpu_s'] * 1e3:.1f}), commands "
             + ", ".join(f"{k} {v * 1e3:.2f}" for k, v in r["command_s"].items())
             + f" ms, deepcopy {r['deepcopy_s'] * 1e3:.1f} ms")
     return {"rows": rows, "setup_target_s": SETUP_TARGET_S, "command_target_s": COMMAND_TARGET_S}
@@ -82,11 +87,12 @@ def run(repeats: int = 7, figures=FIGURES, log=print) -> dict:
 def table(r: dict) -> list[str]:
     """The markdown table of `run`'s result."""
     kinds = list(next(iter(r["rows"].values()))["command_s"])
-    lines = ["| figure | set-up ms | " + " | ".join(f"command {k} ms (+ next block)" for k in kinds)
+    lines = ["| figure | set-up ms | set-up CPU ms | " + " | ".join(f"command {k} ms (+ next block)" for k in kinds)
              + " | next block alone ms | deepcopy ms |",
-             "|---|---:|" + "---:|" * len(kinds) + "---:|---:|"]
+             "|---|---:|---:|" + "---:|" * len(kinds) + "---:|---:|"]
     for row in r["rows"].values():
         cells = [f"{row['command_s'][k] * 1e3:.2f} ({row['command_block_s'][k] * 1e3:.1f})" for k in kinds]
-        lines.append(f"| {row['figure']} | {row['setup_s'] * 1e3:.1f} | " + " | ".join(cells)
+        lines.append(f"| {row['figure']} | {row['setup_s'] * 1e3:.1f} | {row['setup_cpu_s'] * 1e3:.1f} | "
+                     + " | ".join(cells)
                      + f" | {row['block_s'] * 1e3:.1f} | {row['deepcopy_s'] * 1e3:.2f} |")
     return lines
