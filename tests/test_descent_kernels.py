@@ -9,6 +9,7 @@ from poda_hw.compiled.backend import HAVE_NUMBA
 from poda_hw.compiled.descent_kernels import LegDescent
 from poda_hw.errors import UnreachableError
 from poda_hw.limb.ik import solve_ik
+from poda_hw.locomotion import reach as reach_module
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.reach import LegReach
 
@@ -115,3 +116,19 @@ def test_a_plan_out_of_reach_is_refused_naming_the_leg_and_end(backend):
     long = eng.plan.with_(gait=eng.plan.gait.with_(stroke_m=1.0))
     with pytest.raises(UnreachableError, match=rf"leg {fig.legs[0].name}: the rear end of the stroke .* out of reach"):
         long.check(reach, lo, hi)
+
+
+def test_the_searches_are_kept_by_problem_and_a_changed_leg_searches_again():
+    fig = figure("servo_quadruped")
+    rise = np.zeros(len(fig.sections))
+    reach_module._ALONG.clear()
+    first = LegReach(fig).stroke(rise, 0.5)
+    kept = len(reach_module._ALONG)
+    assert kept == 2 * len(fig.legs)
+    assert LegReach(fig).stroke(rise, 0.5) == first and len(reach_module._ALONG) == kept   # from the cache
+    changed = load_figure("servo_quadruped")
+    changed.legs[0].upper[1] -= 0.3
+    LegReach(changed).stroke(rise, 0.5)
+    assert len(reach_module._ALONG) == kept + 2                  # the changed leg's two searches, only
+    reach_module._ALONG.clear()
+    assert LegReach(fig).stroke(rise, 0.5) == first

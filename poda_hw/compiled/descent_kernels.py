@@ -40,21 +40,29 @@ def _foot_error(n, target, p, err):
     return np.sqrt(e2)
 
 
-@jit(inline=True)
+@jit
 def _descend_one(leg, target, q_in, q_out, tol, max_iter, jt, lt, base, cen, gain, wn, wm, wb):
     """One problem: leg `leg` from q_in (≥ n,) toward target (3,); writes the joints reached to q_out (may
-    be q_in) and returns |target − foot| there. Tables and workspaces as `nb_descend`'s."""
+    be q_in) and returns |target − foot| there. Tables and workspaces as `nb_descend`'s. Not inlined, and
+    one call site of each inlined kernel: the compile stays short (a cold start compiles it)."""
     ql, dq, dql, zf, x, y, err, dx, v = wn[0], wn[1], wn[2], wn[3], wn[4], wn[5], wn[6], wn[7], wn[8]
     z, p, J, G, W, Lw = wm[0], wm[1], wm[2], wm[3], wm[4], wm[5]
     n, scale = int(lt[leg, 2]), lt[leg, 0]
     max_step = MAX_STEP * scale
     for k in range(n):
         ql[k] = min(max(q_in[k], jt[leg, k, 5]), jt[leg, k, 6])
-    forward(n, ql, jt[leg], base[leg], z, p)
-    e = _foot_error(n, target, p, err)
     best = np.inf
     stalled = it = 0
-    while it < max_iter and e > tol:
+    while True:
+        forward(n, ql, jt[leg], base[leg], z, p)
+        e = _foot_error(n, target, p, err)
+        if it > 0:
+            stalled = stalled + 1 if e > STALL_GAIN * best else 0
+            best = min(best, e)
+            if stalled >= STALL_STEPS:
+                break
+        if not (it < max_iter and e > tol):
+            break
         it += 1
         shrink = min(1.0, max_step / max(e, 1e-300))
         factor = min(1.0, e / max_step)
@@ -65,12 +73,6 @@ def _descend_one(leg, target, q_in, q_out, tol, max_iter, jt, lt, base, cen, gai
                 x, y, G, W, Lw)
         for k in range(n):
             ql[k] = ql[k] + dq[k]
-        forward(n, ql, jt[leg], base[leg], z, p)
-        e = _foot_error(n, target, p, err)
-        stalled = stalled + 1 if e > STALL_GAIN * best else 0
-        best = min(best, e)
-        if stalled >= STALL_STEPS:
-            break
     for k in range(n):
         q_out[k] = ql[k]
     return e

@@ -128,12 +128,12 @@ def nb_track_block(q0, targets, cen, gain, factors, steps, tol, fade_of_reach, j
                    q_out, residual, locked, feet, wn, wm, wb):
     """B chained `nb_track` calls: frame j (targets (B, L, 3), cen and gain (B, N)) starts from
     q_out[j − 1] (q0 for j = 0); q_out (B, n_joints), residual (B, L), locked (B, L, n_max), feet (B, L, 3).
-    A frame's first forward kinematics is the previous frame's last (same joints): it is not redone."""
-    _track(q0, targets[0], cen[0], gain[0], factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
-           q_out[0], residual[0], locked[0], feet[0], wn, wm, wb, True)
-    for j in range(1, targets.shape[0]):
-        _track(q_out[j - 1], targets[j], cen[j], gain[j], factors, steps, tol, fade_of_reach, jidx, jt,
-               lt, base, q_out[j], residual[j], locked[j], feet[j], wn, wm, wb, False)
+    A frame's first forward kinematics is the previous frame's last (same joints): it is not redone.
+    (One call site, `fresh` a run-time bool: numba compiles `_track` once, not per literal.)"""
+    for j in range(targets.shape[0]):
+        prev = q0 if j == 0 else q_out[j - 1]
+        _track(prev, targets[j], cen[j], gain[j], factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
+               q_out[j], residual[j], locked[j], feet[j], wn, wm, wb, j == 0)
 
 
 # -- NumPy back end (legs of equal joint count stacked) -----------------------------------------
@@ -166,11 +166,13 @@ _F64, _BOOL = np.dtype(np.float64), np.dtype(np.bool_)
 
 
 def _checked(a, shape, name):
+    """a as a float64 array of `shape`, writable: numba would compile a kernel again for a read-only
+    array (the engine's frames are), tens of seconds more on a cold start."""
     if type(a) is not np.ndarray or a.dtype is not _F64:
         a = np.asarray(a, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    return a
+    return a if a.flags.writeable else a.copy()
 
 
 def _out(a, shape, dtype, name):

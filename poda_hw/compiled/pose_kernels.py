@@ -125,10 +125,11 @@ _F64 = np.dtype(np.float64)
 
 
 def _vector(a, shape, name):
+    """a as a C-contiguous float64 array of `shape`, writable (`leg_kernels._checked` says why)."""
     a = np.ascontiguousarray(a, dtype=_F64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    return a
+    return a if a.flags.writeable else a.copy()
 
 
 def _output(a, shape, name):

@@ -2,7 +2,8 @@
 longest stroke every leg makes on a path's tightest turn with its section raised.
 
 The searches run on `compiled.descent_kernels.LegDescent` (`ik._descend` compiled, every leg's
-continuation in one call), as `solve_ik` one target at a time gave them."""
+continuation in one call), as `solve_ik` one target at a time gave them; their answers are kept by
+problem (`_ALONG`) for every engine of the same legs."""
 
 from __future__ import annotations
 
@@ -19,6 +20,11 @@ from ..limb.kinematics import Chain
 STROKE_MARGIN = 1.1
 #: a continuation's start counts as reached, and each stride's end, below this residual (m)
 REACHED_M = 1e-5
+#: the continuations' answers (m) by problem — the leg's tables, start joints and back end, the origin,
+#: direction and step, as bytes: a figure's reach is a property of its legs, so every engine of the same
+#: legs (a live re-plan, `poda walk` typed again in one process) reuses them. Emptied when this full.
+_ALONG: dict[bytes, float] = {}
+ALONG_CACHE_SIZE = 4096
 
 
 class LegReach:
@@ -35,6 +41,10 @@ class LegReach:
         for i, c in enumerate(self.legs):
             self.q_ref[i, :c.n] = figure.q_of(figure.reference_q, c.name)
         self._index = {c.name: i for i, c in enumerate(self.legs)}
+        s, d = self.descent.solver, self.descent
+        self._leg_keys = [b"".join(a.tobytes() for a in (s._jt[i], s._lt[i], s.base[i], d.center[i], d.gain[i],
+                                                          self.q_ref[i])) + s.backend.encode()
+                          for i in range(len(self.legs))]
         self._strokes: dict[tuple[tuple[float, ...], float], float] = {}
 
     def section_index(self, c: Chain) -> int:
@@ -52,8 +62,17 @@ class LegReach:
         legs = np.array([self._index[c.name] for c in chains], dtype=np.int64)
         origins = np.array([c.reference_in_parent for c in chains]).reshape(len(legs), 3) \
             + np.asarray(starts, dtype=float).reshape(len(legs), 3)
-        return self.descent.along(legs, origins, directions, self.q_ref[legs], [c.reach() for c in chains],
-                                  step_m, 1e-7, 60, 30, REACHED_M)
+        d = np.asarray(directions, dtype=float).reshape(len(legs), 3)
+        step = np.array([step_m], dtype=float).tobytes()
+        keys = [self._leg_keys[leg] + origins[i].tobytes() + d[i].tobytes() + step for i, leg in enumerate(legs)]
+        new = [i for i, key in enumerate(keys) if key not in _ALONG]
+        if new:
+            t = self.descent.along(legs[new], origins[new], d[new], self.q_ref[legs[new]],
+                                   [chains[i].reach() for i in new], step_m, 1e-7, 60, 30, REACHED_M)
+            if len(_ALONG) + len(new) > ALONG_CACHE_SIZE:
+                _ALONG.clear()
+            _ALONG.update((keys[i], float(ti)) for i, ti in zip(new, t))
+        return np.array([_ALONG[key] for key in keys])
 
     def lift(self) -> float:
         """How far (m) every leg's foot can rise straight up from its reference position (the least)."""
