@@ -42,8 +42,7 @@ KEYED_SOURCES = tuple(sorted(_PACKAGE.glob("*.py"))) + (_PACKAGE.parent / "limb"
 
 #: the line on stderr when the kernels' cache directory is empty (the first run after an install or an
 #: edit of a KEYED_SOURCES file): numba then compiles each kernel at its first call
-COMPILING = ("poda_hw: compiling the numba kernels for this version of the sources, once (about 20 s of CPU; "
-             "cached in {directory})")
+COMPILING = ("poda_hw: compiling the numba kernels for these sources, once (30-60 s; cached in {directory})")
 F = TypeVar("F", bound=Callable[..., Any])
 _marked: list[tuple[Callable[..., Any], bool]] = []     # (kernel, inline), in definition order
 _compiled = False
