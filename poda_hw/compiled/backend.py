@@ -17,8 +17,9 @@ read by numba's `UserProvidedCacheLocator` when a dispatcher is made, restored r
 `<base>/poda_hw-<key>`, the key a hash of every `KEYED_SOURCES` file: an edit anywhere in them moves every
 kernel to a fresh directory and recompiles it. `<base>` is NUMBA_CACHE_DIR when set, else this package's
 __pycache__. Directories of older sources are left behind (delete __pycache__ to reclaim them).
-When that directory holds no kernel yet, `compile_kernels` says on stderr (`COMPILING`) that the first
-calls will compile: a cold start takes tens of seconds, which would otherwise look like a hang.
+When that directory holds no kernel yet, `compile_kernels` says on stderr, if a terminal (`COMPILING`),
+that the first calls will compile: a cold start takes tens of seconds, which would otherwise look like a
+hang.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ _PACKAGE = Path(__file__).resolve().parent
 #: the sources a compiled kernel depends on: this package, and `limb/ik.py` whose constants kernels read
 KEYED_SOURCES = tuple(sorted(_PACKAGE.glob("*.py"))) + (_PACKAGE.parent / "limb" / "ik.py",)
 
-#: the line on stderr when the kernels' cache directory is empty (the first run after an install or an
-#: edit of a KEYED_SOURCES file): numba then compiles each kernel at its first call
+#: the line on stderr, when it is a terminal, if the kernels' cache directory is empty (the first run
+#: after an install or an edit of a KEYED_SOURCES file): numba then compiles each kernel at its first
+#: call. Not to a pipe or a file: a program reading poda's stderr gets its one-line errors only
 COMPILING = ("poda_hw: compiling the numba kernels for these sources, once (30-60 s; cached in {directory})")
 F = TypeVar("F", bound=Callable[..., Any])
 _marked: list[tuple[Callable[..., Any], bool]] = []     # (kernel, inline), in definition order
@@ -94,7 +96,7 @@ def compile_kernels() -> None:
     config = cast(Any, numba.config)        # its settings are made at run time, unseen by mypy
     previous = config.CACHE_DIR
     config.CACHE_DIR = str(directory := cache_dir(previous))
-    if next(directory.rglob("*.nbi"), None) is None:
+    if sys.stderr is not None and sys.stderr.isatty() and next(directory.rglob("*.nbi"), None) is None:
         print(COMPILING.format(directory=directory), file=sys.stderr, flush=True)
     try:
         dispatchers = {id(f): numba.njit(cache=True, nogil=True, inline="always" if inline else "never")(f)

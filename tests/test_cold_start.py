@@ -1,0 +1,53 @@
+"""A cold start (no compiled kernel cached for these sources) says so in one line on a terminal's stderr,
+and says nothing to a pipe (programs reading poda's stderr get its one-line errors only)."""
+
+import os
+import pty
+import subprocess
+import sys
+
+import pytest
+
+from poda_hw.compiled.backend import HAVE_NUMBA, cache_dir
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not importable")
+SCRIPT = "from poda_hw.compiled.backend import compile_kernels; compile_kernels()"
+
+
+def run(cache_dir, stderr_tty: bool) -> str:
+    """compile_kernels() in a child (it wraps the kernels; nothing is compiled before a first call):
+    what it wrote to stderr."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir))
+    env.pop("PODA_HW_NO_NUMBA", None)
+    if not stderr_tty:
+        return subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True,
+                              timeout=120).stderr
+    main, child = pty.openpty()
+    try:
+        subprocess.run([sys.executable, "-c", SCRIPT], env=env, stderr=child, timeout=120, check=True)
+        os.close(child)
+        out = b""
+        while True:
+            try:
+                chunk = os.read(main, 4096)
+            except OSError:                     # EIO: the child's end is closed and drained
+                break
+            if not chunk:
+                break
+            out += chunk
+        return out.decode()
+    finally:
+        os.close(main)
+
+
+def test_an_empty_cache_is_announced_on_a_terminal_only(tmp_path):
+    said = run(tmp_path, stderr_tty=True)
+    assert said.count("\n") == 1 and "compiling the numba kernels" in said and str(tmp_path) in said
+    assert run(tmp_path, stderr_tty=False) == ""
+
+
+def test_a_filled_cache_is_not_announced(tmp_path):
+    where = cache_dir(str(tmp_path)) / "compiled_x"
+    where.mkdir(parents=True)
+    (where / "leg_kernels.nb_feet-1.py311.nbi").write_bytes(b"")
+    assert run(tmp_path, stderr_tty=True) == ""
