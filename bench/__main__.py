@@ -30,7 +30,7 @@ SECTIONS = ("engine", "setup", "ik", "stream", "memory")
 
 
 def _engine_table(r) -> list[str]:
-    lines = ["| figure | joints | legs | body | frames/s (median) | frames per CPU s | min–max µs/frame | set-up s "
+    lines = ["| figure | joints | legs | body | frames/s (median) | frames per CPU s | min–max µs/frame | set-up ms "
              "| target | of target |",
              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
     for row in r["rows"].values():
@@ -38,7 +38,8 @@ def _engine_table(r) -> list[str]:
         of = f"{row['of_target']:.2%}" if "of_target" in row else ""
         lines.append(f"| {row['figure']} | {row['n_joints']} | {row['n_legs']} | "
                      f"{'kinematic' if row['kinematic'] else 'dynamics'} | {row['fps']:,.0f} | {row['cpu_fps']:,.0f} | "
-                     f"{row['min_s'] * 1e6:,.0f}–{row['max_s'] * 1e6:,.0f} | {row['setup_s']:.1f} | {target} | {of} |")
+                     f"{row['min_s'] * 1e6:,.0f}–{row['max_s'] * 1e6:,.0f} | {row['setup_s'] * 1e3:,.0f} | "
+                     f"{target} | {of} |")
     return lines
 
 

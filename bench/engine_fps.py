@@ -1,6 +1,6 @@
 """Engine frames per second for every shipped figure, through the public API (`Engine(figure).step()`),
 with PODA's dynamics (the default) and with the kinematic body (`kinematic=True`). Set-up (pre-flight
-IK, the start pose) is timed apart from the frames."""
+IK, the start pose; the first figure's also loads the cached kernels) is timed apart from the frames."""
 
 from __future__ import annotations
 
@@ -34,5 +34,5 @@ def run(repeats: int = 7, run_s: float = 0.2, figures=FIGURES, log=print) -> dic
                 row["target_fps"] = TARGETS[name]
                 row["of_target"] = fps / TARGETS[name]
             rows[key] = row
-            log(f"  {key}: {fps:,.0f} frames/s ({row['cpu_fps']:,.0f} per CPU second; set-up {setup_s:.1f} s)")
+            log(f"  {key}: {fps:,.0f} frames/s ({row['cpu_fps']:,.0f} per CPU second; set-up {setup_s * 1e3:.0f} ms)")
     return {"rows": rows}
