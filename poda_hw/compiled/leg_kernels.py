@@ -23,6 +23,7 @@ from ..limb.ik import step_batch
 from .backend import jit, use_numba
 from .chain_kernels import forward, jacobian
 from .eq6_kernel import ik_step
+from .sharing import SharesTables
 
 #: the engine's per-frame IK defaults (engine.IK_STEPS_PER_FRAME, IK_TOL_M, DAMPING_FADE_OF_REACH)
 TRACK_STEPS, TRACK_TOL_M, TRACK_FADE_OF_REACH = 4, 1e-7, 0.01
@@ -127,12 +128,12 @@ def nb_track_block(q0, targets, cen, gain, factors, steps, tol, fade_of_reach, j
                    q_out, residual, locked, feet, wn, wm, wb):
     """B chained `nb_track` calls: frame j (targets (B, L, 3), cen and gain (B, N)) starts from
     q_out[j − 1] (q0 for j = 0); q_out (B, n_joints), residual (B, L), locked (B, L, n_max), feet (B, L, 3).
-    A frame's first forward kinematics is the previous frame's last (same joints): it is not redone."""
-    _track(q0, targets[0], cen[0], gain[0], factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
-           q_out[0], residual[0], locked[0], feet[0], wn, wm, wb, True)
-    for j in range(1, targets.shape[0]):
-        _track(q_out[j - 1], targets[j], cen[j], gain[j], factors, steps, tol, fade_of_reach, jidx, jt,
-               lt, base, q_out[j], residual[j], locked[j], feet[j], wn, wm, wb, False)
+    A frame's first forward kinematics is the previous frame's last (same joints): it is not redone.
+    (One call site, `fresh` a run-time bool: numba compiles `_track` once, not per literal.)"""
+    for j in range(targets.shape[0]):
+        prev = q0 if j == 0 else q_out[j - 1]
+        _track(prev, targets[j], cen[j], gain[j], factors, steps, tol, fade_of_reach, jidx, jt, lt, base,
+               q_out[j], residual[j], locked[j], feet[j], wn, wm, wb, j == 0)
 
 
 # -- NumPy back end (legs of equal joint count stacked) -----------------------------------------
@@ -165,11 +166,13 @@ _F64, _BOOL = np.dtype(np.float64), np.dtype(np.bool_)
 
 
 def _checked(a, shape, name):
+    """a as a float64 array of `shape`, writable: numba would compile a kernel again for a read-only
+    array (the engine's frames are), tens of seconds more on a cold start."""
     if type(a) is not np.ndarray or a.dtype is not _F64:
         a = np.asarray(a, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    return a
+    return a if a.flags.writeable else a.copy()
 
 
 def _out(a, shape, dtype, name):
@@ -178,12 +181,15 @@ def _out(a, shape, dtype, name):
     return a
 
 
-class LegSolver:
+class LegSolver(SharesTables):
     """Feet, Jacobians and the IK step of eq. 6 for every leg of `figure` in one call.
 
     `backend` is "numba", "numpy" or None (numba when available and not PODA_HW_NO_NUMBA=1).
     Joint vectors are the figure's (n_joints,); feet and targets (n_legs, 3) in each leg's section frame.
+    A deep copy shares the figure and the tables, not the workspaces (`sharing.SharesTables`).
     """
+
+    _scratch = ("_residual", "_feet", "_locked", "_factors", "_wn", "_wm", "_wb")
 
     def __init__(self, figure, backend: str | None = None):
         self.backend = "numba" if use_numba(backend) else "numpy"
