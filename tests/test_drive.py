@@ -26,6 +26,8 @@ from poda_hw.bridge.rig import load_rig
 from poda_hw.cli import _drivers as drivers_cli
 from poda_hw.cli import drive, main
 from poda_hw.live.commands import Command
+from poda_hw.live.performance import Performance
+from poda_hw.live.script import run_script
 from poda_hw.locomotion.engine import Engine
 from tests.conftest import shipped_figure
 
@@ -145,8 +147,12 @@ def test_ctrl_c_is_a_controlled_stop_the_feet_planted_before_torque_off(monkeypa
     assert 0.5 < took_s <= bound_s + 0.5, (took_s, bound_s)  # + the stop's frames computed once at the signal
     rec = load(tmp_path / "drive.npz")
     assert rec.settings["stream"]["reason"] == "SIGINT" and "controlled stop" in rec.settings["stream"]["message"]
-    assert list(rec.command_json) == ['["stop"]'] and list(rec.command_source) == ["signal"]
+    assert list(rec.command_json) == ['["posture", "rest"]'] and list(rec.command_source) == ["signal"]
     assert rec.contact[-1].all()                            # every foot planted
+    perf = Performance.of(rec, "drive.npz")                 # the run again: it ends at the rest posture
+    e = perf.engine()
+    last = list(run_script(e, perf.script, perf.frame_count))[-1]
+    assert e.posed and e.state().posture == "rest" and np.abs(last.q - rec.q[-1]).max() <= 1e-9
     settled = rec.body[-int(0.2 * 50):, :3, 3]
     assert np.ptp(settled, axis=0).max() < 1e-6            # the body at rest over the last 0.2 s
     rig = load_rig("dxl_quadruped")

@@ -19,8 +19,8 @@ from tests.test_replay import edited
 
 FRAMES = 160
 #: a command of each kind the engine takes today, two at one frame
-CUES = [Cue(20, Command.make("speed", 0.06)), Cue(45, Command.make("gait", "trot")),
-        Cue(80, Command.make("period", 1.5)), Cue(110, Command.make("path", "circle:2")),
+CUES = [Cue(20, Command.make("speed", 0.05)), Cue(45, Command.make("gait", "trot")),
+        Cue(80, Command.make("period", 1.1)), Cue(110, Command.make("path", "circle:2")),
         Cue(110, Command.make("speed", 0.04))]
 
 
@@ -120,12 +120,12 @@ def test_a_performance_whose_figure_text_is_not_a_figure_is_refused(performance,
 def test_a_command_takes_effect_from_its_frame(figure):
     plain = [f.q.copy() for f in build_engine(figure, engine_args()).run(0.6)]
     eng = build_engine(figure, engine_args())
-    scripted = [f.q.copy() for f in run_script(eng, Script([Cue(30, Command.make("speed", 0.08))]), 60)]
+    scripted = [f.q.copy() for f in run_script(eng, Script([Cue(30, Command.make("speed", 0.04))]), 60)]
     assert all(np.array_equal(a, b) for a, b in zip(plain[:30], scripted[:30]))
     assert not np.allclose(plain[45], scripted[45])
     by_hand = build_engine(figure, engine_args())
     q = [by_hand.step().q.copy() for _ in range(30)]
-    apply(by_hand, Command.make("speed", 0.08))
+    apply(by_hand, Command.make("speed", 0.04))
     q += [by_hand.step().q.copy() for _ in range(30)]
     assert all(np.array_equal(a, b) for a, b in zip(q, scripted))
 

@@ -234,7 +234,7 @@ def test_a_walk_the_servos_cannot_follow_comes_to_a_controlled_stop(tmp_path):
     assert check(None, q, 0) is None and len(q) == 500 and e.settled
 
 
-def test_finish_stops_the_walk_refuses_commands_and_ends_once_settled(rig):
+def test_finish_stops_the_walk_into_the_rest_posture_refuses_commands_and_ends_there(rig):
     said: list[str] = []
     asked = []
     p = Performer(walk(rig), Inbox(), SpeedCheck(Safety(rig, RATE)), stop_when=lambda: bool(asked),
@@ -249,14 +249,17 @@ def test_finish_stops_the_walk_refuses_commands_and_ends_once_settled(rig):
         assert i < 60 + 60 * RATE  # ends: bounded
     e = walk(rig)
     want = engine_q(e, 60, {})
-    e.stop()
+    bound_s = e.rest_time_bound_s()
+    e.rest()
     rest = []
-    while not e.settled:
+    while not e.posed:
         rest.append(e.step().q.copy())
     q = np.array(out)
     assert p.finale == 60 and len(q) - 60 >= len(rest) and len(q) - 60 - len(rest) < e.block_frames
+    assert len(rest) <= bound_s * RATE
     assert np.abs(q[:60 + len(rest)] - np.vstack([want, rest])).max() <= 1e-12
-    assert said[0].startswith("controlled stop from frame 60: settled within ")
+    assert np.abs(q[-1] - rest[-1]).max() <= 1e-12          # the frames end holding the rest posture
+    assert said[0].startswith("controlled stop from frame 60: at rest within ")
     assert said[1] == "refused speed 0.02 (api) before frame 81: a controlled stop is under way"
 
 

@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from ..bridge.rig import Rig
 from ..config import bounds
 from ..errors import PodaError
 from ..figure.loader import load_figure
 from ..figure.model import Figure
-from ..locomotion.engine import Engine
+from ..live.performance import engine_args
+from ..locomotion.engine import DEFAULT_JOINT_SPEED_RAD_S, Engine
 from . import _flags as flags
 from ._flags import file_name, real
 
@@ -65,9 +68,11 @@ def offline_frames(args, rate_hz: float) -> int:
     return n
 
 
-def engine_from_args(args, figure: Figure | None = None) -> Engine:
+def engine_from_args(args, figure: Figure | None = None, rig: Rig | None = None) -> Engine:
     """The engine the walk flags ask for: of `figure` (a rig's, `figure_for_rig`) or of the FIGURE
-    argument, then for a run without a rig (`--seconds` checked for one)."""
+    argument, then for a run without a rig (`--seconds` checked for one). With `rig`, its servos'
+    speeds are the joints' speed limits (postures and aiming move under them; joints no servo drives
+    keep the engine's default)."""
     if figure is None:
         if getattr(args, "seconds", None) is not None:
             offline_frames(args, args.rate)
@@ -75,9 +80,12 @@ def engine_from_args(args, figure: Figure | None = None) -> Engine:
     changes = {k: v for k, v in (("mass_kg", args.mass), ("gravity_mps2", args.gravity),
                                  ("vertical_force_n", args.vertical_force), ("max_force_n", args.max_force))
                if v is not None}
+    speeds = None
+    if rig is not None:
+        speeds = np.where(np.isfinite(rig.max_speed_rad_s), rig.max_speed_rad_s, DEFAULT_JOINT_SPEED_RAD_S)
     return Engine(figure, gait=args.gait, path=args.path, speed=args.speed, rate_hz=args.rate,
                   stroke=args.stroke, period=args.period, step_height=args.step_height,
-                  kinematic=args.kinematic, dynamics=replace(figure.dynamics, **changes))
+                  kinematic=args.kinematic, dynamics=replace(figure.dynamics, **changes), joint_speed_rad_s=speeds)
 
 
 def figure_for_rig(name: str, rig: Rig) -> Figure:
@@ -93,10 +101,20 @@ def figure_for_rig(name: str, rig: Rig) -> Figure:
     return figure
 
 
+#: the walk flags an engine is built from → their `engine_args` keys (the rest are the engine's own)
+_ENGINE_FLAGS = {"gait": "gait", "path": "path", "speed": "speed_mps", "period": "period_s", "stroke": "stroke_m",
+                 "step_height": "step_height_m"}
+
+
 def settings_of(engine: Engine, args) -> dict:
+    """What a recording keeps of how it was made: the walk, and `engine`, the Engine's arguments a
+    re-run of its performance builds the engine from (poda_hw.live.performance)."""
     g = engine.gait
     return {"figure": str(engine.figure.source), "gait": g.name, "path": engine.path.name,
             "speed_mps": g.speed_mps, "stroke_m": g.stroke_m, "period_s": g.period_s, "duty": g.duty,
             "phase": g.phase.tolist(), "rate_hz": engine.rate_hz,
             "step_height_m": engine.step_height_m, "seconds": getattr(args, "seconds", None),
-            "kinematic": engine.kinematic}
+            "kinematic": engine.kinematic,
+            "engine": engine_args(**{key: getattr(args, flag, None) for flag, key in _ENGINE_FLAGS.items()},
+                                  rate_hz=engine.rate_hz, kinematic=engine.kinematic, dynamics=engine.dynamics,
+                                  joint_speed_rad_s=engine.joint_speed_rad_s)}

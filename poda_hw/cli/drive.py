@@ -29,7 +29,7 @@ from ..figure.loader import load_figure
 from ..figure.model import Figure
 from ..live.inbox import Inbox
 from ..live.inputs import open_input
-from ..live.performer import EStop, Performer, SpeedCheck
+from ..live.performer import FINALE_PREPARE_S, EStop, Performer, SpeedCheck
 from ..locomotion.engine import Engine
 from ..locomotion.gait import NAMES, gait_pattern
 from ._bridge import EXIT_ESTOP, add_record_flags, add_rig_flags, check_engine_preflight, recorder_for, stream_run
@@ -103,7 +103,7 @@ def run(args) -> int:
             rig = load_rig(args.rig) if args.rig else None
             if rig is None and args.driver is not None:
                 raise PodaError(f"--driver {args.driver}: a driver needs a rig (--rig)")
-            engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else load_figure(args.figure))
+            engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else load_figure(args.figure), rig)
             figure = engine.figure
             settings = settings_of(engine, args)
             rec = recorder_for(args, figure.joint_names, figure.leg_names, engine.rate_hz, figure.text, settings)
@@ -128,8 +128,9 @@ def run(args) -> int:
 
 def stopping_line(engine: Engine, soft_stop_s: float) -> str:
     """How the run stops, with the controlled stop's bound at the walk's present speed (s)."""
-    bound = engine.stop_time_bound_s() + soft_stop_s
-    return (f"Ctrl-C: a controlled stop (the body stops, the feet plant, then torque off) within {bound:.1f} s "
+    bound = FINALE_PREPARE_S + engine.rest_time_bound_s() + soft_stop_s
+    rest = "the rest posture, " if "rest" in engine.figure.postures else ""
+    return (f"Ctrl-C: a controlled stop (the body stops, the feet plant, {rest}then torque off) within {bound:.1f} s "
             f"at this speed; Ctrl-C again, SIGTERM or the e-stop input: torque off at once")
 
 

@@ -100,7 +100,7 @@ def run_rig(args) -> int:
     with Signals() as signals:
         try:
             rig = load_rig(args.rig)
-            engine = engine_from_args(args, figure_for_rig(args.figure, rig))
+            engine = engine_from_args(args, figure_for_rig(args.figure, rig), rig)
             figure = engine.figure
             rec = recorder_for(args, figure.joint_names, figure.leg_names, engine.rate_hz, figure.text,
                                settings_of(engine, args))

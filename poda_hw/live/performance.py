@@ -39,13 +39,17 @@ _ARGS = {"gait": "gait", "path": "path", "speed": "speed_mps", "period": "period
 
 def engine_args(*, gait: str | None = None, path: str | None = None, speed_mps: float | None = None,
                 period_s: float | None = None, stroke_m: float | None = None, step_height_m: float | None = None,
-                rate_hz: float = 100.0, kinematic: bool = False, dynamics: Dynamics | None = None) -> dict:
-    """The JSON form of an Engine's arguments (None: the figure's or the default), `settings["engine"]`."""
+                rate_hz: float = 100.0, kinematic: bool = False, dynamics: Dynamics | None = None,
+                joint_speed_rad_s=None) -> dict:
+    """The JSON form of an Engine's arguments (None: the figure's or the default), `settings["engine"]`;
+    `joint_speed_rad_s` (n,) the joints' speed limits (a rig's servos'), which time postures."""
     out: dict[str, Any] = {"gait": gait, "path": path, "speed_mps": speed_mps, "period_s": period_s,
                            "stroke_m": stroke_m, "step_height_m": step_height_m, "rate_hz": float(rate_hz),
                            "kinematic": bool(kinematic)}
     if dynamics is not None:
         out["dynamics"] = asdict(dynamics)
+    if joint_speed_rad_s is not None:
+        out["joint_speed_rad_s"] = [float(v) for v in joint_speed_rad_s]
     return out
 
 
@@ -59,6 +63,13 @@ def build_engine(figure: Figure, args: dict) -> Engine:
             if not isinstance(d, dict) or set(d) - names:
                 raise TypeError(f"dynamics {d!r}")
             kw["dynamics"] = Dynamics(**d)
+        speeds = args.get("joint_speed_rad_s")
+        if speeds is not None:
+            if not isinstance(speeds, list) or len(speeds) != figure.n_joints or not all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+                    for v in speeds):
+                raise TypeError(f"joint_speed_rad_s: {figure.n_joints} positive speeds, not {speeds!r}")
+            kw["joint_speed_rad_s"] = np.array(speeds, dtype=float)
         return Engine(figure, **kw)
     except (TypeError, ValueError) as e:
         raise PodaError(f"engine arguments {args!r} are not an engine's ({e})") from None

@@ -113,6 +113,12 @@ Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
 PROBE_PERIODS = 2.0
 #: the longest a controlled stop may take to settle (s)
 MAX_FINALE_S = 60.0
+#: in the background, the controlled stop's frames are prepared whole; not ready within this (s), the
+#: standing stop in their place (computed block by block in the clock thread: it is quick)
+FINALE_PREPARE_S = 3.0
+#: what preparing the controlled stop's frames is first taken to take (s): the rest posture's checks and
+#: a few hundred frames (0.5 s alone on servo_quadruped, poda_quadruped, hexapod; more beside a stream)
+FINALE_COST_S = 0.8
 #: in the background: the commands waiting at most (the oldest dropped), the kinds a newer one of the
 #: same kind replaces while waiting, the tries of a command prepared too late, the first guess of what
 #: a preparation takes (s) and the margin of the frames ahead it is prepared for
@@ -121,6 +127,11 @@ SUPERSEDED = frozenset({"speed", "turn", "period", "look"})
 MAX_TRIES = 4
 FIRST_COST_S = 0.1
 LEAD_MARGIN = 1.5
+
+
+def rest_command(engine: Engine) -> Command:
+    """What the controlled stop applies: the figure's rest posture, or the standing stop without one."""
+    return Command.make("posture", "rest") if "rest" in engine.figure.postures else Command.make("stop")
 
 
 def _say(line: str) -> None:
@@ -148,6 +159,7 @@ class _Job:
     done: threading.Event = dataclasses.field(default_factory=threading.Event)
     outcome: object = None
     cost_s: float = 0.0
+    finale: bool = False          # the controlled stop's frames, all of them, rather than a command's block
 
 
 class Performer:
@@ -169,7 +181,10 @@ class Performer:
         self._epoch = 0                # counts the changes of the walk a background job must start from
         self._cost_s = FIRST_COST_S    # what a command's preparation takes, lately (s)
         self.stop_when = stop_when
-        self.finale: int | None = None  # the controlled stop's first frame, once asked
+        self.finale: int | None = None  # the controlled stop's first frame, once under way
+        self._asked: tuple[str, float] | None = None  # the controlled stop asked (source, perf_counter)
+        self._finale_whole = False      # the controlled stop's frames were prepared whole (background)
+        self._finale_cost_s = FINALE_COST_S
         self.limit = frames
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
@@ -208,7 +223,7 @@ class Performer:
                 self.command(arrival.command, arrival.source)
         if self.background:
             self._service()
-        if self.finale is None and self.stop_when is not None and self.stop_when():
+        if self.finale is None and self._asked is None and self.stop_when is not None and self.stop_when():
             self.finish("signal")
         if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
                                                     else self._next_block()):
@@ -237,7 +252,8 @@ class Performer:
         if command.kind == "estop":
             raise EStop(source)
         k = self.next_index
-        why = "a controlled stop is under way" if self.finale is not None else self._try(self._at(k), k, command)
+        why = ("a controlled stop is under way" if self.finale is not None or self._asked is not None
+               else self._try(self._at(k), k, command))
         if why is not None:
             self._refuse(command, source, k, why)
             return False
@@ -252,7 +268,7 @@ class Performer:
     # -- in the background --------------------------------------------------------------------
     def _queue(self, arrival: Arrival) -> None:
         """Wait for the background: a newer speed, turn, period or look replaces one still waiting."""
-        if self.finale is not None:
+        if self.finale is not None or self._asked is not None:
             self._refuse(arrival.command, arrival.source, self.next_index, "a controlled stop is under way")
             return
         if self._waiting and self._waiting[-1].command.kind == arrival.command.kind in SUPERSEDED:
@@ -263,6 +279,9 @@ class Performer:
         """Before a frame: adopt the job prepared for it, retry one that came too late or against a walk
         changed since, start the next."""
         job, k = self._job, self.next_index
+        if self._asked is not None and self.finale is None:
+            self._service_finale()
+            return
         if job is not None and job.done.is_set() and job.k <= k:
             self._job = None
             self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
@@ -282,11 +301,45 @@ class Performer:
         if self._job is None and self._waiting and self._base is not None and self.finale is None:
             self._submit(self._waiting.popleft(), 1)
 
-    def _submit(self, arrival: Arrival, tries: int) -> None:
+    def _service_finale(self) -> None:
+        """The controlled stop asked in the background: a command job under way is refused when done;
+        the finale's job adopted before its frame, or tried again further ahead; past FINALE_PREPARE_S
+        without it, the standing stop at once (in this thread: it is quick)."""
+        assert self._asked is not None
+        source, asked_at = self._asked
+        job, k = self._job, self.next_index
+        if job is not None and job.done.is_set() and (not job.finale or job.k <= k):
+            self._job = None
+            self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
+            if not job.finale:
+                self._refuse(job.arrival.command, job.arrival.source, k, "a controlled stop is under way")
+            elif job.k == k and job.epoch == self._epoch and isinstance(job.outcome, _Plan):
+                self._adopt(job.outcome)
+                self.finale, self._finale_whole = k, True
+                self._record(k, source, job.arrival.command)
+                self.say(f"controlled stop from frame {k}: "
+                         f"{'at rest' if job.arrival.command.kind == 'posture' else 'settled'} after "
+                         f"{len(job.outcome.frames) / self._engine.rate_hz:.2f} s, then the frames end")
+                return
+            elif not isinstance(job.outcome, _Plan) and job.k >= k:
+                self.say(f"the rest posture cannot be reached: {job.outcome}; the standing stop instead")
+                self._finish_now(source, Command.make("stop"))
+                return
+        if time.perf_counter() - asked_at > FINALE_PREPARE_S:
+            self.say(f"the controlled stop was not prepared within {FINALE_PREPARE_S:g} s: the standing stop instead")
+            self._job = None
+            self._finish_now(source, Command.make("stop"))
+        elif self._job is None and self._base is not None:
+            late = job is not None and job.finale
+            self._finale_cost_s = 2 * self._finale_cost_s if late else max(self._finale_cost_s, self._cost_s)
+            self._submit(Arrival(rest_command(self._engine), source, asked_at), 1, finale=True)
+
+    def _submit(self, arrival: Arrival, tries: int, finale: bool = False) -> None:
         """Prepare `arrival` in a thread of its own for a frame far enough ahead for what it takes."""
         assert self._base is not None
-        lead = 1 + math.ceil(LEAD_MARGIN * self._cost_s * self._engine.rate_hz)
-        job = _Job(arrival, self.next_index + lead, self._epoch, tries)
+        cost_s = self._finale_cost_s if finale else self._cost_s
+        lead = 1 + math.ceil(LEAD_MARGIN * cost_s * self._engine.rate_hz)
+        job = _Job(arrival, self.next_index + lead, self._epoch, tries, finale=finale)
         self._job = job
         args = (job, self._base, self._k0, self._left(job.k))
         threading.Thread(target=self._prepare_job, args=args, name="poda-command", daemon=True).start()
@@ -298,36 +351,53 @@ class Performer:
             at, q_before = snapshot(base), None
             for _ in range(job.k - k0):
                 q_before = at.step().q
-            job.outcome = self._prepare(at, job.k, job.arrival.command, None, q_before, left)
+            job.outcome = (self._prepare_finale(at, job.k, job.arrival.command, q_before) if job.finale
+                           else self._prepare(at, job.k, job.arrival.command, None, q_before, left))
         except Exception as e:  # noqa: BLE001 - a bug refuses the command; it must not end the stream
             job.outcome = f"could not be prepared: {e!r}"
         job.cost_s = time.perf_counter() - t0
         job.done.set()
 
     def finish(self, source: str) -> None:
-        """The controlled stop, from the next frame: `engine.stop()` (the body brakes, every foot plants
-        at its reference), block by block (each checked) until the engine has settled, then the frames
-        end (the stream's end: torque off). Commands after it are refused. When a block of it cannot
-        be made (refused, fails its check, not settled within MAX_FINALE_S) the frames end there,
-        saying why."""
+        """The controlled stop, from the next frame: `engine.rest()` (the body brakes, every foot plants
+        at its reference, then the figure's rest posture, or the standing stop when it has none),
+        block by block (each checked) until it is reached, then the frames end (the stream's end:
+        torque off). Commands after it are refused. When a block of it cannot be made (refused, fails
+        its check, not over within MAX_FINALE_S) the frames end there, saying why."""
+        if self.finale is not None or self._asked is not None:
+            return
+        if self.background and self._base is not None:
+            self._asked = (source, time.perf_counter())
+            while self._waiting:
+                a = self._waiting.popleft()
+                self._refuse(a.command, a.source, self.next_index, "a controlled stop is under way")
+            self._service_finale()
+            return
+        self._finish_now(source, rest_command(self._engine))
+
+    def _finish_now(self, source: str, command: Command) -> None:
+        """The controlled stop by `command` (the rest posture or the standing stop) from the next frame,
+        its blocks computed as they are needed."""
         k = self.next_index
         at = self._at(k)
         self._epoch += 1
         try:
-            at.stop()
+            bound = at.rest_time_bound_s() if command.kind == "posture" else at.stop_time_bound_s()
+            apply(at, command)
         except PodaError as e:
             self.say(f"the controlled stop cannot be made: {e}; the frames end before frame {k}")
             self.finale, self._pending, self._pos = k, [], 0
             return
         self._engine, self._base, self._next_base, self._pending, self._k0, self._pos = at, None, None, [], k, 0
         self.finale = k
-        self._record(k, source, Command.make("stop"))
-        self.say(f"controlled stop from frame {k}: settled within {at.stop_time_bound_s():.2f} s, then the frames end")
+        self._record(k, source, command)
+        self.say(f"controlled stop from frame {k}: {'at rest' if command.kind == 'posture' else 'settled'} "
+                 f"within {bound:.2f} s, then the frames end")
 
     def _finale_block(self) -> bool:
         """The controlled stop's next block, checked; False when it is over (settled) or cannot go on."""
         at, k = self._engine, self.next_index
-        if self.finale is None or at.settled:
+        if self.finale is None or self._finale_whole or (at.posed if at.state().posture else at.settled):
             return False
         why: object | None = None
         if (k - self.finale) / at.rate_hz >= MAX_FINALE_S:
@@ -343,6 +413,26 @@ class Performer:
             return False
         self._pending, self._k0, self._pos = frames, k, 0
         return True
+
+    def _prepare_finale(self, at: Engine, k: int, command: Command, q_before: np.ndarray | None) -> _Plan | object:
+        """The controlled stop's frames, whole, from frame k (in the background's thread): `command`
+        applied to `at`, then blocks, each checked, until it is over (posed or settled); or why not."""
+        try:
+            apply(at, command)
+            frames: list[Frame] = []
+            while not (at.posed if command.kind == "posture" else at.settled):
+                if len(frames) / at.rate_hz >= MAX_FINALE_S:
+                    return f"not over within {MAX_FINALE_S:g} s"
+                block = [at.step() for _ in range(at.block_frames)]
+                q = np.array([f.q for f in block])
+                why = self._judge(q_before, q, k + len(frames), at.figure.joint_names)
+                if why is not None:
+                    return why
+                frames += block
+                q_before = q[-1]
+        except PodaError as e:
+            return e
+        return _Plan(at, at, frames, k)
 
     def _record(self, k: int, source: str, command: Command) -> None:
         self.applied += 1
