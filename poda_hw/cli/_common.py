@@ -13,7 +13,7 @@ from ..errors import PodaError
 from ..figure.loader import load_figure
 from ..figure.model import Figure
 from ..live.performance import engine_args
-from ..locomotion.engine import DEFAULT_JOINT_SPEED_RAD_S, Engine
+from ..locomotion.engine import BLOCK_FRAMES, DEFAULT_JOINT_SPEED_RAD_S, Engine
 from . import _flags as flags
 from ._flags import file_name, real
 
@@ -68,11 +68,13 @@ def offline_frames(args, rate_hz: float) -> int:
     return n
 
 
-def engine_from_args(args, figure: Figure | None = None, rig: Rig | None = None) -> Engine:
+def engine_from_args(args, figure: Figure | None = None, rig: Rig | None = None,
+                     block_frames: int = BLOCK_FRAMES) -> Engine:
     """The engine the walk flags ask for: of `figure` (a rig's, `figure_for_rig`) or of the FIGURE
     argument, then for a run without a rig (`--seconds` checked for one). With `rig`, its servos'
     speeds are the joints' speed limits (postures and aiming move under them; joints no servo drives
-    keep the engine's default)."""
+    keep the engine's default). `block_frames`: the frames computed at a time (the frames do not
+    depend on it; a live run keeps it small so no one computation holds the clock thread long)."""
     if figure is None:
         if getattr(args, "seconds", None) is not None:
             offline_frames(args, args.rate)
@@ -85,7 +87,8 @@ def engine_from_args(args, figure: Figure | None = None, rig: Rig | None = None)
         speeds = np.where(np.isfinite(rig.max_speed_rad_s), rig.max_speed_rad_s, DEFAULT_JOINT_SPEED_RAD_S)
     return Engine(figure, gait=args.gait, path=args.path, speed=args.speed, rate_hz=args.rate,
                   stroke=args.stroke, period=args.period, step_height=args.step_height,
-                  kinematic=args.kinematic, dynamics=replace(figure.dynamics, **changes), joint_speed_rad_s=speeds)
+                  kinematic=args.kinematic, dynamics=replace(figure.dynamics, **changes), joint_speed_rad_s=speeds,
+                  block_frames=block_frames)
 
 
 def figure_for_rig(name: str, rig: Rig) -> Figure:

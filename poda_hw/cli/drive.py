@@ -36,6 +36,11 @@ from ._bridge import EXIT_ESTOP, add_record_flags, add_rig_flags, check_engine_p
 from ._common import add_walk_flags, engine_from_args, figure_for_rig, settings_of
 from ._flags import real, seconds
 
+#: frames the engine computes at a time in a live run: a block is computed in the clock thread between
+#: sends, and a posture's move costs ~3 ms a frame on servo_quadruped (12 on poda_quadruped), so 64
+#: frames at once held the clock past a 100 ms bus watchdog; the frames do not depend on it
+LIVE_BLOCK_FRAMES = 16
+
 
 def register(sub) -> None:
     p = sub.add_parser("drive", help="drive a figure live (keyboard, gamepad, OSC), optionally on a rig's servos",
@@ -103,7 +108,8 @@ def run(args) -> int:
             rig = load_rig(args.rig) if args.rig else None
             if rig is None and args.driver is not None:
                 raise PodaError(f"--driver {args.driver}: a driver needs a rig (--rig)")
-            engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else load_figure(args.figure), rig)
+            engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else load_figure(args.figure), rig,
+                                      LIVE_BLOCK_FRAMES)
             figure = engine.figure
             settings = settings_of(engine, args)
             rec = recorder_for(args, figure.joint_names, figure.leg_names, engine.rate_hz, figure.text, settings)

@@ -149,6 +149,17 @@ class _Plan:
 
 
 @dataclasses.dataclass
+class _Ahead:
+    """In the background: the block after the pending one, computed in a thread of its own from frame
+    k against the walk of `epoch`; `outcome` a `_Plan` or why not, once `done`."""
+
+    k: int
+    epoch: int
+    done: threading.Event = dataclasses.field(default_factory=threading.Event)
+    outcome: object = None
+
+
+@dataclasses.dataclass
 class _Job:
     """A command prepared in the background for frame k, against the walk of `epoch`."""
 
@@ -185,6 +196,7 @@ class Performer:
         self._asked: tuple[str, float] | None = None  # the controlled stop asked (source, perf_counter)
         self._finale_whole = False      # the controlled stop's frames were prepared whole (background)
         self._finale_cost_s = FINALE_COST_S
+        self._ahead: _Ahead | None = None  # in the background: the next block, being computed
         self.limit = frames
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
@@ -230,7 +242,12 @@ class Performer:
             self._end()
         frame = self._pending[self._pos]
         self._pos += 1
-        if self._next_base is None and self._pos < len(self._pending):
+        here = (self._epoch, self._k0 + len(self._pending))
+        if self._ahead is not None and (self._ahead.epoch, self._ahead.k) != here:
+            self._ahead = None                        # the walk changed (a command): computed again
+        if self.background and self.finale is None and self._ahead is None:
+            self._compute_ahead(frame)
+        elif self._next_base is None and self._pos < len(self._pending):
             self._next_base = snapshot(self._engine)  # for the next block, in a frame of its own
         self.sent += 1
         self._last_q = frame.q
@@ -514,10 +531,40 @@ class Performer:
             q_before, k, n = q[-1], k + len(q), n - len(q)
         return None
 
+    def _compute_ahead(self, frame: Frame) -> None:
+        """In the background: start computing the block after the pending one (the walk's, no command)
+        in a thread of its own, so that no block's computation holds the clock thread (a posture's
+        move costs ~3 ms a frame)."""
+        k = self._k0 + len(self._pending)
+        ahead = self._ahead = _Ahead(k, self._epoch)
+        engine, q_last, left = snapshot(self._engine), self._pending[-1].q, self._left(k)
+
+        def work() -> None:
+            try:
+                ahead.outcome = self._prepare(engine, k, None, None, q_last, left)
+            except Exception as e:  # noqa: BLE001 - a bug: the block is computed again in the clock thread
+                ahead.outcome = e
+            ahead.done.set()
+        threading.Thread(target=work, name="poda-block", daemon=True).start()
+
+    def _take_ahead(self, k: int) -> bool:
+        """The block computed ahead for frame k, adopted when it is for this walk and passed its checks."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is None or ahead.k != k or ahead.epoch != self._epoch:
+            return False
+        ahead.done.wait()
+        if isinstance(ahead.outcome, _Plan):
+            self._adopt(ahead.outcome)
+            return True
+        return False
+
     def _next_block(self) -> bool:
-        """Compute and check the block after the pending one; when the walk fails the check, a
-        controlled stop from that block's first frame in its place; whether there are frames."""
+        """Compute and check the block after the pending one (or take the one computed ahead); when
+        the walk fails the check, a controlled stop from that block's first frame in its place;
+        whether there are frames."""
         k = self.next_index
+        if self._take_ahead(k):
+            return True
         base = self._next_base if self._next_base is not None else snapshot(self._engine)
         why = self._try(self._engine, k, None, base)
         if why is None:
