@@ -1,5 +1,5 @@
 """`poda play SHOW.toml`: play a show file — a figure and a cue list of live commands at times
-(docs/shows.md) — on the engine, and print what the walk did; with `--rig RIG` stream it to the rig's
+(docs/live.md) — on the engine, and print what the walk did; with `--rig RIG` stream it to the rig's
 servos: the whole show is computed first and pre-flight checked (a cue the engine refuses is refused
 then, before any port opens), then computed again as it is sent. `--record` saves a performance (the
 frames and the commands table) that `poda replay` re-runs to the same frames. Exit status: 0, 130
@@ -27,7 +27,7 @@ from .walk import diagnostics
 def register(sub) -> None:
     p = sub.add_parser("play", help="play a show file (a cue list of live commands) on the engine or a rig",
                        description=__doc__)
-    p.add_argument("show", metavar="SHOW.toml", type=file_name, help="a show file (docs/shows.md)")
+    p.add_argument("show", metavar="SHOW.toml", type=file_name, help="a show file (docs/live.md)")
     p.add_argument("--seconds", type=seconds_flag, default=None, metavar="S",
                    help="how long to play (default: the show's `seconds`); 0 or inf: until Ctrl-C, with --rig")
     add_record_flags(p, "record the performance: frames and commands (an existing file is refused unless "

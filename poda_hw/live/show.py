@@ -1,4 +1,4 @@
-"""Show files: a TOML cue list of times and commands for a figure (format in docs/shows.md).
+"""Show files: a TOML cue list of times and commands for a figure (format in docs/live.md).
 
     figure = "servo_quadruped"     # a shipped figure's name, or a figure file (relative to this file)
     seconds = 12.0                 # optional: the show's length (default: 2 s after the last cue)
