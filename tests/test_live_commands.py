@@ -16,7 +16,7 @@ GOOD = [("speed", 0.1), ("turn", -30), ("gait", "trot"), ("period", 1.5), ("path
 BAD = [("speed", math.nan), ("speed", math.inf), ("speed", -0.1), ("speed", "fast"), ("speed", True),
        ("speed", 10 ** 400), ("turn", 1e9), ("period", 0.0), ("gait", ""), ("gait", "x" * 65),
        ("gait", "a\x00b"), ("gait", 3), ("fly",), (None,), ("look", 1, 2), ("stop", 1), ("posture",),
-       ("posture", "sit", -1), ("path", "")]
+       ("posture", "sit", -1), ("posture", "sit", 0), ("path", "")]
 
 
 @pytest.mark.parametrize("args", GOOD, ids=str)
@@ -58,3 +58,22 @@ def test_the_inbox_keeps_order_counts_rejections_and_stays_bounded():
     assert len(got) == MAX_WAITING and box.dropped == 5 and got[0].command.args == (5.0,)
     box.reject("osc", "/poda/speed: NaN")
     assert box.rejected_counts["osc"] == 1 and box.take() == []
+
+
+def test_speed_0_is_the_controlled_stop_and_a_speed_walks_again():
+    from poda_hw.live.commands import apply
+    from poda_hw.locomotion.engine import Engine
+    from tests.conftest import shipped_figure
+    e = Engine(shipped_figure("servo_quadruped"), rate_hz=50)
+    for _ in range(60):
+        e.step()
+    apply(e, Command.make("speed", 0.0))
+    assert e.state().mode == "stopping"
+    while not e.settled:
+        e.step()
+    apply(e, Command.make("speed", 0.02))
+    assert e.state().mode in ("starting", "walking") and e.gait.speed_mps == 0.02
+    x0 = e.step().body_in_world[0, 3]
+    for _ in range(200):
+        frame = e.step()
+    assert frame.body_in_world[0, 3] > x0 + 0.01          # walking again

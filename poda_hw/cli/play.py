@@ -15,6 +15,7 @@ from ..bridge.recording import Recorder
 from ..bridge.rig import load_rig
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
+from ..live.ahead import ahead
 from ..live.script import Cue, run_script
 from ..live.show import Show, load_show
 from ._bridge import add_record_flags, add_rig_flags, check_preflight, recorder_for, stream_run
@@ -105,6 +106,6 @@ def run_rig(args, show: Show) -> int:
             q = np.array([f.q for f in run_script(show.engine(), show.script, n)])
             check_preflight(rig, q, show.rate_hz, args.force)
             frames = run_script(engine, show.script, None if forever else n, _noting(rec))
-            return stream_run(rig, frames, args, show.rate_hz, rec, signals)
+            return stream_run(rig, ahead(frames), args, show.rate_hz, rec, signals)
         except Interrupted as e:
             return exit_code(e.signum)

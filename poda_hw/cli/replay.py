@@ -15,6 +15,7 @@ from ..bridge.rig import Rig, load_rig
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..config.bounds import MAX_RATE_HZ, MIN_RATE_HZ
 from ..errors import PodaError
+from ..live.ahead import ahead
 from ..live.performance import Performance, check_rerun
 from ..locomotion.engine import Frame
 from ._bridge import add_record_flags, add_rig_flags, check_preflight, recorder_for, stream_run
@@ -103,6 +104,6 @@ def run(args) -> int:
             if perf is None:
                 return stream_run(rig, recorded, args, rate_hz, out, signals)
             told = None if out is None else (lambda k, cue: out.add_command(k, cue.source, cue.command.to_json()))
-            return stream_run(rig, perf.frames(perf.frame_count, told), args, rate_hz, out, signals)
+            return stream_run(rig, ahead(perf.frames(perf.frame_count, told)), args, rate_hz, out, signals)
         except Interrupted as e:
             return exit_code(e.signum)

@@ -1,7 +1,8 @@
 """The live commands: the one vocabulary every input turns into (keyboard, gamepad, OSC, a show file,
 a recorded performance, the Python API), each validated when it is made.
 
-    Command.make("speed", 0.05)          # m/s along the body's heading
+    Command.make("speed", 0.05)          # m/s along the body's heading: walk at it (from a stop or a
+                                         # posture too); speed 0 is the controlled stop
     Command.make("turn", 20.0)           # deg/s, positive turning left (counter-clockwise from +z)
     Command.make("gait", "trot")
     Command.make("period", 1.2)          # s
@@ -42,6 +43,8 @@ _RANGES: dict[str, dict[int, tuple[float, float]]] = {
     "posture": {1: (0.0, bounds.MAX_POSTURE_S)},
     "look": dict.fromkeys(range(3), (-bounds.MAX_PATH_M, bounds.MAX_PATH_M)),
 }
+#: the kinds whose number must be above its range's low end (a posture's seconds: more than none)
+_OPEN_BELOW = frozenset({"posture"})
 _UNITS = {"speed": "m/s", "turn": "deg/s", "period": "s", "posture": "s", "look": "m"}
 KINDS = tuple(_SIGNATURES)
 #: the longest path spec accepted live (a file name or a preset)
@@ -102,9 +105,10 @@ def _argument(kind: str, i: int, code: str, value: Any) -> Any:
         except OverflowError:
             v = math.inf
         lo, hi = _RANGES[kind][i]
-        if not math.isfinite(v) or not lo <= v <= hi:
+        lo_open = kind in _OPEN_BELOW
+        if not math.isfinite(v) or not (lo < v if lo_open else lo <= v) or not v <= hi:
             raise PodaError(f"command {kind}: {value!r} {_UNITS[kind]} is out of range; it must be a finite "
-                            f"number in [{lo:g}, {hi:g}]")
+                            f"number in {'(' if lo_open else '['}{lo:g}, {hi:g}]")
         return v
     limit = bounds.MAX_NAME_CHARS if code == "s" else MAX_SPEC_CHARS
     if not isinstance(value, str) or not value.strip() or len(value) > limit \
@@ -118,8 +122,12 @@ def apply(engine: Any, command: Command) -> None:
     """Apply a valid command (not `estop`, which is the stream's: torque off at once) to `engine`;
     PodaError, the engine unchanged, when the engine refuses it."""
     k, a = command.kind, command.args
-    if k == "speed":
+    if k == "speed" and a[0] == 0.0:
+        engine.stop()
+    elif k == "speed":
         engine.command(speed=a[0])
+        if engine.state().mode in ("stopping", "standing", "posing"):
+            engine.start()
     elif k == "turn":
         engine.command(turn_rate_dps=a[0])
     elif k == "gait":
