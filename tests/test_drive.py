@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from poda_hw.bridge.recording import load
-from poda_hw.bridge.rig import load_rig
+from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.cli import _drivers as drivers_cli
 from poda_hw.cli import drive, main
 from poda_hw.live.commands import Command
@@ -44,8 +44,12 @@ def scripted(monkeypatch, script: list[tuple[str, tuple]]) -> None:
 
 def run_cli(argv: list[str]) -> tuple[int, str]:
     err = io.StringIO()
-    with redirect_stderr(err), redirect_stdout(io.StringIO()):
-        code = main(argv)
+    RUNNING.set()
+    try:
+        with redirect_stderr(err), redirect_stdout(io.StringIO()):
+            code = main(argv)
+    finally:
+        RUNNING.clear()
     return code, err.getvalue()
 
 
@@ -118,6 +122,16 @@ class BusWatch:
         servo.bus_write = bus_write
 
 
+RUNNING = threading.Event()   # set while run_cli runs: a test thread's SIGINT must not outlive its test
+
+
+def sigint_while_running() -> None:
+    """SIGINT to this process, if `poda drive` still runs (a thread whose test failed early must not
+    interrupt the next test)."""
+    if RUNNING.is_set():
+        os.kill(os.getpid(), signal.SIGINT)
+
+
 def drive_with_sigints(monkeypatch, tmp_path, gaps_s: list[float]) -> tuple[int, str, BusWatch, list[float]]:
     """`poda drive` on the emulated bus, SIGINT sent 1.5 s after torque on and again after each gap;
     (exit, stderr, the watch, the times the signals were sent)."""
@@ -131,7 +145,7 @@ def drive_with_sigints(monkeypatch, tmp_path, gaps_s: list[float]) -> tuple[int,
         for gap in [0.0, *gaps_s]:
             time.sleep(gap)
             sent.append(time.perf_counter())
-            os.kill(os.getpid(), signal.SIGINT)
+            sigint_while_running()
     t = threading.Thread(target=signals, daemon=True)
     t.start()
     code, err = run_cli(["drive", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--period",
@@ -213,7 +227,7 @@ def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_p
             time.sleep(1.0)
             sock.sendto(dgram, opened[0].address)
         time.sleep(5.0)
-        os.kill(os.getpid(), signal.SIGINT)
+        sigint_while_running()
         sock.close()
     t = threading.Thread(target=session, daemon=True)
     t.start()
@@ -276,11 +290,16 @@ def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_
             time.sleep(gap)
             client.send_message(address, list(args))
         time.sleep(6.0)
-        os.kill(os.getpid(), signal.SIGINT)
+        sigint_while_running()
     t = threading.Thread(target=session, daemon=True)
     t.start()
     out = tmp_path / "session.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--gait",
+    # a 1 s bus watchdog, not 100 ms: the start of a posture's move costs ~0.2 s of the engine (computed
+    # ahead in a thread of its own), and on a loaded test machine twice that, past the 100 ms watchdog
+    # (the run then stops safely, exit 3: issue 18's to make cheaper)
+    rig_file = tmp_path / "dxl_quadruped.toml"
+    rig_file.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 1000"))
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", str(rig_file), "--port", "emulated", "--gait",
                          "trot", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
                          "osc:127.0.0.1:0", "--record", str(out)])
     t.join(10)

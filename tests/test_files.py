@@ -66,7 +66,7 @@ def test_a_signal_during_the_recording_save_keeps_the_old_file(tmp_path, monkeyp
     out = _old(tmp_path / "rec.npz")
     rec = Recorder(["a.j"], ["a"], 100.0, beside=out)
     for k in range(3 * CHUNK_ROWS // 2):
-        rec.add(types.SimpleNamespace(t=k / 100, body_in_world=np.eye(4), q=np.array([0.1]),
+        rec.add(types.SimpleNamespace(index=k, t=k / 100, body_in_world=np.eye(4), q=np.array([0.1]),
                                       feet_in_world=np.zeros((1, 3)), contact=np.array([True]),
                                       residual_m=np.array([0.0])))
     real = np.lib.format.write_array
