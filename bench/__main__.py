@@ -1,7 +1,7 @@
 """`python -m bench` (make bench): the benchmark suite of issue 8, printed as markdown tables and written
 to bench/results.json (medians of repeated timings, ratios, the issue's targets met or missed).
 
-    python -m bench [--quick] [--only engine,setup,ik,stream,memory] [--out bench/results.json]
+    python -m bench [--quick] [--only engine,setup,live,ik,stream,memory] [--out bench/results.json]
                     [--frames 1000000] [--engine-seconds 20]
 
 Sections: engine frames/s for every shipped figure (bench/engine_fps.py); engine set-up, live commands
@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import setup
+from . import osc_latency, setup
 
-SECTIONS = ("engine", "setup", "ik", "stream", "memory")
+SECTIONS = ("engine", "setup", "live", "ik", "stream", "memory")
 
 
 def _engine_table(r) -> list[str]:
@@ -118,6 +118,11 @@ def _targets(results) -> list[str]:
         lines.append(f"| re-validating command ≤ {su['command_target_s'] * 1e3:.0f} ms (issue 18) | worst "
                      f"{row['figure']} {kind} {row['command_s'][kind] * 1e3:.1f} ms | "
                      f"{'yes' if all(r['command_met'] for r in rows) else 'NO'} |")
+    lv = results.get("live")
+    if lv:
+        lines.append(f"| OSC message → first goals that differ, p99 ≤ one frame + the write at {lv['rate_hz']:g} Hz "
+                     f"(issue 14) | p50 {lv['p50_s'] * 1e3:.0f} ms, p99 {lv['p99_s'] * 1e3:.0f} ms | "
+                     f"{'yes' if lv['p99_s'] <= lv['target_s'] + 0.002 else 'NO'} |")
     st = results.get("stream", {}).get("target")
     if st:
         lines.append(f"| stream ≥ 90 % of the wire limit | {st['of_wire_limit']:.0%} | "
@@ -137,6 +142,7 @@ def _targets(results) -> list[str]:
 #: each section's markdown table: title, function of its results
 TABLES = {"engine": ("Engine frames per second", _engine_table),
           "setup": ("Engine set-up and live commands (medians)", setup.table),
+          "live": ("Live latency (OSC → servo goals)", osc_latency.table),
           "ik": ("Leg IK step", _ik_table), "stream": ("Stream rate", _stream_table),
           "memory": ("Memory", _memory_table)}
 
@@ -172,6 +178,9 @@ def main(argv=None) -> int:
     if "setup" in only:
         print("engine set-up, live commands, deep copy:", flush=True)
         results["setup"] = setup.run(5 if args.quick else 15)
+    if "live" in only:
+        print("live latency, OSC message to the servos' goals:", flush=True)
+        results["live"] = osc_latency.run(8 if args.quick else 20)
     if "ik" in only:
         from . import ik_step
         print("leg IK step, PODA animal:", flush=True)
