@@ -182,8 +182,9 @@ class Engine:
 
     #: the velocity steering in force (`command(turn_rate_dps=...)`), None on a fixed path
     _steer: Steer | None = None
-    #: the heights the last command taken was checked for (`checked_height_m`), None before any
-    _checked: tuple[np.ndarray, np.ndarray] | None = None
+    #: the heights the walk in force was checked for (`checked_height_m`): the start's, then the last
+    #: command taken's
+    _checked: tuple[np.ndarray, np.ndarray]
 
     def __init__(self, figure: Figure, gait: str | Gait | None = None, path: str | BodyPath | None = None,
                  speed: float | None = None, rate_hz: float = 100.0, *, stroke: float | None = None,
@@ -241,6 +242,8 @@ class Engine:
         self._rest_pose = np.eye(4)
         #: the posture being moved to or held (None when standing or walking)
         self.posture_name: str | None = None
+        # the start's range, kept: a stop's body would answer its braking's
+        self._checked = self.body.vertical_range(0.0, self.gait.period_s)
         self._start()
 
     # -- the walk plan -------------------------------------------------------------------------
@@ -532,8 +535,6 @@ class Engine:
         walk in force was checked for (`WalkPlan.check`'s range): the start's bounce over a period, or
         that of the last command taken over its cross-fade and a period of its rhythm. The body stays
         inside it (to the sampling of a period in 200 points)."""
-        if self._checked is None:
-            return self.body.vertical_range(0.0, self.gait.period_s)
         return self._checked
 
     def _commanded_gait(self, gait: str | Gait | None, speed: float | None, period: float | None,
