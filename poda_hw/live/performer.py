@@ -109,7 +109,8 @@ class SpeedCheck:
 Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
 
 
-#: a command is checked this many gait periods past its block (discarding the frames)
+#: a command is checked this many (new) gait periods past its block, plus one of the walk before it
+#: (discarding the frames)
 PROBE_PERIODS = 2.0
 #: the longest a controlled stop may take to settle (s)
 MAX_FINALE_S = 60.0
@@ -485,6 +486,7 @@ class Performer:
         before k), and for a command the probe past it: the `_Plan`, or why not. `base`: a snapshot of
         `at` already taken (with no command); `left`: frames still to hand out from k (None: no end).
         Reads nothing of the performer's that changes: the background's thread runs it too."""
+        old_s = at.gait.period_s
         try:
             if command is not None:
                 apply(at, command)
@@ -497,7 +499,7 @@ class Performer:
         q = np.array([f.q for f in frames])
         why = self._judge(q_before, q, k, at.figure.joint_names)
         if why is None and command is not None:
-            why = self._probe(at, frames[-1], k + n, None if left is None else left - n)
+            why = self._probe(at, frames[-1], k + n, None if left is None else left - n, old_s)
         return why if why is not None else _Plan(at, base, frames, k)
 
     def _adopt(self, plan: _Plan) -> None:
@@ -512,11 +514,12 @@ class Performer:
             return f"joint {names[int(np.flatnonzero(self.driven)[i])]} is not finite at frame {k + int(j)}"
         return self.check(q_before, q, k) if self.check is not None else None
 
-    def _probe(self, at: Engine, last: Frame, k: int, left: int | None) -> object | None:
+    def _probe(self, at: Engine, last: Frame, k: int, left: int | None, old_s: float) -> object | None:
         """A command's effect outlasts a block (a new gait or period reaches each leg at its next
-        mid-stance): check PROBE_PERIODS gait periods past the block `at` ends at (frame k, after
+        mid-stance, up to an old period later): check PROBE_PERIODS new periods and the old one (old_s,
+        s) past the block `at` ends at (frame k, after
         `last`; `left` frames still to come, None: no end) on a copy, keeping none of it."""
-        n = int(np.ceil(PROBE_PERIODS * at.gait.period_s * at.rate_hz))
+        n = int(np.ceil((PROBE_PERIODS * at.gait.period_s + old_s) * at.rate_hz))
         if left is not None:
             n = min(n, left)
         probe, q_before = snapshot(at), last.q
