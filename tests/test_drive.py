@@ -193,6 +193,19 @@ def test_a_second_ctrl_c_turns_torque_off_at_once(monkeypatch, tmp_path):
     print(f"second Ctrl-C to torque off: {took_s * 1e3:.1f} ms")
 
 
+def inputs_opened(monkeypatch) -> list:
+    """The inputs `poda drive` opens (poda_hw.live.inputs), kept as they open: a test's client reads an
+    OSC server's address from them."""
+    opened: list = []
+    real = drive.open_input
+
+    def open_input(*args, **kw):
+        opened.append(real(*args, **kw))
+        return opened[-1]
+    monkeypatch.setattr(drive, "open_input", open_input)
+    return opened
+
+
 def osc(address: str, *args: float | str) -> bytes:
     """An OSC 1.0 message (floats as f, strings as s; spec: opensoundcontrol.org, OSC 1.0)."""
     def padded(b: bytes) -> bytes:
@@ -211,13 +224,7 @@ def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_p
     Ctrl-C after the stop ends with torque off, exit 130."""
     pytest.importorskip("pythonosc", reason="pythonosc not installed: pip install 'poda_hw[live]'")
     watch = BusWatch(monkeypatch)
-    opened: list = []
-    real = drive.open_input
-
-    def open_input(*args, **kw):
-        opened.append(real(*args, **kw))
-        return opened[-1]
-    monkeypatch.setattr(drive, "open_input", open_input)
+    opened = inputs_opened(monkeypatch)
 
     def session():
         if not watch.torque_on.wait(60):
@@ -267,20 +274,15 @@ SESSION = [(1.0, "/poda/start", ()), (1.0, "/poda/speed", (0.03,)), (1.5, "/poda
 def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_command(monkeypatch, tmp_path):
     """issue 14's "done when": `poda drive servo_quadruped --rig dxl_quadruped --port emulated --input osc`
     follows a session a separate OSC client sends (start, speed, turn, gait, sit, stand, stop). Each
-    command takes effect (the commands table, from osc, in order); the goals the emulated servo received
+    command takes effect (the commands table, from osc, in order) but the gait change, which the servos
+    cannot follow and which is refused in one line; the goals the emulated servo received
     are the frames sent; a re-run of the recorded performance gives those frames; and each command
     (but start and stop, which a walking or standing puppet already does) changes the goals from the run
     without it."""
     pytest.importorskip("pythonosc", reason="pythonosc not installed: pip install 'poda_hw[live]'")
     from pythonosc.udp_client import SimpleUDPClient
     watch = BusWatch(monkeypatch)
-    opened: list = []
-    real = drive.open_input
-
-    def open_input(*args, **kw):
-        opened.append(real(*args, **kw))
-        return opened[-1]
-    monkeypatch.setattr(drive, "open_input", open_input)
+    opened = inputs_opened(monkeypatch)
 
     def session():
         if not watch.torque_on.wait(60):
