@@ -114,6 +114,9 @@ Check = Callable[[np.ndarray | None, np.ndarray, int], object | None]
 PROBE_PERIODS = 2.0
 #: the longest a controlled stop may take to settle (s)
 MAX_FINALE_S = 60.0
+#: in the background, the longest the clock thread waits for the block computed ahead before it computes
+#: the block itself (s)
+AHEAD_WAIT_S = 1.0
 #: in the background, the controlled stop's frames are prepared whole; not ready within this (s), the
 #: standing stop in their place (computed block by block in the clock thread: it is quick)
 FINALE_PREPARE_S = 3.0
@@ -555,7 +558,8 @@ class Performer:
         ahead, self._ahead = self._ahead, None
         if ahead is None or ahead.k != k or ahead.epoch != self._epoch:
             return False
-        ahead.done.wait()
+        if not ahead.done.wait(AHEAD_WAIT_S):
+            return False          # not ready: computed here (the stream's signal checks go on after it)
         if isinstance(ahead.outcome, _Plan):
             self._adopt(ahead.outcome)
             return True
