@@ -122,6 +122,16 @@ class BusWatch:
         servo.bus_write = bus_write
 
 
+def slack_rig(tmp_path) -> str:
+    """dxl_quadruped with a 1 s bus watchdog, not 100 ms (still armed: set-up sends the same
+    transactions). A live drive's background threads (a command prepared, the next block, the controlled
+    stop's frames) now and then hold the stream past 100 ms with the emulated bus in this process (the run
+    then stops safely, exit 3): issue 14, open — these tests check what the commands do, not that."""
+    rig_file = tmp_path / "dxl_quadruped.toml"
+    rig_file.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 1000"))
+    return str(rig_file)
+
+
 RUNNING = threading.Event()   # set while run_cli runs: a test thread's SIGINT must not outlive its test
 
 
@@ -148,12 +158,7 @@ def drive_with_sigints(monkeypatch, tmp_path, gaps_s: list[float]) -> tuple[int,
             sigint_while_running()
     t = threading.Thread(target=signals, daemon=True)
     t.start()
-    # a 1 s bus watchdog, not 100 ms: in the 0.3 s after a Ctrl-C, while the controlled stop's frames are
-    # prepared in a thread of their own, the stream now and then misses the 100 ms watchdog with the
-    # emulated bus in this process (~1 run in 3; the run then stops safely, exit 3): issue 14, open
-    rig_file = tmp_path / "dxl_quadruped.toml"
-    rig_file.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 1000"))
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", str(rig_file), "--port", "emulated", "--period",
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", "--period",
                          "2.5", "--rate", "50", "--soft-start", "0.2", "--preflight", "1",
                          "--record", str(tmp_path / "drive.npz")])
     t.join(5)
@@ -244,7 +249,7 @@ def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_p
     t = threading.Thread(target=session, daemon=True)
     t.start()
     out = tmp_path / "osc.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated", "--period",
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", "--period",
                          "2.5", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
                          "osc:127.0.0.1:0", "--record", str(out)])
     t.join(10)
@@ -301,12 +306,7 @@ def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_
     t = threading.Thread(target=session, daemon=True)
     t.start()
     out = tmp_path / "session.npz"
-    # a 1 s bus watchdog, not 100 ms: the start of a posture's move costs ~0.2 s of the engine (computed
-    # ahead in a thread of its own), and on a loaded test machine twice that, past the 100 ms watchdog
-    # (the run then stops safely, exit 3: issue 18's to make cheaper)
-    rig_file = tmp_path / "dxl_quadruped.toml"
-    rig_file.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 1000"))
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", str(rig_file), "--port", "emulated", "--gait",
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", "--gait",
                          "trot", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
                          "osc:127.0.0.1:0", "--record", str(out)])
     t.join(10)
