@@ -216,6 +216,18 @@ def inputs_opened(monkeypatch) -> list:
     return opened
 
 
+def drive_over_osc(session, tmp_path, out, walk_flags: list[str]) -> tuple[int, str]:
+    """`poda drive servo_quadruped` on the emulated (slack) rig at 50 Hz with OSC input, recording to
+    `out`, while `session()` (a test's OSC client) runs in a thread; (exit, stderr)."""
+    t = threading.Thread(target=session, daemon=True)
+    t.start()
+    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", *walk_flags,
+                         "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input", "osc:127.0.0.1:0",
+                         "--record", str(out)])
+    t.join(10)
+    return code, err
+
+
 def osc(address: str, *args: float | str) -> bytes:
     """An OSC 1.0 message (floats as f, strings as s; spec: opensoundcontrol.org, OSC 1.0)."""
     def padded(b: bytes) -> bytes:
@@ -246,13 +258,8 @@ def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_p
         time.sleep(5.0)
         sigint_while_running()
         sock.close()
-    t = threading.Thread(target=session, daemon=True)
-    t.start()
     out = tmp_path / "osc.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", "--period",
-                         "2.5", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
-                         "osc:127.0.0.1:0", "--record", str(out)])
-    t.join(10)
+    code, err = drive_over_osc(session, tmp_path, out, ["--period", "2.5"])
     assert code == 130, err
     assert "OSC on udp 127.0.0.1:" in err
     rec = load(out)
@@ -303,13 +310,8 @@ def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_
             client.send_message(address, list(args))
         time.sleep(6.0)
         sigint_while_running()
-    t = threading.Thread(target=session, daemon=True)
-    t.start()
     out = tmp_path / "session.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--rig", slack_rig(tmp_path), "--port", "emulated", "--gait",
-                         "trot", "--rate", "50", "--soft-start", "0.2", "--preflight", "1", "--input",
-                         "osc:127.0.0.1:0", "--record", str(out)])
-    t.join(10)
+    code, err = drive_over_osc(session, tmp_path, out, ["--gait", "trot"])
     assert code == 130, err
     rec = load(out)
     got = [(str(s), json.loads(str(j))) for s, j in zip(rec.command_source, rec.command_json)]
