@@ -43,15 +43,16 @@ class BusFault(PodaError):
     `kind` is a key of FAULT_KINDS; `code` the SDK's result code (e.g. dynamixel_sdk COMM_RX_TIMEOUT
     −3001, COMM_RX_CORRUPT −3002; scservo_sdk −6, −7) or None for an OS-level port failure; `error` the
     status packet's error byte (Dynamixel 2.0: bit 7 = hardware alert); `servo_id` None for a
-    broadcast or a bus-wide failure.
+    broadcast or a bus-wide failure; `what`, where given, says in the transport's own words what
+    FAULT_KINDS says for a servo wire (an I²C NACK is a "timeout": no device answered).
     """
 
     def __init__(self, bus: str, servo_id: int | None, kind: str, code: int | None = None,
-                 error: int = 0, detail: str = ""):
+                 error: int = 0, detail: str = "", what: str = ""):
         self.bus, self.servo_id, self.kind, self.code, self.error, self.detail = (
             bus, servo_id, kind, code, error, detail)
         who = f"bus '{bus}'" + (f": servo {servo_id}" if servo_id is not None else "")
-        what = FAULT_KINDS[kind]
+        what = what or FAULT_KINDS[kind]
         if kind == "error":
             what += f" (error byte 0x{error:02X})"
         if detail:

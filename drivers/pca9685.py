@@ -112,13 +112,17 @@ class PCA9685Driver(PwmBoardDriver):
         self.torque_on = False
 
     def _io(self, fn, *args):
-        """One I²C transaction; OSError → BusFault (a NACK: 'timeout', no device at the address)."""
+        """One I²C transaction; OSError → BusFault: a NACK (i2c-dev's EREMOTEIO, ENXIO or EIO) is a
+        'timeout' saying that nothing answers at the address, any other error a 'port' fault."""
         try:
             return fn(self.address, *args)
         except OSError as e:
-            kind = "timeout" if e.errno in (errno.EREMOTEIO, errno.ENXIO, errno.EIO) else "port"
-            raise BusFault(self.bus.name, None, kind, detail=f"I²C {self.path} address 0x{self.address:02X}: {e}") \
-                from None
+            where = f"I²C bus {self.path}, address 0x{self.address:02X}"
+            if e.errno in (errno.EREMOTEIO, errno.ENXIO, errno.EIO):
+                raise BusFault(self.bus.name, None, "timeout", what=f"no device answers at {where}", detail=(
+                    f"{e.strerror or e}: check the PCA9685's power (VCC), SDA/SCL and its address jumpers; "
+                    f"i2cdetect -y {self.path.rsplit('-', 1)[-1]} lists the addresses that answer")) from None
+            raise BusFault(self.bus.name, None, "port", detail=f"{where}: {e}") from None
 
     def identify(self) -> list[ServoInfo]:
         """The board answers at its address (a read of MODE1); the servos cannot be asked."""

@@ -209,6 +209,16 @@ def test_a_fault_stops_the_stream_and_every_channel_ends_full_off(rig, frames, s
     assert all_full_off(board)
 
 
+def test_a_board_absent_at_its_address_is_one_line_naming_the_bus_and_address(rig):
+    i2c = EmulatedSMBus({0x41: PCA9685()})  # jumpered to 0x41; the rig's port says 0x40
+    d = PCA9685Driver(rig.buses[0], serial_factory=lambda: i2c)
+    with Stream(rig, [d], StreamOptions(rate_hz=RATE, soft_start_s=0.1)) as s, pytest.raises(PodaError) as e:
+        s.open()
+    line = str(e.value)
+    assert line.startswith("bus 'main': no device answers at I²C bus /dev/i2c-1, address 0x40 (") and "\n" not in line
+    assert "address jumpers" in line and "i2cdetect -y 1" in line
+
+
 def test_reads_are_refused_not_invented(rig):
     _, d, _ = board_and_driver(rig)
     d.open()
