@@ -23,6 +23,7 @@ class FeetechDriver(SdkDriver):
     sdk_module = "scservo_sdk"
     extra = "feetech"
     sync_read_protocols = ("sts",)
+    max_id = 253  # STS3215 datasheet and memory table: ID 0-253
 
     @classmethod
     def check_buses(cls, buses: list[BusSpec]) -> list[tuple[int, str]]:

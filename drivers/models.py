@@ -48,7 +48,6 @@ class ServoModel:
     load_sign_bit: int | None = None  # sign-magnitude bit of the load field; None: two's complement
     bauds: tuple[int, ...] = ()  # the bit rates its Baud Rate register can select, bps
     baud_codes: tuple[int, ...] = ()  # the Baud Rate register's value for each of `bauds`, in order
-    disputed_bauds: tuple[int, ...] = ()  # rates whose Baud Rate value the sources disagree on (never written)
     id_reg: Reg | None = None  # the ID register (EEPROM)
     baud_rate: Reg | None = None  # the Baud Rate register (EEPROM)
     led: Reg | None = None  # None: no LED the host can switch (Feetech STS/SCS)
@@ -87,8 +86,12 @@ def _rpm(rpm: float) -> float:
 # control table "Baud Rate (8)" (ROBOTIS-GIT/emanual
 # _includes/en/dxl/control_table_baudrate_2.md: XL330 0-6 up to 4M, the other X models 0-7 up to 4.5M).
 # AX-12A: "Baud Rate (4)", 2 Mbps / (value + 1), the e-manual's listed settings up to its 1 Mbps maximum
-# (_includes/dxl/control_table_baudrate.md). Feetech STS and SCS: the eight codes of FTServo's SMS_STS.h
-# and SCSCL.h (SMS_STS_1M .. SMS_STS_38400, SCSCL_1M .. SCSCL_38400).
+# (_includes/dxl/control_table_baudrate.md). Feetech STS and SCS, Baud Rate (6): 0 = 1 M, 1 = 500 k,
+# 2 = 250 k, 3 = 128 k, 4 = 115 200, 5 = 76 800, 6 = 57 600, 7 = 38 400 — every Feetech source agrees:
+# the SMS_STS.h and SCSCL.h baud defines of Feetech's FTServo library (SMS_STS_1M = 0 ... SMS_STS_38400 = 7,
+# e.g. its 2021.12.8 SMS_STS.h) and of its Python SDK's sms_sts.py, the STS memory table's Baud Rate row,
+# and the STS3215 datasheet's "38400bps ~ 1 Mbps". lerobot's feetech tables (5 = 57 600, 6 = 38 400,
+# 7 = 19 200) contradict that datasheet (19 200 is below its slowest rate) and are not followed.
 X430_BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
 XL330_BAUDS = X430_BAUDS[:-1]
 AX_BAUDS = (9600, 19200, 57600, 115200, 200_000, 250_000, 400_000, 500_000, 1_000_000)
@@ -97,11 +100,9 @@ X430_CODES = (0, 1, 2, 3, 4, 5, 6, 7)
 XL330_CODES = X430_CODES[:-1]
 AX_CODES = tuple(round(2_000_000 / b) - 1 for b in AX_BAUDS)  # 207, 103, 34, 16, 9, 7, 4, 3, 1
 FEETECH_CODES = (7, 6, 5, 4, 3, 2, 1, 0)  # SMS_STS_38400 = 7 ... SMS_STS_1M = 0
-# ... but lerobot's feetech tables (STS_SMS_SERIES_BAUDRATE_TABLE, SCS_SERIES_BAUDRATE_TABLE) give 5 = 57 600,
-# 6 = 38 400, 7 = 19 200 where FTServo (and Waveshare's STservo SDK) give 5 = 76 800, 6 = 57 600, 7 = 38 400.
-FEETECH_DISPUTED = (38400, 57600, 76800)
 # IDs: X series ID (7) 0-252 (e-manual control_table_id: 253 is reserved, 254 broadcast); AX-12A ID (3)
-# and Feetech ID (5) 0-253 (AX-12A e-manual; Feetech memory table: 254 = 0xFE broadcast).
+# and Feetech ID (5) 0-253 (AX-12A e-manual; Feetech memory table: 254 = 0xFE broadcast); LX-16A 0-253
+# (HiWonder's protocol: 254 broadcast).
 
 
 def _x_series(name: str, model_number: int, rpm: float, load_unit: str, bauds: tuple[int, ...],
@@ -127,7 +128,7 @@ def _feetech(name: str, protocol: str, model_number: int, ticks: int, range_deg:
         min_position_limit=(9, 2), max_position_limit=(11, 2), torque_enable=(40, 1),
         goal_position=(42, 2), present_position=(56, 2), temperature=(63, 1), load=(60, 2),
         load_unit="0.1 %", hardware_error=(65, 1), load_sign_bit=10, bauds=FEETECH_BAUDS,
-        baud_codes=FEETECH_CODES, disputed_bauds=FEETECH_DISPUTED, id_reg=(5, 1), baud_rate=(6, 1), max_id=253,
+        baud_codes=FEETECH_CODES, id_reg=(5, 1), baud_rate=(6, 1), max_id=253,
         **kw,
     )
 
@@ -156,10 +157,15 @@ MODELS: dict[str, ServoModel] = {m.name: m for m in (
     # number on the wire (0 here). Speed: 0.18 s/60° at 6 V (0.16 s at 7.4 V: the slower rating is kept;
     # HiWonder's LX-16A specifications).
     ServoModel(name="LX-16A", protocol="lx16a", model_number=0, ticks=1001, range_deg=240.24, centre_ticks=500,
-               wraps=False, max_speed_rad_s=math.radians(60.0) / 0.18, bauds=(115_200,)),
+               wraps=False, max_speed_rad_s=math.radians(60.0) / 0.18, bauds=(115_200,), max_id=253),
 )}
 
 BY_NUMBER: dict[tuple[str, int], ServoModel] = {(m.protocol, m.model_number): m for m in MODELS.values()}
+
+
+def protocol_max_id(protocol: str) -> int | None:
+    """The highest servo id any model of `protocol` takes (None: no servo model speaks it, e.g. "pwm")."""
+    return max((m.max_id for m in MODELS.values() if m.protocol == protocol and m.protocol != "pwm"), default=None)
 
 
 def model_name(protocol: str, model_number: int) -> str:

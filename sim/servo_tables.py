@@ -309,7 +309,9 @@ _AX_TABLE = tuple(
 
 # --- Feetech STS / SCS -----------------------------------------------------------------------------------
 
-STS_BAUD = {0: 1_000_000, 1: 500_000, 2: 250_000, 3: 128_000, 4: 115200}  # codes 5-7 differ between sources
+# Feetech STS memory table, Baud Rate (6): 0-7 = 1 M, 500 k, 250 k, 128 k, 115 200, 76 800, 57 600, 38 400
+# (the STS3215 datasheet: 38 400 bps to 1 Mbps)
+STS_BAUD = {0: 1_000_000, 1: 500_000, 2: 250_000, 3: 128_000, 4: 115200, 5: 76800, 6: 57600, 7: 38400}
 
 
 def _feetech_table(number: int, sts: bool) -> tuple[Register, ...]:

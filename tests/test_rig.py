@@ -197,3 +197,31 @@ def test_the_default_rate_is_100_hz_or_what_the_rigs_wire_keeps_with_a_margin():
     assert lx.default_rate_hz() == 20.0 and lx.default_rate_hz(feedback_every=4) == 35.0
     lx.check_rate(lx.default_rate_hz())
     lx.check_rate(lx.default_rate_hz(4), 4)
+
+
+#: (shipped rig, its first joint's id text, the highest id its protocol or board takes, what a higher one says)
+ID_RANGES = [
+    ("dxl_quadruped", "abduct = { id =  1,", 252, "protocol 2.0 ids run 0..252"),
+    ("ax_hexapod", "coxa   = { id =  1,", 253, "protocol 1.0 ids run 0..253"),
+    ("sts_quadruped", "abduct = { id =  1,", 253, "protocol sts ids run 0..253"),
+    ("lx16a_hexapod", "coxa   = { id =  1,", 253, "protocol lx16a ids run 0..253"),
+    ("pwm_quadruped", "abduct = { id =  0,", 15, "driver pca9685 has channels 0..15"),
+    ("maestro_quadruped", "knee   = { id = 11,", 11, "the Mini Maestro 12 has channels 0..11"),
+]
+
+
+@pytest.mark.parametrize("name, first, top, says", ID_RANGES, ids=[r[0] for r in ID_RANGES])
+def test_each_protocol_and_board_takes_its_own_id_range(tmp_path, name, first, top, says):
+    """The highest id of the protocol (or channel of the board) loads; one more is one line naming the
+    file, the line and the key."""
+    text = shipped_text(name)
+    assert first in text
+    line = next(k + 1 for k, t in enumerate(text.splitlines()) if first in t)
+    ok = write_rig(tmp_path, text.replace(first, first.rsplit("=", 1)[0] + f"= {top},", 1), f"{name}.toml")
+    assert any(j.id == top for j in load_rig(ok).joints)
+    bad = write_rig(tmp_path, text.replace(first, first.rsplit("=", 1)[0] + f"= {top + 1},", 1), f"{name}_bad.toml")
+    with pytest.raises(ConfigError) as e:
+        load_rig(bad)
+    (p,) = e.value.problems
+    assert str(p).startswith(f"{bad}:{line}: ") and p.key.endswith(".id") and says in p.message, str(p)
+    assert f"id {top + 1}" in p.message or f"channel {top + 1}" in p.message

@@ -113,11 +113,13 @@ def test_setup_asks_before_it_writes(answer, changed, monkeypatch, capsys):
     pytest.param(["--protocol", "2", "--id", "1", "--new-id", "253"], "--new-id 253", "ids run 0..252",
                  marks=pytest.mark.dynamixel),
     pytest.param(["--protocol", "2", "--id", "1", "--new-baud", "4500000"], "--new-baud 4500000",
+                 "dynamixel_sdk cannot open a port at 4500000 baud", marks=pytest.mark.dynamixel),
+    pytest.param(["--protocol", "2", "--id", "1", "--new-baud", "1234"], "--new-baud 1234",
                  "no protocol 2.0 servo poda can reach", marks=pytest.mark.dynamixel),
     pytest.param(["--protocol", "1", "--id", "1", "--new-baud", "2000000"], "--new-baud 2000000",
                  "bauds: 9600, 19200, 57600, 115200, 500000, 1000000", marks=pytest.mark.dynamixel),
     pytest.param(["--protocol", "sts", "--id", "1", "--new-baud", "76800"], "--new-baud 76800",
-                 "no protocol sts servo", marks=pytest.mark.feetech),
+                 "the STS3215 can run at it, but scservo_sdk cannot open", marks=pytest.mark.feetech),
     pytest.param(["--protocol", "sts", "--blink", "254"], "--blink", "254", marks=pytest.mark.feetech),
     pytest.param(["--id", "1", "--new-id", "2"], "--protocol", "say which protocol"),
     pytest.param(["--new-id", "2"], "--new-id", "--id"),
@@ -133,12 +135,14 @@ def test_setup_refuses_an_id_or_baud_the_protocol_or_model_cannot_take(args, fla
 
 
 @pytest.mark.feetech
-def test_setup_will_not_write_a_feetech_baud_whose_value_the_sources_dispute(capsys):
+def test_setup_writes_feetechs_own_baud_codes_below_115200(capsys):
+    """Baud Rate 6 = 57 600, 7 = 38 400 (Feetech's SMS_STS.h and memory table; drivers/models.py)."""
     with EmulatedBus("sts", {1: "STS3215"}, instant=True) as bus:
-        assert setup(bus.open_pty(), "--protocol", "sts", "--id", "1", "--new-baud", "57600", "--yes") == 1
-        line = one_line(capsys)
-        assert "--new-baud 57600: the sources disagree on the STS3215's Baud Rate value" in line
-        assert "115200, 128000, 250000, 500000, 1000000" in line and bus.servos[0].baud_bps() == 1_000_000
+        port = bus.open_pty()
+        for baud, code in ((57600, 6), (38400, 7)):
+            assert setup(port, "--protocol", "sts", "--id", "1", "--new-baud", str(baud), "--yes") == 0
+            assert (bus.servo(1).read(6, 1), bus.servo(1).baud_bps()) == (code, baud)
+            assert f"{baud} baud" in capsys.readouterr().out
 
 
 @pytest.mark.dynamixel

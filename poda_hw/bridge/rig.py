@@ -33,7 +33,7 @@ from ..config.bounds import DEFAULT_RATE_HZ, MAX_ANGLE_DEG, MAX_RATE_HZ, MIN_RAT
 from ..config.schema import Source, Table
 from ..config.untrusted import Unreadable, read_text
 from ..drivers.base import BusSpec, Driver, ServoSpec
-from ..drivers.models import MODELS, PWM_MODELS, ServoModel, pwm_servo
+from ..drivers.models import MODELS, PWM_MODELS, ServoModel, protocol_max_id, pwm_servo
 from ..drivers.registry import load_driver
 from ..errors import ConfigError, PodaError, Problem
 from ..figure.loader import load_figure, resolve_figure, resolve_shipped, shipped
@@ -42,7 +42,6 @@ from .mounting import MAX_OFF_AXIS_DEG, joint_axes, mounting_sign, named, parse_
 
 ON_FAULT = ("torque_off", "hold")
 PROTOCOL_ALIASES = {"2": "2.0", "2.0": "2.0", "1": "1.0", "1.0": "1.0", "sts": "sts", "scs": "scs", "lx16a": "lx16a"}
-MAX_ID = 252
 MAX_CALIBRATION_BYTES = 1 << 20
 #: a zero offset is at most a full turn of the finest servo here (ticks)
 MAX_OFFSET_TICKS = max(m.ticks for m in MODELS.values())
@@ -280,12 +279,20 @@ class _Bus:
     board: str | None  # the controller board's model (drivers with `boards`)
     fast_sync_read: bool | None  # Dynamixel 2.0: positions by Fast Sync Read where the servos can
 
-    @property
-    def max_id(self) -> int:
-        """The highest id or channel the bus's driver (and board) can hold."""
-        if self.cls is None:
-            return MAX_ID
-        return self.cls.boards.get(self.board or "", self.cls.max_id) if self.cls.boards else self.cls.max_id
+    def id_problem(self, sid: int) -> str | None:
+        """Why servo id (or board channel) `sid` cannot be on this bus, or None: a board's channels (the
+        driver's `boards`, else its `max_id`), or the ids of the bus's protocol (drivers.models.protocol_max_id:
+        Dynamixel 2.0 0..252, 1.0, Feetech and LX-16A 0..253)."""
+        if sid < 0:
+            return f"id {sid}: ids and channels start at 0"
+        if self.cls is None:  # the bus itself was reported
+            return None
+        top = protocol_max_id(self.protocol) if self.protocol else None
+        if top is not None:
+            return f"id {sid}: protocol {self.protocol} ids run 0..{top}" if sid > top else None
+        top = self.cls.boards.get(self.board or "", self.cls.max_id) if self.cls.boards else self.cls.max_id
+        what = f"the {self.board}" if self.board else f"driver {self.driver}"
+        return f"channel {sid}: {what} has channels 0..{top}" if sid > top else None
 
 
 @dataclass(frozen=True)
@@ -502,7 +509,10 @@ class _Loader:
         b_index, bus = bus_by_name.get(bus_name, (None, None)) if bus_name is not None else (None, None)
         if bus_name is not None and bus is None:
             jt.problem("bus", f"no bus '{bus_name}'; buses: {', '.join(bus_by_name)}")
-        sid = jt.integer("id", lo=0, hi=bus.max_id if bus is not None else MAX_ID)
+        sid = jt.integer("id")
+        if sid is not None and bus is not None and (why := bus.id_problem(sid)):
+            jt.problem("id", why)
+            sid = None
         model = self._model(jt, "model", None) if "model" in jt else (bus.model if bus else None)
         if model is not None and model.protocol == "pwm" and bus is not None:
             model = pwm_servo(model, *bus.pwm) if bus.pwm is not None else None

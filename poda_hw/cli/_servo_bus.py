@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from ..drivers.base import BusFault, BusSpec, ServoInfo
-from ..drivers.models import MODELS, ServoModel
+from ..drivers.models import MODELS, ServoModel, protocol_max_id
 from ..drivers.registry import driver_names, load_driver
 from ..errors import PodaError
 
@@ -50,9 +50,16 @@ def bauds_for(protocol: str) -> list[int]:
     return sorted({b for m in models_of(protocol) for b in m.bauds if b in sdk}, reverse=True)
 
 
+def sdk_of(protocol: str) -> str:
+    """The name of the vendor SDK the protocol's driver speaks through (for messages)."""
+    return getattr(load_driver(driver_for(protocol)), "sdk_module", driver_for(protocol))
+
+
 def max_id(protocol: str) -> int:
     """The highest id any servo model of `protocol` takes."""
-    return max(m.max_id for m in models_of(protocol))
+    top = protocol_max_id(protocol)
+    assert top is not None, protocol
+    return top
 
 
 @contextlib.contextmanager

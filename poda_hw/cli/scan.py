@@ -111,4 +111,3 @@ def _scan_with_driver(args, protocol: str) -> int:
     print(f"{len(found)} servo(s) on {args.port} at {baud} baud: "
           + (f"protocol {protocol} answered" if found else f"no answer to protocol {protocol}"), file=sys.stderr)
     return 0 if found else 1
-    return 0 if found else 1

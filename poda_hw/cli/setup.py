@@ -28,7 +28,7 @@ from ..drivers.models import ServoModel
 from ..errors import PodaError
 from ._ask import confirm
 from ._flags import integer
-from ._servo_bus import PROTOCOLS, Found, bauds_for, bus, find_everywhere, max_id, read_right
+from ._servo_bus import PROTOCOLS, Found, bauds_for, bus, find_everywhere, max_id, models_of, read_right, sdk_of
 from .scan import parse_ids
 
 if TYPE_CHECKING:
@@ -88,10 +88,15 @@ def check_flags(args, protocol: str) -> None:
         if sid is not None and sid > top:
             raise PodaError(f"{flag} {sid}: protocol {protocol} ids run 0..{top}")
     bauds = bauds_for(protocol)
+    listed = f"(bauds: {', '.join(str(b) for b in sorted(bauds))})"
     for flag, baud in (("--baud", args.baud), ("--new-baud", args.new_baud)):
-        if baud is not None and baud not in bauds:
-            raise PodaError(f"{flag} {baud}: no protocol {protocol} servo poda can reach runs at it "
-                            f"(bauds: {', '.join(str(b) for b in sorted(bauds))})")
+        if baud is None or baud in bauds:
+            continue
+        able = [m.name for m in models_of(protocol) if baud in m.bauds]
+        if able:  # the servo can, the SDK cannot (e.g. 76 800 is not in scservo_sdk's list)
+            raise PodaError(f"{flag} {baud}: the {'/'.join(able)} can run at it, but {sdk_of(protocol)} cannot "
+                            f"open a port at {baud} baud, so poda could not reach the servo there {listed}")
+        raise PodaError(f"{flag} {baud}: no protocol {protocol} servo poda can reach runs at it {listed}")
 
 
 def locate(args, protocol: str, sid: int, flag: str) -> Found:
@@ -123,10 +128,6 @@ def change(args, protocol: str) -> int:
         raise PodaError(f"--new-id {new_id}: the {m.name} takes ids 0..{m.max_id}")
     if why := m.baud_problem(new_baud):
         raise PodaError(f"--new-baud {new_baud}: {why}")
-    if new_baud in m.disputed_bauds and new_baud != old.baud:
-        sure = sorted(b for b in m.bauds if b not in m.disputed_bauds)
-        raise PodaError(f"--new-baud {new_baud}: the sources disagree on the {m.name}'s Baud Rate value for it "
-                        f"(drivers/models.py): poda will not write it; choose one of {', '.join(map(str, sure))}")
     if (new_id, new_baud) == (args.old_id, old.baud):
         raise PodaError("--new-id/--new-baud: nothing to change (give a new id or a new baud)")
     if new_id != args.old_id:
