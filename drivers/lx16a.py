@@ -120,16 +120,33 @@ class Lx16aDriver(Driver):
             raise PodaError(f"bus '{self.bus.name}': cannot open port {self.bus.port}: {e}") from None
 
     def scan(self, ids) -> list[ServoInfo]:
-        found = []
-        for sid in ids:
-            try:
-                reply = self._ask(sid, w.ID_READ)
-            except BusFault as f:
-                if f.kind == "timeout":
-                    continue
-                raise
-            found.append(ServoInfo(reply.params[0], 0, model_name("lx16a", 0), 0))
-        return found
+        return [info for info in map(self.ping, ids) if info is not None]
+
+    # -- the set-up tools (poda setup): any id, on the bus or not -------------------------------
+    def ping(self, sid: int) -> ServoInfo | None:
+        """SERVO_ID_READ to `sid`: what answered (the protocol names no model: an LX-16A), None if
+        nothing did; BusFault 'corrupt' when the reply is garbled (two servos at one id answer at once)."""
+        try:
+            reply = self._ask(sid, w.ID_READ)
+        except BusFault as f:
+            if f.kind == "timeout":
+                return None
+            raise
+        return ServoInfo(reply.params[0], 0, model_name("lx16a", 0), 0)
+
+    def change_id(self, sid: int, new_id: int) -> None:
+        """Unload servo `sid`, then SERVO_ID_WRITE `new_id` (kept in the servo's flash; not answered:
+        the caller pings `new_id` to confirm)."""
+        self._send(w.frame(sid, w.LOAD_OR_UNLOAD_WRITE, b"\x00"), sid)
+        self._send(w.frame(sid, w.ID_WRITE, bytes([new_id])), sid)
+
+    def led(self, sid: int, on: bool) -> None:
+        """SERVO_LED_CTRL_WRITE: the LED on (0) or off (1) (not answered)."""
+        self._send(w.frame(sid, w.LED_CTRL_WRITE, bytes([0 if on else 1])), sid)
+
+    def led_is_on(self, sid: int) -> bool:
+        """SERVO_LED_CTRL_READ: 0 = on, 1 = off."""
+        return self._ask(sid, w.LED_CTRL_READ).params[0] == 0
 
     def identify(self) -> list[ServoInfo]:
         """ID_READ to every servo (the protocol names no model: any servo speaking it passes)."""

@@ -33,7 +33,8 @@ from ..errors import PodaError
 from .base import BusFault, BusSpec, ServoInfo
 from .pwmboard import PwmBoardDriver
 
-SET_TARGET, SET_MULTIPLE, SET_SPEED, SET_ACCEL, GET_ERRORS, POLOLU = 0x84, 0x9F, 0x87, 0x89, 0xA1, 0xAA
+SET_TARGET, SET_MULTIPLE, SET_SPEED, SET_ACCEL, GET_POSITION, GET_ERRORS, POLOLU = (
+    0x84, 0x9F, 0x87, 0x89, 0x90, 0xA1, 0xAA)
 #: board → its highest channel (§1: 6, 12, 18, 24 channels)
 BOARDS = {"Micro Maestro 6": 5, "Mini Maestro 12": 11, "Mini Maestro 18": 17, "Mini Maestro 24": 23}
 #: the targets are 14 bits of quarter-µs (§5.e): 0..16383, 4095.75 µs
@@ -177,6 +178,30 @@ class MaestroDriver(PwmBoardDriver):
         if bits:
             raise BusFault(self.bus.name, None, "error", error=bits,
                            detail=f"{error_names(bits)} {what}: the Maestro sent every channel home")
+
+    # -- the set-up tools (poda setup --board maestro) -----------------------------------------------
+    def errors(self) -> list[str]:
+        """The error register's bits by name (Get Errors, which clears them); [] when none."""
+        bits = self._errors()
+        return [name for k, name in enumerate(ERROR_BITS) if bits >> k & 1]
+
+    def board_model(self) -> str | None:
+        """Which Maestro this is: Get Position of each board's last channel, fewest channels first, up
+        to the first the board does not have (§5.e; a channel it lacks is a serial protocol error,
+        §4.e: every channel goes home, and no answer comes). None: not even a Micro Maestro's channel 5
+        answered. The protocol error it causes is cleared (Get Errors)."""
+        found = None
+        for board, last in sorted(BOARDS.items(), key=lambda kv: kv[1]):
+            self._send(self._packet(GET_POSITION, [last]))
+            try:
+                self._reply(2)
+            except BusFault as f:
+                if f.kind != "timeout":
+                    raise
+                break
+            found = board
+        self._errors()
+        return found
 
     # -- the Driver interface ------------------------------------------------------------------------
     def identify(self) -> list[ServoInfo]:

@@ -129,6 +129,11 @@ class PCA9685Driver(PwmBoardDriver):
         self._io(self.i2c.read_byte_data, MODE1)
         return self._infos()
 
+    def state(self) -> tuple[int, int]:
+        """(MODE1, PRE_SCALE) as the board holds them (`poda setup --board pca9685`); BusFault when
+        nothing answers at the address."""
+        return self._io(self.i2c.read_byte_data, MODE1), self._io(self.i2c.read_byte_data, PRE_SCALE)
+
     def configure(self) -> None:
         """Every channel full off, then PRE_SCALE (in SLEEP), totem-pole outputs, auto-increment."""
         self._all_off()

@@ -2,9 +2,10 @@
 no rig; the servos found on it at every baud their protocol allows.
 
 All packets go through the protocol's driver (drivers/dynamixel.py, drivers/feetech.py: the vendor
-SDKs). The bauds tried for a protocol are those its SDK can open that some servo model of the protocol
-can select (drivers/models.py `ServoModel.bauds`): Dynamixel 2.0 9600 … 4 M (4.5 M is beyond
-dynamixel_sdk), AX-12A 9600 … 1 M, Feetech 38 400 … 1 M without 76 800 (not in scservo_sdk).
+SDKs; drivers/lx16a.py: HiWonder's commands). The bauds tried for a protocol are those its SDK can open
+that some servo model of the protocol can select (drivers/models.py `ServoModel.bauds`): Dynamixel 2.0
+9600 … 4 M (4.5 M is beyond dynamixel_sdk), AX-12A 9600 … 1 M, Feetech 38 400 … 1 M without 76 800
+(not in scservo_sdk), LX-16A 115 200 only.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ..drivers.registry import driver_names, load_driver
 from ..errors import PodaError
 
 if TYPE_CHECKING:  # drivers.sdkbus loads termios: only when a bus opens
+    from ..drivers.lx16a import Lx16aDriver
     from ..drivers.sdkbus import SdkDriver
 
 #: the servo protocols, in the order `poda scan` and `poda setup` try them without --protocol
@@ -64,15 +66,17 @@ def max_id(protocol: str) -> int:
 
 @contextlib.contextmanager
 def bus(port: str, protocol: str, baud: int, latency_timer_ms: int = 16,
-        serial_factory: Callable[[], object] | None = None) -> Iterator[SdkDriver]:
+        serial_factory: Callable[[], object] | None = None) -> Iterator[SdkDriver | Lx16aDriver]:
     """The protocol's driver open on `port` at `baud`, with no servos of its own (closing it sends
-    nothing); `serial_factory` as for any driver (the in-process emulated bus)."""
+    nothing); `serial_factory` as for any driver (the in-process emulated bus). A register protocol's
+    driver (SdkDriver: `read_register`, `write_register`) or the LX-16A's (its commands)."""
+    from ..drivers.lx16a import Lx16aDriver
     from ..drivers.sdkbus import SdkDriver
     name = driver_for(protocol)
     drv = load_driver(name)(BusSpec("setup", name, port, baud, protocol, latency_timer_ms=latency_timer_ms),
                             serial_factory=serial_factory)
-    if not isinstance(drv, SdkDriver):
-        raise PodaError(f"protocol {protocol}: driver '{name}' cannot set servos up (it has no register access)")
+    if not isinstance(drv, (SdkDriver, Lx16aDriver)):
+        raise PodaError(f"protocol {protocol}: driver '{name}' cannot set servos up (no id or register access)")
     drv.open()
     try:
         yield drv
@@ -102,7 +106,7 @@ class Found:
                 f"protocol {self.protocol:<4} {self.baud} baud")
 
 
-def find(drv: SdkDriver, ids: list[int], baud: int) -> list[Found]:
+def find(drv: SdkDriver | Lx16aDriver, ids: list[int], baud: int) -> list[Found]:
     """Ping `ids` on an open bus (a few ids one by one, many by the driver's scan: Protocol 2.0's
     broadcast ping); an id whose replies arrive corrupt is reported as collided (two servos at one id
     answer at once), not as a fault."""

@@ -3,6 +3,7 @@
     poda setup --port P [--protocol 2|1|sts|scs] [--ids 0-252]     list every servo, at every baud
     poda setup --port P --protocol X --id OLD [--baud B] [--new-id N] [--new-baud B2] [--yes]
     poda setup --port P --protocol X --blink ID [--baud B]
+    poda setup --port P --board pca9685|maestro                     the PWM boards that answer
 
 Without `--protocol` the listing tries every protocol. `--id` changes one servo: it must be the only
 servo answering at OLD (two at one id garble each other's replies: connect the new servo alone) and N
@@ -11,9 +12,13 @@ writes follow the firmware's EEPROM rules: torque off first (Dynamixel refuses E
 on), Feetech's Lock (55 / 48) off before and on again after (at the new baud: a new baud applies from
 the packet after its write). Then the servo is found again at its new id and baud, and the command that
 undoes the change is printed. Without `--baud` the servo's baud is found by pinging OLD at each one.
-`--blink ID` flashes the servo's LED for two seconds (Dynamixel; Feetech servos have no LED the host can
-switch). Each ping at a baud nothing answers costs two reply windows (~68 ms with the default USB latency
-timer; `--latency-timer-ms 1` with an adapter set to 1 ms); narrow `--ids` to go faster.
+`--blink ID` flashes the servo's LED for two seconds (Dynamixel, LX-16A; Feetech servos have no LED the
+host can switch). `--protocol lx16a` (HiWonder LX-16A): listing and `--id OLD --new-id N` work the same
+through its own commands (SERVO_ID_READ, SERVO_ID_WRITE, SERVO_LED_CTRL_WRITE); its baud is fixed at
+115 200 (its protocol has no baud setting), so `--baud`/`--new-baud` take nothing else. PWM boards have
+no ids (a servo is its channel): `poda setup --board pca9685|maestro` (cli/_setup_boards.py). Each
+ping at a baud nothing answers costs two reply windows (~68 ms with the default USB latency timer;
+`--latency-timer-ms 1` with an adapter set to 1 ms); narrow `--ids` to go faster.
 """
 
 from __future__ import annotations
@@ -26,13 +31,17 @@ from ..bridge.rig import PROTOCOL_ALIASES
 from ..drivers.base import BusFault
 from ..drivers.models import ServoModel
 from ..errors import PodaError
+from . import _setup_boards
 from ._ask import confirm
 from ._flags import integer
 from ._servo_bus import PROTOCOLS, Found, bauds_for, bus, find_everywhere, max_id, models_of, read_right, sdk_of
+from ._setup_boards import BOARDS
 from .scan import parse_ids
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the drivers load termios: only when a bus opens
+    from ..drivers.lx16a import Lx16aDriver
     from ..drivers.sdkbus import SdkDriver
+
 
 #: --blink: LED on and off this many times, each half-period this long
 BLINKS, BLINK_HALF_S = 5, 0.2
@@ -51,12 +60,16 @@ def register(sub) -> None:
                    help="the servo's present baud (default: find it); when listing, only this baud")
     p.add_argument("--blink", type=integer(0, 253), metavar="ID", help="flash this servo's LED")
     p.add_argument("--yes", action="store_true", help="change without asking")
+    p.add_argument("--board", choices=BOARDS,
+                   help="a board of hobby PWM servos: list what answers (no ids to set: a servo is its channel)")
     p.add_argument("--latency-timer-ms", type=integer(1, 255), default=16,
                    help="the USB adapter's latency timer the reply windows allow for (default 16)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.board:
+        return _setup_boards.run(args)
     protocol = PROTOCOL_ALIASES[args.protocol] if args.protocol else None
     if args.old_id is None and (args.new_id is not None or args.new_baud is not None):
         raise PodaError("--new-id/--new-baud: say which servo to change with --id")
@@ -92,6 +105,9 @@ def check_flags(args, protocol: str) -> None:
     for flag, baud in (("--baud", args.baud), ("--new-baud", args.new_baud)):
         if baud is None or baud in bauds:
             continue
+        if len(bauds) == 1:  # the LX-16A: no baud setting in its protocol
+            raise PodaError(f"{flag} {baud}: protocol {protocol} servos talk at {bauds[0]} baud only "
+                            "(their baud is fixed: the protocol has no command to change it)")
         able = [m.name for m in models_of(protocol) if baud in m.bauds]
         if able:  # the servo can, the SDK cannot (e.g. 76 800 is not in scservo_sdk's list)
             raise PodaError(f"{flag} {baud}: the {'/'.join(able)} can run at it, but {sdk_of(protocol)} cannot "
@@ -121,7 +137,7 @@ def locate(args, protocol: str, sid: int, flag: str) -> Found:
 def change(args, protocol: str) -> int:
     old = locate(args, protocol, args.old_id, "--id")
     m = old.model
-    assert m is not None and m.id_reg is not None and m.baud_rate is not None
+    assert m is not None
     new_id = args.old_id if args.new_id is None else args.new_id
     new_baud = old.baud if args.new_baud is None else args.new_baud
     if new_id > m.max_id:
@@ -157,10 +173,19 @@ def change(args, protocol: str) -> int:
 
 
 def write_id_and_baud(args, protocol: str, m: ServoModel, baud: int, new_id: int, new_baud: int) -> None:
-    """Torque off, Lock off (Feetech), ID, Baud Rate; Lock on again at the new id and baud."""
-    assert m.id_reg is not None and m.baud_rate is not None and m.torque_enable is not None
+    """Torque off, Lock off (Feetech), ID, Baud Rate; Lock on again at the new id and baud. A command
+    protocol (LX-16A: no registers, one baud): unload, then its ID command."""
+    from ..drivers.lx16a import Lx16aDriver
+    from ..drivers.sdkbus import SdkDriver
     sid = args.old_id
+    if m.id_reg is None:
+        with bus(args.port, protocol, baud, args.latency_timer_ms) as lx:
+            assert isinstance(lx, Lx16aDriver)
+            lx.change_id(sid, new_id)
+        return
+    assert m.baud_rate is not None and m.torque_enable is not None
     with bus(args.port, protocol, baud, args.latency_timer_ms) as drv:
+        assert isinstance(drv, SdkDriver)
         drv.write_register(sid, m.torque_enable, 0)
         if m.lock is not None:
             drv.write_register(sid, m.lock, 0)
@@ -171,6 +196,7 @@ def write_id_and_baud(args, protocol: str, m: ServoModel, baud: int, new_id: int
             answered(drv.write_register, sid, m.baud_rate, m.baud_code(new_baud))
     if m.lock is not None:
         with bus(args.port, protocol, new_baud, args.latency_timer_ms) as drv:
+            assert isinstance(drv, SdkDriver)
             drv.write_register(sid, m.lock, 1)
 
 
@@ -189,20 +215,40 @@ def blink(args, protocol: str) -> int:
     found = locate(args, protocol, args.blink, "--blink")
     m = found.model
     assert m is not None
-    if m.led is None:
+    if m.led is None and m.protocol != "lx16a":
         raise PodaError(f"--blink {args.blink}: the {m.name} has no LED the host can switch")
-    led = m.led
     print(found.line())
     with bus(args.port, protocol, found.baud, args.latency_timer_ms) as drv:
+        led = LedOf(drv, m, args.blink)
+        was_on = led.is_on()
         try:
             for _ in range(BLINKS):
-                flash(drv, args.blink, led, 1)
-                flash(drv, args.blink, led, 0)
+                for on in (not was_on, was_on):
+                    led.set(on)
+                    time.sleep(BLINK_HALF_S)
         finally:
-            drv.write_register(args.blink, led, 0)
+            led.set(was_on)
     return 0
 
 
-def flash(drv: SdkDriver, sid: int, led: tuple[int, int], on: int) -> None:
-    drv.write_register(sid, led, on)
-    time.sleep(BLINK_HALF_S)
+class LedOf:
+    """One servo's LED: the LED register (Dynamixel: 1 on) or the LX-16A's LED commands."""
+
+    def __init__(self, drv: SdkDriver | Lx16aDriver, m: ServoModel, sid: int):
+        from ..drivers.lx16a import Lx16aDriver
+        self.lx = drv if isinstance(drv, Lx16aDriver) else None
+        self.regs = None if self.lx is not None else drv
+        self.reg, self.sid = m.led, sid
+
+    def is_on(self) -> bool:
+        if self.lx is not None:
+            return self.lx.led_is_on(self.sid)
+        assert self.regs is not None and self.reg is not None
+        return bool(self.regs.read_register(self.sid, self.reg))
+
+    def set(self, on: bool) -> None:
+        if self.lx is not None:
+            self.lx.led(self.sid, on)
+        else:
+            assert self.regs is not None and self.reg is not None
+            self.regs.write_register(self.sid, self.reg, int(on))
