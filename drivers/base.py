@@ -224,6 +224,13 @@ class Driver(ABC):
     def write_goal(self, ticks: np.ndarray) -> None:
         """Goal positions (n_servos,) in one sync write."""
 
+    def prepare_goal(self, ticks: np.ndarray) -> None:
+        """Optional: do now, on the caller's thread, the work of a coming `write_goal(ticks)` (the
+        stream calls it in the slack before the slot, while the bus's own thread may be reading), so
+        that the write itself only transmits. It must touch nothing the bus's thread uses; a
+        `write_goal` of other ticks discards it. Default: nothing to prepare."""
+        return None
+
     @abstractmethod
     def read_present(self) -> np.ndarray:
         """Present positions (n_servos,) int64."""

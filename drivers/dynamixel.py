@@ -19,6 +19,8 @@ a Sync Read: the chain of parts breaks at it), a part whose CRC fails names its 
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from .base import BusFault, BusSpec, ServoInfo, ServoSpec
@@ -62,6 +64,10 @@ class DynamixelDriver(SdkDriver):
     def __init__(self, bus: BusSpec, serial_factory=None):
         super().__init__(bus, serial_factory)
         self.fast = uses_fast_sync_read(bus)  # present positions by Fast Sync Read
+        # a Fast Sync Read reply's parts after its header, as struct fields: ERR ID data CRC per servo
+        size = bus.servos[0].model.present_position[1] if self.fast else 1
+        self._parts = struct.Struct("<" + ("BB" + {1: "B", 2: "H", 4: "I"}[size] + "H") * len(bus.servos))
+        self._id_tuple = tuple(bus.ids.tolist())
 
     @classmethod
     def wire_s(cls, bus: BusSpec) -> tuple[float, float] | None:
@@ -139,8 +145,14 @@ class DynamixelDriver(SdkDriver):
         # each part's running CRC says which servo's bytes are bad, and a short packet where it broke
         whole = result == self.sdk.COMM_SUCCESS
         size = self._present[1]
-        step = FAST_PART + size
         sign = self.bus.servos[0].model.position_sign_bit
+        if whole and len(packet) >= self._parts.size + FAST_HEADER:
+            # the usual frame: every part in one unpack (ERR ID data CRC per servo), then the ids checked
+            fields = self._parts.unpack_from(bytes(packet), FAST_HEADER)
+            if fields[1::4] == self._id_tuple:
+                out = np.array([self._decode(raw, size, sign) for raw in fields[2::4]], dtype=np.int64)
+                return out, np.array(fields[0::4], dtype=np.int64)
+        step = FAST_PART + size
         out = np.empty(len(self.ids), dtype=np.int64)
         errors = np.zeros(len(self.ids), dtype=np.int64)
         crc, done = 0, 0

@@ -57,6 +57,22 @@ SETTLE_QUIET = 1
 SETTLE_LIMIT = 8
 
 
+class Staging:
+    """The port a GroupSyncWrite builds on ahead of its slot (`SdkDriver.prepare_goal`): the SDK's
+    txPacket hands it the finished packet, which it keeps instead of sending. No line, no state
+    shared with the bus's real port."""
+
+    is_using = False
+    packet = b""
+
+    def clearPort(self) -> None:
+        pass
+
+    def writePort(self, packet) -> int:
+        self.packet = bytes(packet)
+        return len(packet)
+
+
 def port_class(base: type, serial_factory, latency_timer_ms: float = 16.0) -> type:
     """The SDK's PortHandler on a port no other process can open, or on an in-process transport.
 
@@ -174,6 +190,9 @@ class SdkDriver(Driver):
         self.ids = bus.ids
         self._sync_write = None
         self._sync_read = None
+        self._stage = Staging()  # `prepare_goal`'s port: the SDK's packet kept, not sent
+        self._stage_write = None  # a GroupSyncWrite of the goals on it
+        self._staged: tuple[np.ndarray, bytes] | None = None  # (ticks, the SDK's packet for them)
         self._codes: dict[int, tuple[str, str]] = {}
 
     # -- subclass hooks ------------------------------------------------------------------------
@@ -266,8 +285,10 @@ class SdkDriver(Driver):
             goal = self._uniform("goal_position")
             self._goal_sign = self.bus.servos[0].model.position_sign_bit
             self._sync_write = self.sdk.GroupSyncWrite(self.port, self.ph, *goal)
+            self._stage_write = self.sdk.GroupSyncWrite(self._stage, self.ph, *goal)
             for s in self.bus.servos:
-                self._sync_write.addParam(s.id, self._encode(s.model.centre_ticks, goal[1], self._goal_sign))
+                for group in (self._sync_write, self._stage_write):
+                    group.addParam(s.id, self._encode(s.model.centre_ticks, goal[1], self._goal_sign))
             if self.bus.protocol in self.sync_read_protocols:
                 self._present = self._uniform("present_position")
                 self._sync_read = self.sdk.GroupSyncRead(self.port, self.ph, *self._present)
@@ -361,13 +382,40 @@ class SdkDriver(Driver):
     def torque(self, on: bool) -> None:
         try_each(self.bus.servos, lambda s: self._write(s.id, s.model.torque_enable, int(on)))
 
-    def write_goal(self, ticks: np.ndarray) -> None:
-        size = self._sync_write.data_length
+    def _fill(self, group, ticks: np.ndarray) -> None:
+        """The goals (n,) into a GroupSyncWrite's parameters (the SDK's changeParam)."""
+        size = group.data_length
         for sid, t in zip(self.ids.tolist(), np.asarray(ticks).tolist()):
-            self._sync_write.changeParam(sid, self._encode(int(t), size, self._goal_sign))
-        result = self._call(None, self._sync_write.txPacket)
+            group.changeParam(sid, self._encode(int(t), size, self._goal_sign))
+
+    def prepare_goal(self, ticks: np.ndarray) -> None:
+        """The SDK builds the coming goals' sync write now (GroupSyncWrite.txPacket: parameters,
+        stuffing, CRC) on a staging copy whose port keeps the packet (`Staging`); `write_goal` of the
+        same ticks then only transmits it. Nothing of the bus's port or of its own group is touched."""
+        if self._stage_write is None:  # no servos, or not open
+            return
+        ticks = np.array(ticks, dtype=np.int64)
+        self._fill(self._stage_write, ticks)
+        ok = self._stage_write.txPacket() == self.sdk.COMM_SUCCESS
+        self._staged = (ticks, self._stage.packet) if ok else None
+
+    def write_goal(self, ticks: np.ndarray) -> None:
+        staged, self._staged = self._staged, None
+        if staged is not None and np.array_equal(staged[0], ticks):
+            result = self._call(None, self._transmit, staged[1])
+        else:
+            self._fill(self._sync_write, ticks)
+            result = self._call(None, self._sync_write.txPacket)
         if result != self.sdk.COMM_SUCCESS:
             raise self._fault(None, result)
+
+    def _transmit(self, packet: bytes) -> int:
+        """Send a packet the SDK built (`prepare_goal`) as its txPacket would: the port's clearPort,
+        then writePort; the SDK's result code."""
+        if self.port.is_using:
+            return self.sdk.COMM_PORT_BUSY
+        self.port.clearPort()
+        return self.sdk.COMM_SUCCESS if self.port.writePort(packet) == len(packet) else self.sdk.COMM_TX_FAIL
 
     def read_present(self) -> np.ndarray:
         """Present positions; a reply whose status error byte is set raises a BusFault "error"

@@ -421,6 +421,8 @@ class Stream:
         slot = self._slot
         self._slot += 1
         deadline = self._t0 + slot * self.period_s
+        for drv, sl in zip(self.drivers, self._slices):  # the packets built in the slack, not at the slot
+            drv.prepare_goal(command.goal[sl])
         if not sleep_until(deadline, lambda: signals.signum is not None):
             return False
         self._drain()
