@@ -1,29 +1,30 @@
-"""The stream's highest sustainable rate on the emulated bus with wire timing, against the wire limit,
-for the dxl_quadruped rig (12 XL430-W250, Protocol 2.0, 1 Mbps, return delay 0), its present positions
-read back every frame by Fast Sync Read (0x8A: one status packet for the 12) and by Sync Read (12
-status packets).
+"""The stream's highest sustainable rate on the emulated bus with wire timing, against the wire limit, for
+the dxl_quadruped rig (12 XL430-W250, Protocol 2.0, 1 Mbps, return delay 0), its present positions read
+back every frame by Fast Sync Read (0x8A: one status packet for the 12) and by Sync Read (12 status
+packets).
 
-Wire limit: one frame is one sync write of the goals, one read instruction and its reply or replies;
-at 10 bits a byte the frame needs (write + read + replies) bytes × 10 / baud seconds plus the servos'
-return delays (one for Fast Sync Read, one per servo for Sync Read). The byte counts are taken from
-the emulator's own capture of one frame's packets (what dynamixel_sdk sends), and checked against
-the driver's own estimate (`DynamixelDriver.wire_s`): 74 + 26 + 104 B (490 Hz) with Fast Sync Read,
-74 + 26 + 180 B (357 Hz) with Sync Read.
+Wire limit: one frame is one sync write of the goals, one read instruction and its reply or replies; at
+10 bits a byte the frame needs (write + read + replies) bytes × 10 / baud seconds plus the servos'
+return delays (one for Fast Sync Read, one per servo for Sync Read). The byte counts are taken from the
+emulator's own capture of one frame's packets (what dynamixel_sdk sends), and checked against the
+driver's own estimate (`DynamixelDriver.wire_s`): 74 + 26 + 104 B (490 Hz) with Fast Sync Read, 74 + 26
++ 180 B (357 Hz) with Sync Read.
 
-Measured, for each read: (1) the driver's write_goal + read_present round trip, back to back (no
-clock); (2) the bridge's `poda_hw.bridge.stream.Stream`, feedback every frame, on a ladder of rates
-around the wire limit (`FRACTIONS` of it): a rate is sustained when every frame is sent (none
-skipped: by the stream's overrun rule each left less than a period late) and no fault is counted; the
-99th-percentile lateness is reported with it. The "pty" ladder (the target's) runs `REPEATS` times
-and its median sustained rate is the one quoted. Buses: the `null` driver (no wire: the stream's own
-ceiling, its threads real-time as in "pty"; once); "pty": the emulator in its own process on a pty
-(as a real adapter), its serving thread and the stream's clock and bus threads real-time (SCHED_FIFO
-at `PRIORITY`, so that other processes' load on a shared machine cannot hold a frame up, as it could
-not hold up servos on a wire); "pty_normal": the same with ordinary scheduling; "in_process": the
-emulator in this process (`EmulatedBus.serial`, sharing the CPU and the GIL with the stream, the SDK
-polling it). The emulator puts every packet on one half-duplex line (the read waits for the sync
-write's bytes), so its bound is the wire limit; what the host, the pty and the emulator's own CPU add
-to each frame's turnaround is what keeps a stream under it (a real USB adapter adds its latency
+Measured, for each read: (1) the driver's write_goal + read_present round trip, back to back (no clock);
+(2) the bridge's `poda_hw.bridge.stream.Stream`, feedback every frame, on a ladder of rates around the
+wire limit (`FRACTIONS` of it): a rate is sustained when every frame is sent (none skipped: by the
+stream's overrun rule each left less than a period late) and no fault is counted; the 99th-percentile
+lateness is reported with it. The "pty" ladder (the target's) runs `REPEATS` times and its median
+sustained rate is the one quoted; (3) on the pty, where a frame's time goes beyond the wire
+(`turnaround`: medians of the driver's calls in the stream, `REPEATS` runs). Buses: the `null` driver
+(no wire: the stream's own ceiling, its threads real-time as in "pty"; once); "pty": the emulator in its
+own process on a pty (as a real adapter), its serving thread and the stream's clock and bus threads
+real-time (SCHED_FIFO at `PRIORITY`, so that other processes' load on a shared machine cannot hold a
+frame up, as it could not hold up servos on a wire); "pty_normal": the same with ordinary scheduling;
+"in_process": the emulator in this process (`EmulatedBus.serial`, sharing the CPU and the GIL with the
+stream, the SDK polling it). The emulator puts every packet on one half-duplex line (the read waits for
+the sync write's bytes), so its bound is the wire limit; what the host, the pty and the emulator's own
+CPU add to each frame's turnaround is what keeps a stream under it (a real USB adapter adds its latency
 timer on top).
 """
 
@@ -55,6 +56,9 @@ REPEATS = 3
 #: "pty" mode ("pty_normal": 0, ordinary scheduling)
 PRIORITY = 10
 SECONDS_PER_RATE = 1.5
+#: the rate (of the wire limit) at which a frame's turnaround is taken apart: slack enough that every
+#: frame is alone on the bus
+TURNAROUND_FRACTION = 0.6
 
 
 @dataclasses.dataclass
@@ -137,36 +141,89 @@ def wire_limit(rig) -> dict:
 def round_trip_hz(rig, pty: bool | None, seconds: float = 1.0, priority: int = 0) -> float:
     from poda_hw.bridge.scheduling import realtime, restore_scheduling
     emu = _Emulator(rig, pty, priority=priority)
-    drv = emu.driver
-    drv.open()
-    drv.configure()  # the rig's return delay (0), as the stream's open() sets it
-    ticks = rig.to_ticks(rig.figure.reference_q)[0]
-    before = realtime(priority)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        drv.write_goal(ticks)
-        drv.read_present()
-        n += 1
-    rate = n / (time.perf_counter() - t0)
-    restore_scheduling(before)
-    drv.close()
-    emu.close()
+    try:
+        drv = emu.driver
+        drv.open()
+        drv.configure()  # the rig's return delay (0), as the stream's open() sets it
+        ticks = rig.to_ticks(rig.figure.reference_q)[0]
+        before = realtime(priority)
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            drv.write_goal(ticks)
+            drv.read_present()
+            n += 1
+        rate = n / (time.perf_counter() - t0)
+        restore_scheduling(before)
+        drv.close()
+    finally:  # the emulator's process must not outlive a failed run
+        emu.close()
     return rate
+
+
+class _Timed:
+    """The driver's calls in a stream, timed on the thread that makes them: (name, start, end) s."""
+
+    def __init__(self, drv):
+        self.log: list[tuple[str, float, float]] = []
+        for name in ("prepare_goal", "write_goal", "read_present"):
+            setattr(drv, name, self._timed(name, getattr(drv, name)))
+
+    def _timed(self, name, fn):
+        def call(*a):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a)
+            finally:
+                self.log.append((name, t0, time.perf_counter()))
+        return call
+
+    def p50_us(self, name: str) -> float:
+        return float(np.median([b - a for n, a, b in self.log if n == name])) * 1e6
+
+
+def turnaround(rig, rate_hz: float, q_frames, seconds: float, priority: int) -> dict:
+    """Where a frame's time goes beyond the wire, on the pty at `rate_hz` (with slack, so that every
+    frame is measured alone): medians of the driver's calls as the stream makes them — `prepare_goal`
+    (the goals' sync write built by the SDK, in the clock thread's slack before the slot), `write_goal`
+    at the slot (now only the transmit), and `read_present` less the frame's wire time (the read waits
+    for the write's bytes, then its own and the reply's: what is left is the host's SDK work on the
+    reply, the driver's, and the pty's and emulator's hand-overs)."""
+    from poda_hw.bridge.stream import Stream, StreamOptions
+    emu = _Emulator(rig, True, priority=priority)
+    try:
+        drv = emu.driver
+        timed = _Timed(drv)
+        n = int(round(rate_hz * seconds))
+        frames = [_Frame(k, k / rate_hz, q_frames[k % len(q_frames)]) for k in range(n)]
+        options = StreamOptions(rate_hz=rate_hz, soft_start_s=0.1, feedback_every=1, realtime_priority=priority)
+        with Stream(rig, [drv], options) as s:
+            s.open()
+            timed.log.clear()
+            s.run(frames)
+    finally:
+        emu.close()
+    write_s, read_s = DynamixelDriver.wire_s(rig.buses[0])
+    return {"rate_hz": rate_hz, "prepare_goal_us": timed.p50_us("prepare_goal"),
+            "write_goal_us": timed.p50_us("write_goal"), "read_present_us": timed.p50_us("read_present"),
+            "wire_us": (write_s + read_s) * 1e6,
+            "beyond_wire_us": timed.p50_us("write_goal") + timed.p50_us("read_present") - (write_s + read_s) * 1e6}
 
 
 def stream_at(rig, rate_hz: float, q_frames: np.ndarray, seconds: float, pty: bool | None,
               priority: int = 0) -> dict:
     from poda_hw.bridge.stream import Stream, StreamOptions
     emu = _Emulator(rig, pty, priority=priority)
-    drv = emu.driver
-    n = int(round(rate_hz * seconds))
-    frames = [_Frame(k, k / rate_hz, q_frames[k % len(q_frames)]) for k in range(n)]
-    options = StreamOptions(rate_hz=rate_hz, soft_start_s=0.1, feedback_every=1, realtime_priority=priority)
-    with Stream(rig, [drv], options) as s:
-        s.open()
-        result = s.run(frames)
-        status = s.status()
-    emu.close()
+    try:
+        drv = emu.driver
+        n = int(round(rate_hz * seconds))
+        frames = [_Frame(k, k / rate_hz, q_frames[k % len(q_frames)]) for k in range(n)]
+        options = StreamOptions(rate_hz=rate_hz, soft_start_s=0.1, feedback_every=1, realtime_priority=priority)
+        with Stream(rig, [drv], options) as s:
+            s.open()
+            result = s.run(frames)
+            status = s.status()
+    finally:
+        emu.close()
     late = np.asarray(result.lateness_s)
     p99 = float(np.percentile(late, 99)) if late.size else float("inf")
     ok = result.reason == "end" and result.skipped == 0 and status.faults == 0
@@ -219,6 +276,12 @@ def run(seconds: float = SECONDS_PER_RATE, repeats: int = REPEATS, log=print) ->
                         for _ in range(repeats if mode == "pty" else 1)]
                 best = statistics.median(r["sustained_hz"] for r in runs)
                 m.update(runs=runs, sustained_hz=best, of_wire_limit=best / lim_hz)
+                if mode == "pty":
+                    turns = [turnaround(rig, TURNAROUND_FRACTION * lim_hz, q_frames, seconds, priority)
+                             for _ in range(repeats)]
+                    m["turnaround"] = {k: statistics.median(t[k] for t in turns) for k in turns[0]}
+                    log(f"  [{read} {mode}] per frame, medians: " + ", ".join(
+                        f"{k} {v:.0f}" for k, v in m["turnaround"].items()))
             res[mode] = m
         out[read] = res
     fast = out["fast_sync_read"]
