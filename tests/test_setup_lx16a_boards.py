@@ -13,18 +13,7 @@ from poda_hw.cli import main
 from poda_hw.sim.bus import EmulatedBus
 from poda_hw.sim.maestro import EmulatedMaestro
 from poda_hw.sim.pca9685 import PCA9685, EmulatedSMBus
-
-FAST = ["--latency-timer-ms", "16"]  # the SDKs' own default: reply windows that ride through load
-
-
-def setup(port: str, *args: str) -> int:
-    return main(["setup", "--port", port, *FAST, *args])
-
-
-def one_line(capsys) -> str:
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1, lines
-    return lines[0]
+from tests.test_setup_tools import one_line, setup
 
 
 @pytest.fixture
