@@ -8,7 +8,9 @@
 Clock: slot k is due at t0 + k / rate_hz on `time.perf_counter` (CLOCK_MONOTONIC), an absolute deadline,
 so no drift accumulates; the clock thread sleeps to it (no busy wait of its own). At each slot it hands
 every bus worker its goal ticks, waits until every bus has written them (one sync write each) — that
-instant is the frame's send time — and records the row. The workers then read present positions (every
+instant is the frame's send time — and records the row. Before it sleeps to a slot it hands each
+driver the goals it will send there (`Driver.prepare_goal`), so that their packet is built in the
+slack and the write at the slot only transmits. The workers then read present positions (every
 `feedback_every` slots) while the clock thread sleeps.
 
 Overrun policy: a frame whose slot is already more than one period past when the clock thread gets to
