@@ -53,3 +53,34 @@ def test_a_prepared_goal_puts_the_same_bytes_on_the_wire_as_one_built_at_the_slo
     finally:
         drv.close()
         bus.close()
+
+
+@pytest.mark.dynamixel
+def test_the_stream_prepares_each_goal_before_its_slot_and_the_slot_only_transmits(stream_clock):
+    """In a stream every goal written at a slot was prepared before it: `write_goal` finds the SDK's
+    packet ready (`_transmit`, not a build; only the start goal before the slots is built), and what
+    the servos hold at the end is the last goal."""
+    from poda_hw.bridge.stream import Stream, StreamOptions
+    from poda_hw.locomotion.engine import Engine
+    from tests.conftest import rig_on_emulated_buses
+    rig = load_rig("dxl_quadruped")
+    frames = list(Engine(rig.figure, gait="walk", period=2.5, rate_hz=50.0).run(0.4))
+    (bus,), (drv,) = rig_on_emulated_buses(rig, capture=10_000)
+    sent: list[str] = []
+    transmit = drv._transmit
+
+    def on_transmit(packet):
+        sent.append("prepared")
+        return transmit(packet)
+
+    drv._transmit = on_transmit
+    with Stream(rig, [drv], StreamOptions(rate_hz=50.0, soft_start_s=0.1, soft_stop_s=0.0)) as s:
+        s.open()
+        build = drv._sync_write.txPacket
+        drv._sync_write.txPacket = lambda: (sent.append("built"), build())[1]
+        result = s.run(frames)
+    assert result.reason == "end" and result.skipped == 0
+    writes = len(frames) + s.ramp_slots  # one per slot; before them, run() holds the present pose
+    assert sent.count("prepared") == writes and sent[-writes:] == ["prepared"] * writes, sent
+    last = s.arrays()["cmd_ticks"][-1]
+    assert np.array_equal([bus.servo(int(i)).goal_ticks for i in s.arrays()["servo_id"]], last)
