@@ -25,7 +25,9 @@ stream lowers the switch interval to 0.5 ms while it runs so a waking thread get
 With `realtime_priority` > 0 the clock thread (for the run) and the bus threads run under SCHED_FIFO
 (Linux, where permitted), so other processes' load does not delay a send or a reply's read.
 
-The bus workers and the typed messages they pass back are in poda_hw.bridge.worker.
+The bus workers and the typed messages they pass back are in poda_hw.bridge.worker. What the stream
+learns of each servo (goal sent, present read, health, faults) is kept for a live panel in `telemetry`
+(poda_hw.bridge.telemetry: references assigned, nothing converted in the clock thread).
 
 Keeping up: a run whose slots are all reached more than a period late for `MAX_OVERRUN_S` in a row
 stops as a fault, and one that skips more than `MAX_SKIPPED_FRACTION` of its frames ends as one: "the
@@ -66,6 +68,7 @@ from .scheduling import realtime, restore_scheduling
 from .shutdown import Interrupted, Signals, exit_code, shielded, signal_name
 from .spool import Column
 from .streamlog import Lateness, StreamLog
+from .telemetry import Telemetry
 from .worker import BusOk, BusWorker, Crashed, Failed, HealthRead, Job, Present
 
 #: exit status of a run ended by a bus fault (SafeStop); 0 normal, 128 + n a signal, 1 user error
@@ -198,7 +201,7 @@ class Stream:
     beside the recording: memory flat); with `keep_rows=False` and no recorder only a bounded window."""
 
     def __init__(self, rig: Rig, drivers: list[Driver], options: StreamOptions | None = None,
-                 recorder: Recorder | None = None, keep_rows: bool = True):
+                 recorder: Recorder | None = None, keep_rows: bool = True, telemetry: Telemetry | None = None):
         if len(drivers) != len(rig.buses):
             raise PodaError(f"{len(drivers)} drivers for the rig's {len(rig.buses)} buses")
         self.rig, self.drivers = rig, list(drivers)
@@ -228,6 +231,9 @@ class Stream:
         self.recorder = recorder
         self.log = StreamLog(rig.n_servos, keep_rows, recorder.folder if recorder is not None else None)
         self.present_at_start: np.ndarray | None = None
+        #: what the stream last learnt of each servo (a live panel reads it from its own thread)
+        self.telemetry = telemetry or Telemetry(rig)
+        self.telemetry.attach(self.faults.counts, [d.feedback for d in self.drivers])
 
     # -- lifecycle ----------------------------------------------------------------------------
     def __enter__(self) -> Stream:
@@ -451,6 +457,7 @@ class Stream:
                                       f"{o.hang_s:g} s (frame {index})")
                 return False
         self.safety.commit(command)
+        self.telemetry.sent(goal)
         sent = max(w.sent_at for w in self._workers)
         if frame is not None:
             self.log.add(index, deadline - self._t0, sent - self._t0, goal, command.slewed)
@@ -478,6 +485,7 @@ class Stream:
                     case Present(job=job, ticks=ticks):
                         self._feedback(b, job, ticks)
                     case HealthRead(health=health):
+                        self.telemetry.health(b, health)
                         self._set_stop(self.faults.health(frame, t_s, w.name, health))
                     case Crashed(error=e):
                         self._set_stop(SafeStop(f"bus '{w.name}': driver failed: {e!r}"))
@@ -488,6 +496,7 @@ class Stream:
 
     def _feedback(self, b: int, job: Job, present: np.ndarray) -> None:
         sl = self._slices[b]
+        self.telemetry.present(b, present)
         if job.row >= 0:
             self.log.measured(job.row, sl.start, present)
         off = np.abs(np.asarray(present) - job.goal) > self.track[sl]

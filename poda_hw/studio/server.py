@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+from typing import Any
 
 import viser
 
@@ -34,7 +35,8 @@ class Studio:
 
     def __init__(self, figure: Figure, inbox: Inbox, status: Callable[[], str], *, gaits: list[str],
                  postures: list[str], speed_mps: float, period_s: float, duty: float,
-                 host: str = "127.0.0.1", port: int = 8080):
+                 host: str = "127.0.0.1", port: int = 8080,
+                 extras: Iterable[Callable[[Studio], Any]] = ()):
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large")
         self.host, self.port = host, int(self.server.get_port())
@@ -42,6 +44,9 @@ class Studio:
                              period_s=period_s, duty=duty)
         self.view = View(self.server, figure)
         self.status = status
+        #: more panels (servos.py, physics.py), each made by a factory of this studio; `refresh()`ed
+        #: with the status line
+        self.extras = [make(self) for make in extras]
         self.latest: Frame | None = None
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._display, name="studio-display", daemon=True)
@@ -78,6 +83,8 @@ class Studio:
             if now >= next_status:
                 next_status = now + STATUS_EVERY_S
                 self.panels.status.content = self.status()
+                for extra in self.extras:
+                    extra.refresh()
 
     def close(self) -> None:
         """Stop drawing and close the server (its port freed)."""
