@@ -131,13 +131,16 @@ class EngineState:
     """What the engine is doing, for a live status line: `speed_mps` and `turn_rate_dps` commanded
     (0 while stopping or stopped), the `gait` name, the `posture` name (or None), and `mode`:
     "walking", "stopping" (braking, legs finishing their steps), "standing" (settled), "starting"
-    (asked to walk, waiting to settle first) or "posing" (moving to or holding a posture)."""
+    (asked to walk, waiting to settle first) or "posing" (moving to or holding a posture); `timing`
+    the gait walked (its period, duty, speed and phases, whatever the mode): what a fresh start or a
+    preview of the present settings is built from (the studio's Arm and Physics)."""
 
     speed_mps: float
     turn_rate_dps: float
     gait: str
     posture: str | None
     mode: str
+    timing: Gait | None = None
 
 
 @dataclass(frozen=True)
@@ -939,7 +942,7 @@ class Engine:
         moving = mode in ("walking", "starting")
         return EngineState(self.gait.speed_mps if moving else 0.0,
                            float(getattr(self, "turn_rate_dps", 0.0)) if moving else 0.0,
-                           self.gait.name, posture, mode)
+                           self.gait.name, posture, mode, self.gait)
 
     def __deepcopy__(self, memo: dict) -> Engine:
         """A copy that goes on exactly as this engine would (the live frame source's snapshot before a
