@@ -17,6 +17,7 @@ from ..bridge.safety import Safety, SpeedWatch
 from ..bridge.scheduling import realtime, restore_scheduling
 from ..bridge.shutdown import Interrupted, Signals, shielded, signal_name
 from ..bridge.stream import EXIT_FAULT, Status, Stream, StreamOptions, StreamResult
+from ..bridge.telemetry import Telemetry
 from ..drivers.base import BusFault
 from ..drivers.registry import load_driver
 from ..errors import PodaError
@@ -184,21 +185,27 @@ def torque_after(close_faults: list[BusFault], hold: bool) -> str:
 
 
 def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals,
-               live: Callable[[], str] | None = None) -> int:
+               live: Callable[[], str] | None = None, telemetry: Telemetry | None = None,
+               emulated: dict | None = None) -> int:
     """Stream `frames` to the rig's servos; print the summary; save the recording to --record (every
     exit path once a frame was sent: a run that sent nothing leaves an existing file as it was).
     The one shutdown path: whatever ends the stream (its end, a fault, a signal, an e-stop, an
     exception) closes it — torque off unless the rig holds on a fault — and saves the recording,
     shielded from signals. A run that ended after a request (`Signals.requested`: the controlled stop
-    of `poda drive`) exits as that signal. `live()`: the start of the status line."""
+    of `poda drive`) exits as that signal. `live()`: the start of the status line; `telemetry`: where
+    the stream keeps what it learns of each servo (the studio's servo panel); `emulated`: the emulated
+    buses of --port emulated to serve the rig with (`make_drivers`), kept open for the caller (the studio
+    arms again on the same servos after an E-STOP) — without it they are made here and closed."""
     check_realtime(args.realtime)
     show, hz = _status_printer(live)
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
                          feedback_every=args.feedback_every, health_every_s=args.health_every,
                          retries=args.retries, silent_frames=args.silent_frames, status=show, status_hz=hz,
                          realtime_priority=args.realtime)
-    drivers, emulated = make_drivers(rig, port_overrides(rig, args.port), args.driver, args.emulate_faults)
-    stream = Stream(rig, drivers, opts, recorder=recorder, keep_rows=False)
+    keep = emulated is not None
+    drivers, emulated = make_drivers(rig, port_overrides(rig, args.port), args.driver, args.emulate_faults,
+                                     emulated=emulated)
+    stream = Stream(rig, drivers, opts, recorder=recorder, keep_rows=False, telemetry=telemetry)
     result: StreamResult | None = None
     hold = False
     close_faults: list[BusFault] = []
@@ -223,7 +230,7 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
         with shielded():
             hold = rig.on_fault == "hold" and result is not None and result.reason == "fault"
             close_faults = stream.close(torque_off=not hold)
-            for em in emulated.values():
+            for em in () if keep else emulated.values():
                 em.close()
             if recorder is not None and stream.frames_sent:
                 recorder.extra.update(stream.columns())

@@ -81,14 +81,17 @@ def emulated_i2c(faults: str | None) -> EmulatedSMBus:
 
 
 def make_drivers(rig: Rig, ports: dict[str, str], driver: str | None = None, faults: str | None = None,
-                 instant: bool = False) -> tuple[list[Driver], dict[str, Emulated]]:
+                 instant: bool = False, emulated: dict[str, Emulated] | None = None
+                 ) -> tuple[list[Driver], dict[str, Emulated]]:
     """One driver per rig bus, not yet opened: `driver` (if given) replaces every bus's driver and
     `ports` {bus name: port} their ports. A bus on port 'emulated' is served in process by an
     `EmulatedBus` (a wire protocol's servos, with `faults` and `instant`), an `EmulatedMaestro` for the
     maestro driver, or, for an I²C driver, an
-    `EmulatedSMBus` with a PCA9685 on it; returned by bus name for the caller to close."""
+    `EmulatedSMBus` with a PCA9685 on it; returned by bus name for the caller to close. Given
+    `emulated` (those of an earlier call: the studio arming again), a bus already in it is served by
+    the same emulated servos, in their state; new ones are added to it."""
     drivers: list[Driver] = []
-    emulated: dict[str, Emulated] = {}
+    emulated = {} if emulated is None else emulated
     for bus in rig.buses:
         spec = dataclasses.replace(bus, driver=driver or bus.driver, port=ports.get(bus.name, bus.port))
         cls = load_driver(spec.driver)
@@ -96,12 +99,12 @@ def make_drivers(rig: Rig, ports: dict[str, str], driver: str | None = None, fau
             drivers.append(cls(spec))
             continue
         if cls.transport == "i2c":
-            i2c = emulated[bus.name] = emulated_i2c(faults)
+            i2c = emulated[bus.name] = emulated.get(bus.name) or emulated_i2c(faults)
             drivers.append(cls(spec, serial_factory=lambda i2c=i2c: i2c))
             continue
         if spec.protocol is None and spec.driver != "maestro":
             raise PodaError(f"--port emulated: bus '{bus.name}' has no servo protocol to emulate")
-        em = emulated[bus.name] = emulated_bus(spec, faults, instant)
+        em = emulated[bus.name] = emulated.get(bus.name) or emulated_bus(spec, faults, instant)
         # in-process: no USB adapter latency
         drivers.append(cls(dataclasses.replace(spec, latency_timer_ms=1), serial_factory=em.serial))
     return drivers, emulated

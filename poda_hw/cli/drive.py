@@ -129,10 +129,10 @@ class Drive:
     status: StatusLine
 
 
-def prepare(args, signals: Signals) -> Drive:
+def prepare(args, signals: Signals, inbox: Inbox | None = None) -> Drive:
     """The live run `args` asks for (poda drive's and poda studio's flags), checked before any port
     opens: the rig, the engine, the start pre-flight, the performer (its `say` prints a refused
-    command's line: to stderr, unless replaced)."""
+    command's line: to stderr, unless replaced) reading `inbox` (None: a new one)."""
     rig = load_rig(args.rig) if args.rig else None
     if rig is None and args.driver is not None:
         raise PodaError(f"--driver {args.driver}: a driver needs a rig (--rig)")
@@ -148,17 +148,18 @@ def prepare(args, signals: Signals) -> Drive:
     frames = None if forever else int(round(args.seconds * engine.rate_hz))
     if rig is not None:
         check_engine_preflight(rig, engine, args.preflight, args.force, feedback_every=args.feedback_every)
-    inbox = Inbox()
+    inbox = inbox if inbox is not None else Inbox()
     performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
                           driven=rig.driven if rig is not None else None, background=True)
     return Drive(rig, engine, rec, inbox, performer, StatusLine(None, inbox))
 
 
 def perform(drive: Drive, args, signals: Signals,
-            tap: Callable[[Iterable[Frame]], Iterable[Frame]] | None = None) -> int:
+            tap: Callable[[Iterable[Frame]], Iterable[Frame]] | None = None, **stream) -> int:
     """Run the performer's frames, computed apart (`Apart`: a process of its own, off the stream's clock),
     through `tap` (None: as they are): streamed to the rig's servos (and the emulated buses' twin with
-    --twin), or at frame rate without one (and the MuJoCo twin with --twin); the exit status."""
+    --twin), or at frame rate without one (and the MuJoCo twin with --twin); the exit status. `stream`:
+    more of `stream_run`'s arguments (the studio's `telemetry` and `emulated`)."""
     with Apart(drive.performer, stop_when=lambda: signals.requested is not None,
                interrupted=lambda: signals.signum is not None,
                priority=max(0, args.realtime - 1) if drive.rig is not None else 0) as source:
@@ -167,7 +168,7 @@ def perform(drive: Drive, args, signals: Signals,
         if drive.rig is not None:
             with twin_ports(drive.rig, args):
                 return stream_run(drive.rig, frames, args, drive.engine.rate_hz, drive.recorder, signals,
-                                  live=drive.status)
+                                  live=drive.status, **stream)
         return run_engine(frames, drive.engine.rate_hz, drive.recorder, signals, drive.status, args,
                           EngineTwin(drive.engine.figure, drive.engine.dt) if args.twin else None)
 

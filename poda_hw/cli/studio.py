@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import ipaddress
 import signal
-import sys
 
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
-from .drive import add_drive_flags, gait_names, perform, prepare, stopping_line
+from ._session import session
+from .drive import add_drive_flags
 
 DEFAULT_HTTP = ("127.0.0.1", 8080)
 
@@ -54,26 +54,6 @@ def run(args) -> int:
         raise PodaError(f"poda studio needs viser ({e.name} is missing): pip install 'poda_hw[studio]'") from None
     with Signals(requests=(signal.SIGINT,)) as signals:
         try:
-            drive = prepare(args, signals)
-            engine = drive.engine
-            host, port = args.http
-            studio = Studio(engine.figure, drive.inbox, drive.status, gaits=gait_names(engine.figure),
-                            postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
-                            period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port)
-            drive.performer.say = _both(drive.performer.say, studio.say)
-            try:
-                print(f"studio on {studio.url}", file=sys.stderr, flush=True)
-                print(stopping_line(engine, args.soft_stop if drive.rig is not None else 0.0), file=sys.stderr)
-                return perform(drive, args, signals, studio.tap)
-            finally:
-                studio.close()
+            return session(args, signals, Studio)
         except Interrupted as e:
             return exit_code(e.signum)
-
-
-def _both(*says):
-    """A `say` that says a line to each of `says` (stderr and the page)."""
-    def say(line: str) -> None:
-        for s in says:
-            s(line)
-    return say
