@@ -2,10 +2,12 @@
 control's value set, a button clicked, as the page would): the commands reach the engine (the
 recording's commands table, the status line), the bus's goals follow (a Stop holds them, a speed walks
 again), a refused value shows its line and changes nothing, and E-STOP turns torque off within 100 ms
-measured on the bus's side."""
+measured on the bus's side and keeps the page (disarmed); SIGTERM then ends the run."""
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
 import time
 
@@ -20,7 +22,7 @@ from poda_hw.errors import PodaError  # noqa: E402
 from poda_hw.studio import server  # noqa: E402
 from poda_hw.studio.geometry import support_polygon  # noqa: E402
 from tests.test_bus_safety import wait_for  # noqa: E402
-from tests.test_drive import BusWatch, run_cli, slack_rig  # noqa: E402
+from tests.test_drive import RUNNING, BusWatch, run_cli, slack_rig  # noqa: E402
 
 pytestmark = pytest.mark.studio
 
@@ -80,6 +82,9 @@ def test_the_studio_s_controls_steer_the_engine_and_the_bus_and_e_stop_cuts_torq
         seen["display_hz"] = (studio.view.frames_drawn - drawn) / (time.perf_counter() - t0)
         seen["estop_at"] = time.perf_counter()
         p.estop.value = True
+        seen["disarmed"] = until(lambda: "disarmed" in studio.status(), 10)
+        if RUNNING.is_set():
+            os.kill(os.getpid(), signal.SIGTERM)              # the run goes on disarmed until a signal
 
     t = threading.Thread(target=session, daemon=True)
     t.start()
@@ -95,7 +100,7 @@ def test_the_studio_s_controls_steer_the_engine_and_the_bus_and_e_stop_cuts_torq
     assert seen["walking"] and len(set(seen["moving"])) > 5, err
     print(f"display: {seen['display_hz']:.1f} frames/s")
     assert seen["display_hz"] >= 30.0                        # the view drawn at >= 30 frames/s (45 asked)
-    assert code == 4, err                                    # the e-stop's exit
+    assert seen["disarmed"] and code == 143, err             # E-STOP kept the page; SIGTERM's exit
     took_s = watch.torque_off_at - seen["estop_at"]
     print(f"E-STOP to torque off: {took_s * 1e3:.1f} ms")
     assert 0 < took_s <= 0.1
