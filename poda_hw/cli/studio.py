@@ -6,7 +6,10 @@ under `poda drive`: the same frame source, the same checks, the same shutdown.
 The page is served at http://127.0.0.1:8080 (printed at start; `--http HOST:PORT` to change it, port
 0 for any free one). Every control becomes a live command through the inbox, as `poda drive`'s inputs
 do; a refused one shows its line in the page and changes nothing. Ctrl-C: a controlled stop; a second
-Ctrl-C, SIGTERM or E-STOP: torque off at once. Exit status as poda drive's (4 after E-STOP)."""
+Ctrl-C or SIGTERM: torque off at once, the run ends. E-STOP: torque off at once, the page and the bus
+kept; Arm starts again (the start pre-flight, the soft start). With a rig: the servo panel; Physics:
+the physics preview of the present settings (cli/_session.py). Exit status as poda drive's (4 when
+--seconds ran out disarmed, after an E-STOP)."""
 
 from __future__ import annotations
 
