@@ -5,7 +5,8 @@ tests in order: the 3D canvas is not blank (pixel variance), a period typed in t
 frames (each leg's support lasts duty × period), a gait clicked in the page becomes the engine's gait,
 E-STOP clicked turns torque off on the bus within 100 ms (the servos' torque register read back, the
 time of the torque-off write measured at the servos), Arm turns torque on again and the figure walks.
-With PODA_STUDIO_SCREENSHOT set, the page is written to docs/img/studio_rig.png."""
+With PODA_STUDIO_SCREENSHOT set, the page (walking again, the servo panel in view) is written to
+docs/img/studio_rig.png."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import collections
 import io
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -54,6 +56,7 @@ class Run:
 
     def __init__(self, studio, watch: BusWatch, frames: collections.deque, page, ended: dict):
         self.studio, self.watch, self.frames, self.page, self.ended = studio, watch, frames, page, ended
+        self.before_estop = None        # the gait walked when E-STOP was clicked
 
     def __repr__(self) -> str:      # what an assertion shows: how the run went
         return f"<studio {self.studio.status()}; {self.ended or 'running'}>"
@@ -131,8 +134,6 @@ def test_the_3d_canvas_is_not_blank(run):
     page = screenshot(run.page)
     pixels = np.asarray(page.convert("L").crop((int(x), int(y), int(x + w), int(y + h))), dtype=float)
     assert pixels.var() > 20.0, pixels.var()                # a blank canvas is one colour
-    if os.environ.get("PODA_STUDIO_SCREENSHOT"):
-        page.save(SHOT)
 
 
 def screenshot(page) -> Image.Image:
@@ -186,16 +187,29 @@ def test_a_gait_clicked_in_the_page_becomes_the_engine_s_gait(run):
 
 def test_e_stop_clicked_turns_torque_off_on_the_bus_within_100_ms(run):
     assert run.torque() == {True}
-    clicked = time.perf_counter()
+    run.before_estop = _timing(run)
+    run.page.evaluate(STAMP_CLICK)
+    called = time.perf_counter()
     run.page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
     assert until(lambda: run.watch.torque_off_at is not None, 10)
-    took_s = run.watch.torque_off_at - clicked
-    print(f"E-STOP clicked in the page to the torque-off write at the servos: {took_s * 1e3:.1f} ms")
-    assert 0 < took_s <= 0.1
+    clicked_ms = run.page.evaluate("window.podaClickedMs")
+    wall_minus_perf_s = time.time() - time.perf_counter()           # one clock for the page and the bus
+    took_s = run.watch.torque_off_at + wall_minus_perf_s - clicked_ms / 1e3
+    print(f"E-STOP: the click in the page to the torque-off write at the servos {took_s * 1e3:.0f} ms "
+          f"(from Playwright's click call, its actionability waits included: "
+          f"{(run.watch.torque_off_at - called) * 1e3:.0f} ms)", file=sys.__stderr__)   # run_cli has sys.stdout
+    assert -0.002 < took_s <= 0.1                                    # Date.now() is to the ms
     assert until(lambda: run.torque() == {False}, 2)
     assert until(lambda: "disarmed" in run.studio.status(), 5)
     time.sleep(0.5)
     assert run.torque() == {False}                              # and it stays off: the page and bus kept
+
+
+#: the page notes when E-STOP is clicked (Date.now(), ms: the system clock, as Python's time.time())
+STAMP_CLICK = """() => {
+    const b = [...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'E-STOP');
+    b.addEventListener('click', () => { window.podaClickedMs = Date.now(); }, {capture: true});
+}"""
 
 
 def test_arm_turns_torque_on_and_walks_again(run):
@@ -205,5 +219,13 @@ def test_arm_turns_torque_on_and_walks_again(run):
     assert run.watch.torque_on.wait(30), run.studio.panels.message.content
     assert until(lambda: run.torque() == {True}, 5)
     assert until(lambda: "walking" in run.studio.status(), 20), run.studio.status()
-    assert "gait trot" in run.studio.status() and abs(_timing(run).period_s - NEW_PERIOD_S) < 1e-9  # the page's
+    now, before = _timing(run), run.before_estop                  # the settings walked at the E-STOP
+    assert (now.name, now.period_s, now.duty, now.speed_mps) == (before.name, before.period_s, before.duty,
+                                                                 before.speed_mps)
     assert len(run.goals(1.0)) > 5                               # the goals move: walking on the bus
+    if os.environ.get("PODA_STUDIO_SCREENSHOT"):                 # the servo panel in view: the folders above shut
+        run.page.set_viewport_size({"width": 1280, "height": 900})
+        for folder in ("Drive", "Gait timing", "View", "Physics"):
+            run.page.get_by_text(folder, exact=True).first.click()
+        run.page.wait_for_timeout(2000)
+        screenshot(run.page).save(SHOT)
