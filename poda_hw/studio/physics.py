@@ -18,21 +18,9 @@ import viser
 
 from ..errors import PodaError
 
-
-class ProgressLike(Protocol):
-    """What the panel reads of a job's progress (poda_hw.cli._physics.PhysicsProgress)."""
-
-    @property
-    def running(self) -> bool: ...
-
-    @property
-    def fraction(self) -> float: ...
-
-    @property
-    def lines(self) -> tuple[str, ...]: ...
-
-    @property
-    def error(self) -> str: ...
+#: a job's progress: the fields of poda_hw.cli._physics.PhysicsProgress (running, fraction 0..1, the
+#: report's lines, an error's line)
+ProgressLike = Any
 
 
 class JobLike(Protocol):

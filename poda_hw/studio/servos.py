@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import Any
 
 import viser
 
@@ -21,41 +21,9 @@ import viser
 HEADER = ("servo", "joint", "goal (deg)", "present (deg)", "load", "temp (°C)", "voltage (V)", "faults")
 
 
-class ServoLike(Protocol):
-    """What the panel reads of a servo (poda_hw.bridge.telemetry.ServoRow has it)."""
-
-    @property
-    def bus(self) -> str: ...
-
-    @property
-    def id(self) -> int: ...
-
-    @property
-    def joint(self) -> str: ...
-
-    @property
-    def goal_deg(self) -> float: ...
-
-    @property
-    def present_deg(self) -> float: ...
-
-    @property
-    def load(self) -> float: ...
-
-    @property
-    def load_unit(self) -> str: ...
-
-    @property
-    def temperature_c(self) -> float: ...
-
-    @property
-    def voltage_v(self) -> float: ...
-
-    @property
-    def faults(self) -> int: ...
-
-    @property
-    def feedback(self) -> bool: ...
+#: a servo's row: the fields of poda_hw.bridge.telemetry.ServoRow (bus, id, joint, goal_deg, present_deg,
+#: load, load_unit, temperature_c, voltage_v, faults, feedback); the studio layer does not import the bridge
+ServoLike = Any
 
 
 class ServoPanel:
