@@ -174,8 +174,8 @@ def test_a_period_typed_in_the_page_changes_the_frames(run):
 
 
 def _timing(run: Run):
-    """The gait the engine walks now (its process's latest state: the session's `_Now`)."""
-    return run.studio.status.__self__.state().timing
+    """The engine's state now (its process's latest: the session's `_Now`): its gait's timing."""
+    return run.studio.status.__self__.state()
 
 
 def test_a_gait_clicked_in_the_page_becomes_the_engine_s_gait(run):
@@ -220,8 +220,8 @@ def test_arm_turns_torque_on_and_walks_again(run):
     assert until(lambda: run.torque() == {True}, 5)
     assert until(lambda: "walking" in run.studio.status(), 20), run.studio.status()
     now, before = _timing(run), run.before_estop                  # the settings walked at the E-STOP
-    assert (now.name, now.period_s, now.duty, now.speed_mps) == (before.name, before.period_s, before.duty,
-                                                                 before.speed_mps)
+    assert (now.gait, now.period_s, now.duty, now.gait_speed_mps) == (before.gait, before.period_s, before.duty,
+                                                                      before.gait_speed_mps)
     assert len(run.goals(1.0)) > 5                               # the goals move: walking on the bus
     if os.environ.get("PODA_STUDIO_SCREENSHOT"):                 # the servo panel in view: the folders above shut
         run.page.set_viewport_size({"width": 1280, "height": 900})

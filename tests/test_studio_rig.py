@@ -74,7 +74,7 @@ def test_present_args_take_the_gait_walked_now():
     engine = Engine(load_figure("servo_quadruped"), gait="walk", period=2.5, rate_hz=50.0)
     g = engine.gait.with_(duty=0.8, keep=("period_s", "speed_mps"))
     engine.command(gait=g, period=g.period_s)
-    now = present_args(args, engine.state())
+    now = present_args(args, engine.state(), engine.figure)
     assert now.gait.duty == pytest.approx(0.8) and now.period == pytest.approx(2.5)
     assert now.speed == pytest.approx(g.speed_mps) and args.gait is None and now.figure == args.figure
 

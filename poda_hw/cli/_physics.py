@@ -1,7 +1,7 @@
 """The studio's Physics: `poda preview --physics` of the present settings, in a process of its own (a
 MuJoCo run holds the GIL for seconds: in a thread it would stall the page and the stream).
 
-    job = PhysicsJob(present_args(args, state))    # the walk flags with the gait walked now
+    job = PhysicsJob(present_args(args, state, figure))    # the walk flags with the gait walked now
     job.poll()          # PhysicsProgress: fraction done, then the report's lines (or an error's line)
 
 The child is spawned (not forked: the studio's process runs viser's threads and the stream's), builds
@@ -18,7 +18,9 @@ import queue
 from dataclasses import dataclass
 
 from ..errors import PodaError
+from ..figure.model import Figure
 from ..locomotion.engine import EngineState
+from ..locomotion.gait import named_gait
 
 #: the seconds of walk a preview simulates (poda preview's default) and how often it says how far it got
 PHYSICS_S = 10.0
@@ -36,13 +38,14 @@ class PhysicsProgress:
     error: str = ""
 
 
-def present_args(args: argparse.Namespace, state: EngineState) -> argparse.Namespace:
-    """`args` with the gait walked now (`state.timing`: its period, duty, speed and phases) in place of
-    --gait, --speed and --period; the rest (figure, path, dynamics, rate, rig) as given."""
+def present_args(args: argparse.Namespace, state: EngineState, figure: Figure) -> argparse.Namespace:
+    """`args` with the gait walked now (`state`: its name, period, duty and speed; the phases its
+    name gives) in place of --gait, --speed and --period; the rest (figure, path, dynamics, rate,
+    rig) as given. `figure`: the one walked (its own [gaits] and legs)."""
     out = argparse.Namespace(**vars(args))
-    if state.timing is not None:
-        g = state.timing
-        out.gait, out.speed, out.period = g, g.speed_mps, g.period_s
+    named = figure.gaits.get(state.gait) or named_gait(state.gait, figure.hips_in_body(), figure.leg_names)
+    out.gait = named.with_(duty=state.duty, period_s=state.period_s, speed_mps=state.gait_speed_mps)
+    out.speed, out.period = state.gait_speed_mps, state.period_s
     return out
 
 

@@ -67,7 +67,9 @@ def session(args, signals: Signals, studio_class) -> int:
     def arm_panel(s) -> ArmPanel:                      # just below E-STOP
         arms.append(ArmPanel(s.server, s.say, order=s.panels.estop.order + 0.5))
         return arms[0]
-    extras = [arm_panel, lambda s: PhysicsPanel(s.server, s.say, lambda: PhysicsJob(present_args(args, now.state())))]
+    def physics_panel(s) -> PhysicsPanel:             # the preview of the present settings
+        return PhysicsPanel(s.server, s.say, lambda: PhysicsJob(present_args(args, now.state(), engine.figure)))
+    extras = [arm_panel, physics_panel]
     if telemetry is not None:
         extras.append(lambda s: ServoPanel(s.server, telemetry.rows))
     host, port = args.http
@@ -116,7 +118,7 @@ def _rearm(args, signals: Signals, arm, now: _Now, inbox: Inbox, end_at: float, 
             return None
         if not arm.wait(ARM_POLL_S):
             continue
-        again = present_args(args, now.state())
+        again = present_args(args, now.state(), now.drive.engine.figure)
         again.record = None
         if math.isfinite(end_at):
             again.seconds = max(end_at - time.perf_counter(), 1.0 / again.rate)

@@ -131,16 +131,19 @@ class EngineState:
     """What the engine is doing, for a live status line: `speed_mps` and `turn_rate_dps` commanded
     (0 while stopping or stopped), the `gait` name, the `posture` name (or None), and `mode`:
     "walking", "stopping" (braking, legs finishing their steps), "standing" (settled), "starting"
-    (asked to walk, waiting to settle first) or "posing" (moving to or holding a posture); `timing`
-    the gait walked (its period, duty, speed and phases, whatever the mode): what a fresh start or a
-    preview of the present settings is built from (the studio's Arm and Physics)."""
+    (asked to walk, waiting to settle first) or "posing" (moving to or holding a posture); `period_s`,
+    `duty` and `gait_speed_mps` the gait's timing, whatever the mode: what a fresh start or a preview
+    of the present settings is built from (the studio's Arm and Physics). Plain numbers: a live run
+    sends the state from the engine's process every frame."""
 
     speed_mps: float
     turn_rate_dps: float
     gait: str
     posture: str | None
     mode: str
-    timing: Gait | None = None
+    period_s: float = 0.0
+    duty: float = 0.0
+    gait_speed_mps: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -942,7 +945,7 @@ class Engine:
         moving = mode in ("walking", "starting")
         return EngineState(self.gait.speed_mps if moving else 0.0,
                            float(getattr(self, "turn_rate_dps", 0.0)) if moving else 0.0,
-                           self.gait.name, posture, mode, self.gait)
+                           self.gait.name, posture, mode, self.gait.period_s, self.gait.duty, self.gait.speed_mps)
 
     def __deepcopy__(self, memo: dict) -> Engine:
         """A copy that goes on exactly as this engine would (the live frame source's snapshot before a
