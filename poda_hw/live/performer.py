@@ -293,7 +293,8 @@ class Performer:
         if self.background and self.finale is None and self._ahead is None:
             self._compute_ahead(frame)
         elif self._next_base is None and self._pos < len(self._pending):
-            self._next_base = snapshot(self._engine)  # for the next block, in a frame of its own
+            self._engine.compute_ahead()              # for the next block, in a frame of its own, and
+            self._next_base = snapshot(self._engine)  # its snapshot holding it
         self.sent += 1
         self._last_q = frame.q
         return frame
@@ -554,6 +555,7 @@ class Performer:
                 elif (why := watch.flush()) is not None:
                     return why
             if base is None or command is not None:
+                at.compute_ahead()          # the snapshot holds the block: a command inside it steps there free
                 base = snapshot(at)
             frames = [at.step() for _ in range(n)]
         except _Refused as e:

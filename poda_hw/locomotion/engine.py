@@ -240,6 +240,8 @@ class Engine:
         #: the chains that are not legs pointing at a look-at target (`look_at`)
         self.aim = Aim(figure, self.joint_speed_rad_s, self.dt)
         self._block: _Block | None = None
+        #: blocks computed after `_block`, in order (a live command's walk-through, kept: `_adopt`)
+        self._queued: list[_Block] = []
         self._forces: tuple[np.ndarray, float] | None = None     # (f_max (L,) N, mass kg) for a stop
         # postures (poda_hw.locomotion.posture): the move under way, a posture asked for while stopping
         # (posture, seconds, first frame), the pose of the last frame handed out while posing
@@ -409,11 +411,7 @@ class Engine:
                 self._move = self._pose_last = None                  # back standing: walking resumes
             else:
                 return self._posed_frame(k)
-        b = self._block
-        if b is None or not b.k0 <= k < b.k0 + b.n:
-            self._steer_ahead(k)
-            b = self._block = self._compute_block(k, self.block_frames)
-            self._forget_before(k - int(np.ceil(2 * self.gait.period_s * self.rate_hz)) - 2)
+        b = self._block_at(k)
         j = k - b.k0
         for e in b.events.get(j, ()):
             self.events.append(e)
@@ -426,11 +424,34 @@ class Engine:
         self.index += 1
         return frame
 
+    def _block_at(self, k: int) -> _Block:
+        """The block frame k is in: the one computed ahead, else a new one from k (the steered path
+        regrown first when it no longer reaches far enough, what is kept of the past trimmed after)."""
+        b = self._block
+        if b is None or not b.k0 <= k < b.k0 + b.n:
+            if self._queued and self._queued[0].k0 == k:
+                b = self._block = self._queued.pop(0)
+            else:
+                self._queued = []
+                self._steer_ahead(k)
+                b = self._block = self._compute_block(k, self.block_frames)
+            self._forget_before(k - int(np.ceil(2 * self.gait.period_s * self.rate_hz)) - 2)
+        return b
+
+    def compute_ahead(self) -> None:
+        """Compute now the block the next frame is in (nothing to do while posing, or when it is
+        computed): a copy taken after shares the work (`copy.deepcopy` copies the block; the copy's
+        `step` computes nothing until the block ends)."""
+        if self._pending is None and self._move is None:
+            self._block_at(self.index)
+
     def _rewind_block(self) -> None:
-        """Undo what the computed-ahead block did from the current frame on (before a live change)."""
+        """Undo what the blocks computed ahead did from the current frame on (before a live change)."""
+        for b in reversed(self._queued):
+            self.footholds.undo(b.changes, self.index)
         if self._block is not None:
             self.footholds.undo(self._block.changes, self.index)
-        self._block = None
+        self._block, self._queued = None, []
 
     def command(self, *, gait: str | Gait | None = None, speed: float | None = None,
                 period: float | None = None, path: str | BodyPath | None = None,
@@ -491,8 +512,22 @@ class Engine:
             new, steer = slowed
         change = _Change(new, steer, retimed, path is not None, lo, hi, faded_s)
         trial._take(dataclasses.replace(change, steer=copy.copy(steer)), shifted=True)   # its own steer
-        self._probe(trial, change, watch, watch_s)
+        kept = self._probe(trial, change, watch, watch_s)
+        if isinstance(kept, list):   # the walk-through's frames are this engine's next ones: kept, not made again
+            self._adopt(trial, kept)
+            return
         self._take(change)
+        if kept is not None:         # its first block is
+            self._block, self.footholds.states = kept
+
+    def _adopt(self, trial: Engine, blocks: list[_Block]) -> None:
+        """Become `trial`, a copy of this engine that took a change and walked it through in `blocks`
+        (from this frame on, each computed from the frame it starts at), back at this frame: its frames
+        are handed out from those blocks; this engine's events, counts and joints are kept."""
+        keep = (self.index, self.q, self.events, self.event_counts, self.connector_residual_m)
+        vars(self).update(vars(trial))
+        self.index, self.q, self.events, self.event_counts, self.connector_residual_m = keep
+        self._block, self._queued = blocks[0], blocks[1:]
 
     def _copy_memo(self) -> dict[int, object]:
         """A deepcopy memo for a trial copy of the engine: the figure, the IK solver and the reach
@@ -524,32 +559,74 @@ class Engine:
             self._changed_until_s = c.faded_s
 
     def _probe(self, trial: Engine, c: _Change, watch: Callable[[Frame], None] | None = None,
-               watch_s: float = 0.0) -> None:
+               watch_s: float = 0.0) -> list[_Block] | tuple[_Block, list] | None:
         """Walk the change `c` through on `trial`, a copy of the engine that has taken it (the very
         frames it would send), until every leg has finished the support it began on the old plan and a
         cycle on the new one (or the cross-fade of a new gait): refuse it (UnreachableError) when a
         foot leaves the legs' reach (IK residual above UNREACHABLE_M) or goes below the ground on the
         way — the feet planted for the old walk are carried by the new one, which the steady plan's
-        check does not see."""
+        check does not see. The frames are checked a block at a time, as `step` would hand them out.
+
+        What of the walk-through this engine can keep (blocks computed from this frame, not posing,
+        no aimed chain moving): every block (a list: `_adopt` the trial) when the steered path was not
+        regrown on the way; else the first block and the legs' states after it, when the path was not
+        regrown before it; else None."""
         old_p, new_p = self.gait.period_s, c.plan.gait.period_s
         span_s = max((c.faded_s - self.index * self.dt + new_p if c.retimed else 1.25 * new_p) + 1.25 * old_p,
                      watch_s)
+        k = self.index
+        end = k + int(math.ceil(span_s * self.rate_hz))
         floor = self.foot_radius - UNREACHABLE_M
-        for _ in range(int(math.ceil(span_s * self.rate_hz))):
-            f = trial.step()
-            worst = int(np.argmax(f.residual_m))
-            low = int(np.argmin(f.feet_in_world[:, 2] - floor))
-            if f.residual_m[worst] > UNREACHABLE_M or f.feet_in_world[low, 2] < floor[low]:
-                i, what = ((worst, f"{f.residual_m[worst] * 1000:.1f} mm out of reach")
-                           if f.residual_m[worst] > UNREACHABLE_M else
-                           (low, f"{(self.foot_radius[low] - f.feet_in_world[low, 2]) * 1000:.1f} mm below the ground"))
-                raise UnreachableError(
-                    f"leg {self.legs[i].name}: {what} {f.t - self.index * self.dt:.2f} s into the change "
-                    f"(gait {c.plan.gait.name}, period {c.plan.gait.period_s:.3g} s, speed "
-                    f"{c.plan.gait.speed_mps:.3g} m/s, turn {c.steer.turn_rate_dps if c.steer else 0.0:g} deg/s): "
-                    f"the feet planted for the walk so far cannot follow it; change less at once")
-            if watch is not None:
+        blocks: list[_Block] = []
+        first: tuple[_Block, list] | None = None
+        whole = trial._pending is None and trial._move is None and not trial.aim.active
+        while trial.index < end:
+            if trial._pending is not None or trial._move is not None:       # a posture's frames: step by step
+                f = trial.step()
+                self._judge_probe(c, [f], f.residual_m[None], f.feet_in_world[None], floor, watch)
+                continue
+            k1 = trial.index
+            b = trial._block
+            if b is None or not b.k0 <= k1 < b.k0 + b.n:
+                plan = trial.plan
+                trial._steer_ahead(k1)                 # (nothing forgotten: a later command may rewind)
+                whole = whole and trial.plan is plan
+                b = trial._block = trial._compute_block(k1, trial.block_frames)
+                blocks.append(b)
+                if len(blocks) == 1 and whole and b.k0 == k:
+                    first = (b, list(trial.footholds.states))
+            j0 = k1 - b.k0
+            j1 = min(b.n, j0 + end - k1)
+            frames = [Frame((b.k0 + j) * self.dt, b.k0 + j, b.body[j], b.q[j], b.feet[j], b.support[j], b.residual[j])
+                      for j in range(j0, j1)] if watch is not None else None
+            self._judge_probe(c, frames, b.residual[j0:j1], b.feet[j0:j1], floor, watch, b.k0 + j0)
+            trial.index, trial.q = b.k0 + j1, b.q[j1 - 1]
+        if first is None:
+            return None
+        return blocks if whole else first
+
+    def _judge_probe(self, c: _Change, frames: list[Frame] | None, residual: np.ndarray, feet: np.ndarray,
+                     floor: np.ndarray, watch: Callable[[Frame], None] | None, k0: int | None = None) -> None:
+        """The walk-through's frames k0 … (`frames`, or their residual (n, L) m and feet (n, L, 3) in the
+        world): `watch` shown each frame up to the first that fails, which raises UnreachableError."""
+        bad = np.flatnonzero((residual > UNREACHABLE_M).any(axis=1) | (feet[:, :, 2] < floor).any(axis=1))
+        n_ok = int(bad[0]) if len(bad) else len(residual)
+        if watch is not None and frames is not None:
+            for f in frames[:n_ok]:
                 watch(f)
+        if not len(bad):
+            return
+        j = n_ok
+        r, z = residual[j], feet[j, :, 2]
+        worst, low = int(np.argmax(r)), int(np.argmin(z - floor))
+        kf = frames[j].index if frames is not None else int(k0 if k0 is not None else self.index) + j
+        i, what = ((worst, f"{r[worst] * 1000:.1f} mm out of reach") if r[worst] > UNREACHABLE_M else
+                   (low, f"{(self.foot_radius[low] - z[low]) * 1000:.1f} mm below the ground"))
+        raise UnreachableError(
+            f"leg {self.legs[i].name}: {what} {(kf - self.index) * self.dt:.2f} s into the change "
+            f"(gait {c.plan.gait.name}, period {c.plan.gait.period_s:.3g} s, speed "
+            f"{c.plan.gait.speed_mps:.3g} m/s, turn {c.steer.turn_rate_dps if c.steer else 0.0:g} deg/s): "
+            f"the feet planted for the walk so far cannot follow it; change less at once")
 
     @property
     def turn_rate_dps(self) -> float:
