@@ -132,3 +132,30 @@ def test_a_refused_speed_keeps_the_walk_plan_and_the_frames():
                 a.command(speed=20 * a.gait.speed_mps)     # the stroke follows the speed (eq. 7): out of reach
             assert a.plan is plan and a.stroke_m == b.stroke_m
         np.testing.assert_array_equal(a.step().q, b.step().q)
+
+
+#: (figure, commands: (frame, keywords)): the second lands inside the first's kept walk-through
+KEPT = [("poda_quadruped", [(70, dict(turn_rate_dps=8.0)), (110, dict(speed=0.29))]),
+        ("servo_quadruped", [(40, dict(speed=0.05)), (100, dict(period=2.2))])]
+
+
+@pytest.mark.parametrize("name,commands", KEPT, ids=[c[0] for c in KEPT])
+@pytest.mark.slow
+def test_the_walk_through_a_command_keeps_equals_the_frames_computed_again(name, commands):
+    """A command's walk-through (Engine.command's check of the change) is kept and handed out; the
+    same frames computed afresh (every block the walk-through left dropped, the legs' plans undone)
+    are equal, also when a second command lands inside the first's kept frames."""
+    fig = load_figure(name)
+    kept, fresh = Engine(fig), Engine(fig)
+    for k in range(260):
+        for at, kw in commands:
+            if k == at:
+                kept.command(**kw)
+                fresh.command(**kw)
+                fresh._rewind_block()
+        a, b = kept.step(), fresh.step()
+        for x, y, what in ((a.q, b.q, "q"), (a.feet_in_world, b.feet_in_world, "feet"),
+                           (a.contact, b.contact, "contact")):
+            assert np.allclose(x, y, rtol=0, atol=1e-12), f"frame {k}: {what} differs by {np.abs(x - y).max()}"
+    assert (kept.turn_rate_dps, kept.gait.speed_mps, kept.gait.period_s) == (fresh.turn_rate_dps, fresh.gait.speed_mps,
+                                                                          fresh.gait.period_s)

@@ -292,19 +292,20 @@ def test_in_the_background_a_command_takes_effect_at_the_frame_it_was_prepared_f
 def test_a_command_is_walked_through_once(rig, monkeypatch):
     """The servo-speed check of a command rides on the engine's own walk-through of it (Engine.command's
     `watch`): one walk of the longer of the two spans — the engine's (1.25 old + 1.25 new periods for a
-    speed) and the performer's (its block and PROBE_PERIODS new periods and one old past it) — then
-    the block itself, not the two walks one after the other."""
+    speed) and the performer's (its block and PROBE_PERIODS new periods and one old past it) — whose
+    frames the engine keeps: the block after the command is the walk's, not computed again, nor are
+    the frames stepped over to the command (the snapshot holds the block they are in)."""
     p = Performer(walk(rig), Inbox(), SpeedCheck(Safety(rig, RATE)))
     for _ in range(20):
         next(p)
-    steps = [0]
-    real = Engine.step
+    computed = [0]
+    real = Engine._compute_block
 
-    def step(self):
-        steps[0] += 1
-        return real(self)
-    monkeypatch.setattr(Engine, "step", step)
+    def compute(self, k0, n):
+        computed[0] += n
+        return real(self, k0, n)
+    monkeypatch.setattr(Engine, "_compute_block", compute)
     assert p.command(Command.make("speed", 0.03), "api")
     block = p.engine.block_frames
     span = block + math.ceil((PROBE_PERIODS * 2.5 + 2.5) * RATE)
-    assert span < steps[0] <= span + 2 * block      # the walk, the block, the frames stepped to the command
+    assert span <= computed[0] < span + block      # the walk, in blocks, and nothing more

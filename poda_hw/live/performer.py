@@ -642,6 +642,8 @@ class Performer:
         k = self.next_index
         if self._take_ahead(k):
             return True
+        if self._next_base is None:
+            self._engine.compute_ahead()          # the snapshot holds the block (a command inside it steps there free)
         base = self._next_base if self._next_base is not None else snapshot(self._engine)
         why = self._try(self._engine, k, None, base)
         if why is None:

@@ -513,17 +513,16 @@ class Engine:
         change = _Change(new, steer, retimed, path is not None, lo, hi, faded_s)
         trial._take(dataclasses.replace(change, steer=copy.copy(steer)), shifted=True)   # its own steer
         kept = self._probe(trial, change, watch, watch_s)
-        if isinstance(kept, list):   # the walk-through's frames are this engine's next ones: kept, not made again
-            self._adopt(trial, kept)
-            return
-        self._take(change)
-        if kept is not None:         # its first block is
-            self._block, self.footholds.states = kept
+        if kept is not None:         # the walk-through's frames are this engine's next ones: kept, not made again
+            self._adopt(*kept)
+        else:
+            self._take(change)
 
     def _adopt(self, trial: Engine, blocks: list[_Block]) -> None:
-        """Become `trial`, a copy of this engine that took a change and walked it through in `blocks`
-        (from this frame on, each computed from the frame it starts at), back at this frame: its frames
-        are handed out from those blocks; this engine's events, counts and joints are kept."""
+        """Become `trial`, a copy of this engine that took a change and walked it through to the end of
+        `blocks` (from this frame on, each computed from the frame it starts at), back at this frame: its
+        frames are handed out from those blocks (a later command undoes them from its frame on, as it
+        does a block's); this engine's events, counts and joints are kept."""
         keep = (self.index, self.q, self.events, self.event_counts, self.connector_residual_m)
         vars(self).update(vars(trial))
         self.index, self.q, self.events, self.event_counts, self.connector_residual_m = keep
@@ -559,7 +558,7 @@ class Engine:
             self._changed_until_s = c.faded_s
 
     def _probe(self, trial: Engine, c: _Change, watch: Callable[[Frame], None] | None = None,
-               watch_s: float = 0.0) -> list[_Block] | tuple[_Block, list] | None:
+               watch_s: float = 0.0) -> tuple[Engine, list[_Block]] | None:
         """Walk the change `c` through on `trial`, a copy of the engine that has taken it (the very
         frames it would send), until every leg has finished the support it began on the old plan and a
         cycle on the new one (or the cross-fade of a new gait): refuse it (UnreachableError) when a
@@ -567,10 +566,10 @@ class Engine:
         way — the feet planted for the old walk are carried by the new one, which the steady plan's
         check does not see. The frames are checked a block at a time, as `step` would hand them out.
 
-        What of the walk-through this engine can keep (blocks computed from this frame, not posing,
-        no aimed chain moving): every block (a list: `_adopt` the trial) when the steered path was not
-        regrown on the way; else the first block and the legs' states after it, when the path was not
-        regrown before it; else None."""
+        What of the walk-through this engine can keep (not posing, no aimed chain moving): the engine
+        at the end of its blocks and the blocks — the trial itself, or, when the steered path is
+        regrown on the way, a copy of it taken just before (the blocks up to there); None when the
+        first block already needs the path regrown."""
         old_p, new_p = self.gait.period_s, c.plan.gait.period_s
         span_s = max((c.faded_s - self.index * self.dt + new_p if c.retimed else 1.25 * new_p) + 1.25 * old_p,
                      watch_s)
@@ -578,8 +577,8 @@ class Engine:
         end = k + int(math.ceil(span_s * self.rate_hz))
         floor = self.foot_radius - UNREACHABLE_M
         blocks: list[_Block] = []
-        first: tuple[_Block, list] | None = None
-        whole = trial._pending is None and trial._move is None and not trial.aim.active
+        kept: tuple[Engine, list[_Block]] | None = None
+        keeping = trial._pending is None and trial._move is None and not trial.aim.active
         while trial.index < end:
             if trial._pending is not None or trial._move is not None:       # a posture's frames: step by step
                 f = trial.step()
@@ -588,22 +587,21 @@ class Engine:
             k1 = trial.index
             b = trial._block
             if b is None or not b.k0 <= k1 < b.k0 + b.n:
-                plan = trial.plan
+                if keeping and trial._regrow_due(k1):
+                    keeping = False
+                    if blocks:
+                        kept = (copy.deepcopy(trial, trial._copy_memo()), blocks)
                 trial._steer_ahead(k1)                 # (nothing forgotten: a later command may rewind)
-                whole = whole and trial.plan is plan
                 b = trial._block = trial._compute_block(k1, trial.block_frames)
-                blocks.append(b)
-                if len(blocks) == 1 and whole and b.k0 == k:
-                    first = (b, list(trial.footholds.states))
+                if keeping:
+                    blocks.append(b)
             j0 = k1 - b.k0
             j1 = min(b.n, j0 + end - k1)
             frames = [Frame((b.k0 + j) * self.dt, b.k0 + j, b.body[j], b.q[j], b.feet[j], b.support[j], b.residual[j])
                       for j in range(j0, j1)] if watch is not None else None
             self._judge_probe(c, frames, b.residual[j0:j1], b.feet[j0:j1], floor, watch, b.k0 + j0)
             trial.index, trial.q = b.k0 + j1, b.q[j1 - 1]
-        if first is None:
-            return None
-        return blocks if whole else first
+        return (trial, blocks) if keeping and blocks else kept
 
     def _judge_probe(self, c: _Change, frames: list[Frame] | None, residual: np.ndarray, feet: np.ndarray,
                      floor: np.ndarray, watch: Callable[[Frame], None] | None, k0: int | None = None) -> None:
@@ -764,17 +762,19 @@ class Engine:
         horizon_s = (self.block_frames + 2 * CHUNK + 2) * self.dt + AHEAD_PERIODS * period_s
         return 1.5 * speed_mps * horizon_s + STEER_MARGIN_M
 
+    def _regrow_due(self, k: int) -> bool:
+        """Whether the steered path's window no longer reaches far enough ahead at frame k (`_steer_ahead`)."""
+        st = self._steer
+        return st is not None and st.remaining_m(float(self.body.progress(k, 1)[0])) < self._ahead_m(
+            st.speed_mps, self.gait.period_s)
+
     def _steer_ahead(self, k: int) -> None:
         """Before a block from frame k: regrow the steered path's window when it no longer reaches far
         enough ahead (the same curve, its points behind the body dropped: memory stays bounded)."""
         st = self._steer
-        if st is None:
+        if st is None or not self._regrow_due(k):
             return
-        s_k = float(self.body.progress(k, 1)[0])
-        need = self._ahead_m(st.speed_mps, self.gait.period_s)
-        if st.remaining_m(s_k) >= need:
-            return
-        s_new = st.regrow(s_k, 2.0 * need)
+        s_new = st.regrow(float(self.body.progress(k, 1)[0]), 2.0 * self._ahead_m(st.speed_mps, self.gait.period_s))
         self.plan = self.plan.with_(path=st.path)
         self.body.restart(k, st.path, s_new)
         self.bend.rewind(k)
