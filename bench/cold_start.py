@@ -3,7 +3,9 @@
 directory: every kernel the walk calls is compiled, as on a first run with no warm-up), (2) with the
 install's cache, filled by `make venv` (`poda warm`), and (3) with that cache, a
 new process to its first engine frame (imports, `Engine(figure)`, the kernels loaded, one block).
-Targets: (2) ≤ 15 s wall — the first walk after an install — and (3) ≤ 1 s.
+Targets: (2) ≤ 15 s wall — the first walk after an install — and (3) ≤ 1 s (CPU: on a shared machine the
+wall clock counts the other processes' time too). The runs write and read Python's bytecode caches, as
+a user's do.
 """
 
 from __future__ import annotations
@@ -36,7 +38,11 @@ def timed(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
 
 
 def run(repeats: int = 3, cold: bool = True, log=print) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PODA_HW_NO_NUMBA")}
+    # PYTHONDONTWRITEBYTECODE (set on some CI and sandbox machines, not by Python) left out too: with it
+    # every run compiles poda_hw's sources to bytecode again (~0.1 s of CPU), where a user's later run
+    # reads the .pyc the first one wrote
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CACHE_DIR", "PODA_HW_NO_NUMBA", "PYTHONDONTWRITEBYTECODE")}
     timed(WALK[:1] + ["warm"], env)          # the install's cache, as make venv fills it
     r: dict = {}
     if cold:

@@ -8,7 +8,8 @@
   when `HAVE_NUMBA`), "numba" (refused without it) or "numpy"; compiles the kernels when numba.
 - `compile_kernels()`: imports every module of `poda_hw.compiled` (so every kernel is marked), wraps
   each kernel in `numba.njit(cache=True, nogil=True)` and puts the dispatcher wherever a module of the
-  package held the Python function, so kernels call each other compiled, across modules too.
+  package held the Python function, so kernels call each other compiled, across modules too; numba's
+  typing is set up without its BLAS probe (`_typing_without_blas`: scipy.linalg not imported).
 
 The on-disk cache. numba checks a cached kernel against its own source file only, not against the
 functions it calls from other modules, nor the module constants it froze in (`ik.DAMPING_EPS`): an edit
@@ -98,6 +99,22 @@ def cache_dir(base: str = "") -> Path:
     return Path(base or cache_base()) / f"poda_hw-{source_key()}"
 
 
+def _typing_without_blas() -> None:
+    """numba sets up its typing at the first compile or cached load and imports `numba.np.arraymath`
+    there, whose BLAS probe imports scipy.linalg: 0.2 s of CPU, a fifth of a later run's time to its
+    first frame (issue 18), though no kernel here calls BLAS (no `@`, np.dot or np.linalg in a kernel).
+    So that module is imported here with scipy.linalg hidden: numba registers no BLAS-backed function
+    for this process (a kernel calling one would fail to compile, saying so) and scipy.linalg imports
+    as usual afterwards. Nothing to do when either is imported already."""
+    if "scipy.linalg" in sys.modules or "numba.np.arraymath" in sys.modules:
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # an import of it raises ImportError
+    try:
+        importlib.import_module("numba.np.arraymath")
+    finally:
+        del sys.modules["scipy.linalg"]
+
+
 def compile_kernels() -> None:
     """Replace every kernel of `poda_hw.compiled` by its numba dispatcher (once; see module doc)."""
     global _compiled
@@ -108,6 +125,7 @@ def compile_kernels() -> None:
     for info in pkgutil.iter_modules([str(_PACKAGE)]):
         importlib.import_module(f"{__package__}.{info.name}")
     import numba
+    _typing_without_blas()
     config = cast(Any, numba.config)        # its settings are made at run time, unseen by mypy
     previous = config.CACHE_DIR
     config.CACHE_DIR = str(directory := cache_dir(previous))

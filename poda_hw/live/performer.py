@@ -8,7 +8,8 @@ ahead of the frame being sent, and checks each block before its first frame goes
 joint finite, and `check` (a servo's speed: the block joined to the frame sent before it, angles
 clamped to the joint limits as the stream clamps them — `bridge.safety.preflight`). It keeps a snapshot
 of the engine at the pending block's first frame (`snapshot`: `copy.deepcopy`, the compiled kernels and
-the figure shared), so that a command can start from any frame of the block.
+the figure shared), holding that block (`Engine.compute_ahead`), so that a command can start from any
+frame of the block without computing it again.
 
 Commands. Before each frame k the inbox's arrivals are taken, in order, and each is tried as a whole:
 from a snapshot at frame k, `commands.apply`, then the block after it, checked, and PROBE_PERIODS gait

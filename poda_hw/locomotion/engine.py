@@ -479,7 +479,8 @@ class Engine:
 
         The new walk is checked (`WalkPlan.check`: strokes, steps, turns in reach) against the body's
         heights over the cross-fade and a period of the new rhythm (`checked_height_m`), then walked
-        through on a copy of the engine until the feet planted for the old walk have lifted (`_probe`).
+        through on a copy of the engine until the feet planted for the old walk have lifted (`_probe`);
+        the engine keeps that walk-through's frames and hands them out (a later command undoes them).
         `watch(frame)`, when given, is shown every frame of that walk-through (the frames the engine will
         hand out from the next frame on), which lasts at least `watch_s` seconds; a PodaError it raises
         refuses the command (the live frame source's servo-speed check rides on it: one walk-through)."""
