@@ -28,6 +28,17 @@ def test_no_numba_switch_selects_every_fallback_and_never_imports_numba():
     assert done.stdout.split() == ["False", "numpy", "numpy", "numpy", "False"]
 
 
+@pytest.mark.skipif(not backend.HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.slow
+def test_the_kernels_load_without_numbas_blas_probe_and_scipy_linalg_imports_after():
+    """A new process's first engine frame does not import scipy.linalg (numba's BLAS probe, 0.2 s: issue
+    18's cold start); scipy.linalg still imports afterwards."""
+    code = ("import sys; from poda_hw import Engine, load_figure; Engine(load_figure('servo_quadruped')).step(); "
+            "print('scipy.linalg' in sys.modules); import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
+    assert done.stdout.split() == ["False", "5.0"]
+
+
 def test_only_the_backend_imports_numba():
     importers = sorted(str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob("*.py")
                        if re.search(r"^\s*(import numba|from numba)", p.read_text(), re.M))
