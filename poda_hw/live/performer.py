@@ -8,7 +8,8 @@ ahead of the frame being sent, and checks each block before its first frame goes
 joint finite, and `check` (a servo's speed: the block joined to the frame sent before it, angles
 clamped to the joint limits as the stream clamps them — `bridge.safety.preflight`). It keeps a snapshot
 of the engine at the pending block's first frame (`snapshot`: `copy.deepcopy`, the compiled kernels and
-the figure shared), so that a command can start from any frame of the block.
+the figure shared), holding that block (`Engine.compute_ahead`), so that a command can start from any
+frame of the block without computing it again.
 
 Commands. Before each frame k the inbox's arrivals are taken, in order, and each is tried as a whole:
 from a snapshot at frame k, `commands.apply`, then the block after it, checked, and PROBE_PERIODS gait
@@ -293,7 +294,8 @@ class Performer:
         if self.background and self.finale is None and self._ahead is None:
             self._compute_ahead(frame)
         elif self._next_base is None and self._pos < len(self._pending):
-            self._next_base = snapshot(self._engine)  # for the next block, in a frame of its own
+            self._engine.compute_ahead()              # for the next block, in a frame of its own, and
+            self._next_base = snapshot(self._engine)  # its snapshot holding it
         self.sent += 1
         self._last_q = frame.q
         return frame
@@ -554,6 +556,7 @@ class Performer:
                 elif (why := watch.flush()) is not None:
                     return why
             if base is None or command is not None:
+                at.compute_ahead()          # the snapshot holds the block: a command inside it steps there free
                 base = snapshot(at)
             frames = [at.step() for _ in range(n)]
         except _Refused as e:
@@ -640,6 +643,8 @@ class Performer:
         k = self.next_index
         if self._take_ahead(k):
             return True
+        if self._next_base is None:
+            self._engine.compute_ahead()          # the snapshot holds the block (a command inside it steps there free)
         base = self._next_base if self._next_base is not None else snapshot(self._engine)
         why = self._try(self._engine, k, None, base)
         if why is None:
