@@ -16,6 +16,7 @@ preview also how often each actuator pushed at its torque limit (`saturation`).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
@@ -26,6 +27,7 @@ from ..locomotion.path import BodyPath
 from .mj import mujoco
 from .mjcf import ModelOptions
 from .mjfigure import MjFigure
+from .steering import PoseSteering
 
 #: the figure counts as fallen below this uprightness, or with its root below this fraction of the
 #: standing height
@@ -55,6 +57,11 @@ class Report:
     path_heading_error_deg: float = 0.0
     #: {joint: fraction of the walk's physics steps its actuator spent at its torque limit} (physics)
     saturation: dict[str, float] = field(default_factory=dict)
+    #: "open" (the engine's frames as planned) or "closed" (the engine steered from the measured pose,
+    #: `steering.PoseSteering`), with the re-anchors taken and refused
+    loop: str = "open"
+    reanchors: int = 0
+    reanchors_refused: int = 0
 
     @property
     def distance_ratio(self) -> float:
@@ -66,7 +73,10 @@ class Report:
         return out
 
     def lines(self) -> list[str]:
-        return [f"{self.mode} preview: {self.frames} frames ({self.seconds:.2f} s)",
+        loop = "" if self.mode == "kinematic" else (
+            f", {self.loop} loop" + (f" ({self.reanchors} re-anchors, {self.reanchors_refused} refused)"
+                                     if self.loop == "closed" else ""))
+        return [f"{self.mode} preview: {self.frames} frames ({self.seconds:.2f} s){loop}",
                 f"  distance along the path: {self.distance_m:.3f} m of {self.commanded_distance_m:.3f} m "
                 f"commanded ({100 * self.distance_ratio:.1f} %)",
                 f"  heading error: {self.heading_error_deg:.2f} deg (against the path's tangent "
@@ -206,13 +216,19 @@ def kinematic_preview(engine: Engine, seconds: float, mjf: MjFigure | None = Non
 
 def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None = None,
                     mjf: MjFigure | None = None, on_frame: OnFrame | None = None,
-                    settle_s: float = SETTLE_S, rig=None, stop_when_fallen: bool = False) -> Report:
+                    settle_s: float = SETTLE_S, rig=None, stop_when_fallen: bool = False,
+                    closed_loop: bool = False) -> Report:
     """Walk the figure in physics: the first frame's pose is held for `settle_s`, then every frame's
     joint angles become the actuators' targets for one frame of simulation. Foot slip is the
     horizontal travel of each foot's contact point while the foot touches the ground; saturation
     the fraction of the walk's physics steps each actuator spent at its torque limit. The actuators
     are `rig`'s servos where a rig is given (MjFigure). `stop_when_fallen`: end the run at the first
-    frame the figure is down (the report then covers the frames until then)."""
+    frame the figure is down (the report then covers the frames until then).
+
+    `closed_loop`: the engine is steered from the measured root pose (`steering.PoseSteering`: its
+    path re-anchored every half period), as a puppet with a pose estimate would be; the report's
+    commanded poses are then those of a copy of the engine walking open loop (what was asked for),
+    on the path it started with."""
     mjf = mjf or MjFigure(engine.figure, options, frame_dt_s=engine.dt, rig=rig)
     meter = _Meter(len(engine.figure.legs))
     dt = mjf.model.opt.timestep
@@ -220,8 +236,13 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
     limit = SATURATED_OF_LIMIT * mjf.model.actuator_forcerange[act, 1]
     saturated = np.zeros(len(act))
     steps = 0
+    path = engine.path
+    reference = copy.deepcopy(engine).run(seconds) if closed_loop else None
+    steering = PoseSteering(engine) if closed_loop else None
     frames = engine.run(seconds)
     first = next(frames)
+    if reference is not None:
+        next(reference)
     mjf.set_pose(first.body_in_world, first.q)
     for _ in range(int(round(settle_s / engine.dt))):
         mjf.step_frame(first.q, engine.dt)
@@ -234,7 +255,10 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
             meter.slip.step(mjf.foot_contacts(), mjf.contact_point_velocity(), dt)
             saturated[np.abs(mjf.data.actuator_force[act]) >= limit] += 1
         steps += mjf.substeps
-        meter.add(mjf.root_pose(), frame.body_in_world)
+        root = mjf.root_pose()
+        meter.add(root, frame.body_in_world if reference is None else next(reference).body_in_world)
+        if steering is not None:
+            steering.observe(frame, root)
         if on_frame:
             on_frame(frame.index, mjf)
 
@@ -248,4 +272,7 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
                                  or mjf.data.xpos[mjf.layout.root_body, 2] < down):
             break
     meter.saturation = dict(zip(engine.figure.joint_names, (saturated / max(steps, 1)).tolist(), strict=True))
-    return meter.report("physics", engine.path, engine.gait.period_s, engine.rate_hz, engine.height_m)
+    rep = meter.report("physics", path, engine.gait.period_s, engine.rate_hz, engine.height_m)
+    if steering is not None:
+        rep.loop, rep.reanchors, rep.reanchors_refused = "closed", steering.commands, steering.refused
+    return rep

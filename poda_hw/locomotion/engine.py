@@ -143,8 +143,8 @@ class EngineState:
 @dataclass(frozen=True)
 class _Change:
     """A live command, checked: the new `plan`, its `steer` (None on a fixed path), whether it
-    re-times the legs (a gait or period) or walks a `new_path`, the heights it was checked for, and
-    when (s) the body's height has faded to the new rhythm (`Engine._shift`)."""
+    re-times the legs (a gait or period) or walks a `new_path` (from `progress_m` along it), the heights
+    it was checked for, and when (s) the body's height has faded to the new rhythm (`Engine._shift`)."""
 
     plan: WalkPlan
     steer: Steer | None
@@ -153,6 +153,7 @@ class _Change:
     z_lo: np.ndarray
     z_hi: np.ndarray
     faded_s: float
+    progress_m: float = 0.0
 
 
 def period_origin(fig: Figure, gait: str | Gait, speed: float | None, period: float | None) -> str:
@@ -434,8 +435,8 @@ class Engine:
 
     def command(self, *, gait: str | Gait | None = None, speed: float | None = None,
                 period: float | None = None, path: str | BodyPath | None = None,
-                turn_rate_dps: float | None = None, watch: Callable[[Frame], None] | None = None,
-                watch_s: float = 0.0) -> None:
+                turn_rate_dps: float | None = None, path_progress_m: float | None = None,
+                watch: Callable[[Frame], None] | None = None, watch_s: float = 0.0) -> None:
         """Change the walk while it runs (the paper's live parameters), validated as a whole: it takes
         effect from the next frame on, or raises PodaError (one line, why) and changes nothing.
 
@@ -450,7 +451,11 @@ class Engine:
           takes the new rhythm at its next mid-stance (poda_hw.locomotion.schedule); under the
           dynamics the body's height cross-fades to the new gait's (eq. 12–13).
         - `path` (a CLI spec or a BodyPath from the origin heading +x) is walked from where the body
-          is at the next frame, heading where it heads; the feet already placed stay.
+          is at the next frame, heading where it heads; the feet already placed stay. With
+          `path_progress_m` the path is walked where it lies in the world, not placed at the body, the
+          body's progress on it at the next frame being `path_progress_m` (m): the walk re-anchored to
+          a path as seen from a measured pose (`poda_hw.sim.steering`); the body's cross-track term
+          (eq. 14–15) steers it onto that path.
         - `turn_rate_dps` steers by velocity: the path grows on line as a turn of curvature W/V from
           the body's point on its path (`poda_hw.locomotion.steer`), W in deg/s (positive left) at
           the speed V; a later `speed` keeps the turn rate. A turn rate at speed 0 is refused (the
@@ -466,6 +471,9 @@ class Engine:
             return
         if path is not None and turn_rate_dps is not None:
             raise PodaError("give a path or a turn rate, not both (a turn rate grows its own path)")
+        as_given = path_progress_m is not None
+        if path_progress_m is not None and (path is None or not math.isfinite(path_progress_m)):
+            raise PodaError(f"path_progress_m = {path_progress_m} needs a path and a finite progress (m) on it")
         k, t, plan = self.index, self.index * self.dt, self.plan
         retimed = gait is not None or period is not None
         g = self._commanded_gait(gait, speed, period, None)
@@ -479,17 +487,18 @@ class Engine:
         lo, hi = self._heights(trial.body, t, faded_s, g.period_s)
         turn = turn_rate_dps if turn_rate_dps is not None else (
             self._steer.turn_rate_dps if self._steer is not None and path is None else None)
-        new, steer = self._commanded_plan(g, path, turn, k)
+        new, steer = self._commanded_plan(g, path, turn, k, as_given)
         try:
             new.check(self._reach, lo, hi)
         except UnreachableError:
             if not retimed or speed is not None or g.speed_mps == 0.0:
                 raise
-            slowed = self._slowed(gait, period, path, turn, k, lo, hi, new.max_curvature_per_m)
+            slowed = self._slowed(gait, period, path, turn, k, lo, hi, new.max_curvature_per_m, as_given)
             if slowed is None:
                 raise                                   # not even a short stroke: the bounce is out of reach
             new, steer = slowed
-        change = _Change(new, steer, retimed, path is not None, lo, hi, faded_s)
+        progress = 0.0 if path_progress_m is None else float(new.path.wrap(path_progress_m))
+        change = _Change(new, steer, retimed, path is not None, lo, hi, faded_s, progress)
         trial._take(dataclasses.replace(change, steer=copy.copy(steer)), shifted=True)   # its own steer
         self._probe(trial, change, watch, watch_s)
         self._take(change)
@@ -513,7 +522,7 @@ class Engine:
         if c.retimed and not shifted:
             self._shift(self.schedule, self.body, c.plan.gait, t)
         if c.new_path or c.steer is not None:
-            self.body.restart(k, c.plan.path, c.steer.join_progress_m if c.steer is not None else 0.0)
+            self.body.restart(k, c.plan.path, c.steer.join_progress_m if c.steer is not None else c.progress_m)
         else:
             self.body.retime(k, c.plan.path)
         self._steer = c.steer
@@ -603,16 +612,17 @@ class Engine:
         return self._timed(g)
 
     def _commanded_plan(self, g: Gait, path: str | BodyPath | None, turn_rate_dps: float | None,
-                        k: int) -> tuple[WalkPlan, Steer | None]:
-        """The plan with gait g on the path a command asks for — a new `path` placed where the body is,
-        a steered path (a turn rate, with its Steer), or the same path at g's speed — and the Steer."""
+                        k: int, as_given: bool = False) -> tuple[WalkPlan, Steer | None]:
+        """The plan with gait g on the path a command asks for — a new `path` placed where the body is
+        (`as_given`: where it lies), a steered path (a turn rate, with its Steer), or the same path at
+        g's speed — and the Steer."""
         plan = self.plan
         walk, kmax = plan.path, plan.max_curvature_per_m
         steer = None
         if path is not None:
             T = self.body.pose(k)
             shape = parse_path(path) if not isinstance(path, BodyPath) else path
-            walk = shape.placed(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
+            walk = shape if as_given else shape.placed(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
             kmax = max_curvature(walk)
         elif turn_rate_dps is not None:
             v = g.speed_mps
@@ -626,8 +636,8 @@ class Engine:
         return plan.with_(gait=g, path=walk, stroke_m=g.stroke_m, max_curvature_per_m=kmax), steer
 
     def _slowed(self, gait: str | Gait | None, period: float | None, path: str | BodyPath | None,
-                turn: float | None, k: int, lo: np.ndarray, hi: np.ndarray, kmax: float
-                ) -> tuple[WalkPlan, Steer | None] | None:
+                turn: float | None, k: int, lo: np.ndarray, hi: np.ndarray, kmax: float,
+                as_given: bool = False) -> tuple[WalkPlan, Steer | None] | None:
         """A gait or period change whose kept speed is out of reach: the plan with the longest stroke
         that passes `WalkPlan.check` with heights lo, hi (S,) — the legs' reach under the bounce
         (`LegReach.stroke`), or less, bisected over CAP_STEPS checks — the speed following (eq. 7).
@@ -637,7 +647,8 @@ class Engine:
         stroke = fits
         for _ in range(CAP_STEPS):
             if stroke > 0.0:
-                cand = self._commanded_plan(self._commanded_gait(gait, None, period, stroke), path, turn, k)
+                cand = self._commanded_plan(self._commanded_gait(gait, None, period, stroke), path, turn, k,
+                                            as_given)
                 try:
                     cand[0].check(self._reach, lo, hi)
                     best, lo_m = cand, stroke
