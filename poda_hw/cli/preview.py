@@ -4,7 +4,9 @@ the walk in MuJoCo, rendered headless (MP4 or GIF) and reported.
 Without --physics the engine's frames pose the figure exactly (a kinematic preview); with --physics the
 body is free and servo-like position actuators track the joint angles, so the report says whether the
 puppet really walks: distance along the path against the commanded distance, heading error, minimum
-uprightness, whether it fell, foot slip in contact. `--viewer` opens MuJoCo's interactive viewer instead
+uprightness, whether it fell, foot slip in contact. `--closed-loop` steers the engine from the measured
+pose (a puppet with a pose estimate: sim/steering.py); without it the engine's frames play as planned
+(a puppet without one). `--viewer` opens MuJoCo's interactive viewer instead
 of rendering, where a display exists."""
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ def register(sub) -> None:
                        description=__doc__)
     add_walk_flags(p)
     p.add_argument("--physics", action="store_true", help="simulate: actuators track the angles, body free")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="physics: steer the engine from the measured pose (the path re-anchored every half period)")
     p.add_argument("--out", metavar="FILE", type=file_name, help="video to write: .mp4 or .gif (default: none)")
     p.add_argument("--summary", metavar="FILE.json", type=file_name, help="write the report as JSON")
     p.add_argument("--servo", default=None, help="servo profile of every actuator (XL430-W250, STS3215, AX-12A, "
@@ -72,6 +76,9 @@ def run(args) -> int:
                         "render a video with --out walk.mp4 instead")
     if args.out and args.viewer:
         raise PodaError("give --out or --viewer, not both")
+    if args.closed_loop and not args.physics:
+        raise PodaError("--closed-loop steers from the measured pose: it needs --physics (a kinematic preview "
+                        "measures nothing)")
     width, height = _size(args.size)
     for flag, out in (("--out", args.out), ("--summary", args.summary)):
         if out:
@@ -112,7 +119,8 @@ def run(args) -> int:
     with video:
         try:
             if args.physics:
-                report = physics_preview(engine, args.seconds, mjf=mjf, on_frame=on_frame)
+                report = physics_preview(engine, args.seconds, mjf=mjf, on_frame=on_frame,
+                                         closed_loop=args.closed_loop)
             else:
                 report = kinematic_preview(engine, args.seconds, mjf=mjf, on_frame=on_frame)
         finally:

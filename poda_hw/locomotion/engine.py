@@ -467,13 +467,13 @@ class Engine:
         `watch(frame)`, when given, is shown every frame of that walk-through (the frames the engine will
         hand out from the next frame on), which lasts at least `watch_s` seconds; a PodaError it raises
         refuses the command (the live frame source's servo-speed check rides on it: one walk-through)."""
+        as_given = path_progress_m is not None
+        if path_progress_m is not None and (path is None or not math.isfinite(path_progress_m)):
+            raise PodaError(f"path_progress_m = {path_progress_m} needs a path and a finite progress (m) on it")
         if gait is None and period is None and speed is None and path is None and turn_rate_dps is None:
             return
         if path is not None and turn_rate_dps is not None:
             raise PodaError("give a path or a turn rate, not both (a turn rate grows its own path)")
-        as_given = path_progress_m is not None
-        if path_progress_m is not None and (path is None or not math.isfinite(path_progress_m)):
-            raise PodaError(f"path_progress_m = {path_progress_m} needs a path and a finite progress (m) on it")
         k, t, plan = self.index, self.index * self.dt, self.plan
         retimed = gait is not None or period is not None
         g = self._commanded_gait(gait, speed, period, None)
