@@ -8,6 +8,7 @@ replaced, the others are kept (a subset run updates its rows; --out FILE writes 
 
     .venv/bin/python bench/physics_table.py [--only FIGURE] [--gait G] [--path P] [--servo S] [--jobs 2]
                                             [--open-loop]
+    .venv/bin/python bench/physics_table.py --show        # the Markdown table of the JSON, as it is
 
 A case is exactly what `poda preview FIGURE --gait GAIT --path PATH --physics --closed-loop --seconds S`
 (without --closed-loop: --open-loop) runs, S
@@ -97,7 +98,15 @@ def main() -> None:
     ap.add_argument("--open-loop", action="store_true",
                     help="the engine's frames as planned, not steered from the measured pose")
     ap.add_argument("--out", default=None, help="write this run's rows only, to this file")
+    ap.add_argument("--show", action="store_true",
+                    help="print the table of bench/physics_table.json (closed loop where measured), run nothing")
     a = ap.parse_args()
+    if a.show:
+        print(HEADER)
+        rows = json.loads(TABLE.read_text())
+        closed = {_key(r)[:3] for r in rows if _key(r)[3] == "closed"}
+        print("\n".join(row(r) for r in rows if _key(r)[3] == "closed" or _key(r)[:3] not in closed))
+        return
     paths = dict(PATHS, **{"eight:1.0": a.eight_m})
     todo = [(f, g, p, d, a.servo, not a.open_loop) for f, g in CASES for p, d in paths.items()
             if (a.only is None or f in a.only.split(",")) and (a.gait is None or a.gait == (g or "default"))

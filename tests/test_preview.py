@@ -206,6 +206,8 @@ def test_preview_cli_refuses_bad_requests_in_one_line(tmp_path, capsys, monkeypa
     assert "needs a display" in err and "Traceback" not in err
     assert main(["preview", "servo_quadruped", "--servo", "SCS0009"]) == 1
     assert "known profiles" in capsys.readouterr().err
+    assert main(["preview", "servo_quadruped", "--closed-loop"]) == 1
+    assert "needs --physics" in capsys.readouterr().err
 
 
 #: code paths that load MuJoCo first in a process: the demo's twin run (stopped at its first call after
