@@ -226,9 +226,9 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
     frame the figure is down (the report then covers the frames until then).
 
     `closed_loop`: the engine is steered from the measured root pose (`steering.PoseSteering`: its
-    path re-anchored every half period), as a puppet with a pose estimate would be; the report's
-    commanded poses are then those of a copy of the engine walking open loop (what was asked for),
-    on the path it started with."""
+    path re-anchored every half period, on the schedule of a copy of the engine walking open loop),
+    as a puppet with a pose estimate would be; the report's commanded poses are then that copy's (what
+    was asked for), on the path it started with."""
     mjf = mjf or MjFigure(engine.figure, options, frame_dt_s=engine.dt, rig=rig)
     meter = _Meter(len(engine.figure.legs))
     dt = mjf.model.opt.timestep
@@ -237,8 +237,10 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
     saturated = np.zeros(len(act))
     steps = 0
     path = engine.path
-    reference = copy.deepcopy(engine).run(seconds) if closed_loop else None
-    steering = PoseSteering(engine) if closed_loop else None
+    planned = copy.deepcopy(engine) if closed_loop else None
+    reference = planned.run(seconds) if planned is not None else None
+    steering = None if planned is None else PoseSteering(
+        engine, schedule=lambda k: float(planned.body.progress(k, 1)[0]))
     frames = engine.run(seconds)
     first = next(frames)
     if reference is not None:

@@ -17,12 +17,19 @@ ahead). Every `every_s` (half a gait period) that path and progress go to the en
 the engine's own cross-track term (eq. 14–15, `Dynamics.path_gain_per_s`) and yaw dynamics steer its
 body, and so the legs, back onto the path. Nothing else changes: the feet planted stay where they are,
 and a command the engine refuses is counted and the walk goes on as it was.
+
+On schedule. Given `schedule(k)`, the progress (m) the figure should have at frame k (the physics
+preview's: its open-loop copy of the engine), the progress handed over is moved from the measured one
+toward it by at most CATCH_UP_OF_SPEED × speed / path gain: the body's cross-track term then pulls it
+along by at most that fraction of its speed faster or slower, so a figure that falls behind (or runs
+ahead) of the commanded walk gets back to it gradually, within what its legs were planned for.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -31,6 +38,8 @@ from ..locomotion.engine import Engine, Frame
 from ..locomotion.path import BodyPath
 from ..locomotion.spline import Spline
 
+#: the most a re-anchor changes the body's speed to get back on schedule, as a fraction of its speed
+CATCH_UP_OF_SPEED = 0.1
 #: the progress on the moved path is searched this far (m) either side of the engine's own
 SEARCH_M = 0.3
 SEARCH_STEP_M = 0.0005
@@ -63,11 +72,14 @@ class PoseSteering:
     """Steers `engine` (walking a fixed path: the world's path, kept as `path`) from the measured root
     pose: `observe(frame, measured)` after each frame is simulated, frame the engine's, measured (4, 4)
     the root's pose in the world. Re-anchors every `every_s` (default half the gait period) once a
-    window of `window_s` (default a gait period) of frames is seen. `commands` counts the re-anchors
+    window of `window_s` (default a gait period) of frames is seen; `schedule(k)` (m), when given, the
+    progress the figure should have at frame k (see "On schedule"). `commands` counts the re-anchors
     taken, `refused` those the engine refused (PodaError: the walk went on unchanged)."""
 
-    def __init__(self, engine: Engine, every_s: float | None = None, window_s: float | None = None):
+    def __init__(self, engine: Engine, every_s: float | None = None, window_s: float | None = None,
+                 schedule: Callable[[int], float] | None = None):
         self.engine = engine
+        self.schedule = schedule
         self.path = engine.path
         period = engine.gait.period_s
         self.every = max(1, int(round((every_s if every_s is not None else period / 2) * engine.rate_hz)))
@@ -96,7 +108,13 @@ class PoseSteering:
         seen = moved_path(self.path, -theta, pivot + d, -d)
         eng = self.engine
         k = eng.index
-        s = nearest_progress(seen, eng.body.pose(k)[:2, 3], eng.body.progress_m(k))
+        s = nearest_progress(seen, eng.body.pose(k)[:2, 3], float(eng.body.progress(k, 1)[0]))
+        if self.schedule is not None:
+            most = CATCH_UP_OF_SPEED * eng.gait.speed_mps / max(eng.dynamics.path_gain_per_s, 1e-9)
+            behind = self.schedule(k) - s
+            if seen.closed:                               # the shorter way round a closed path
+                behind = (behind + seen.length_m / 2) % seen.length_m - seen.length_m / 2
+            s += float(np.clip(behind, -most, most))
         try:
             eng.command(path=seen, path_progress_m=s)
             self.commands += 1

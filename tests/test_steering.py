@@ -27,13 +27,14 @@ def engine() -> Engine:
     return Engine(load_figure("servo_quadruped"), gait="trot", path="straight:3")
 
 
-def walk(engine: Engine, closed: bool):
-    """(measured poses (n, 4, 4), joint angles (n, N), the steering or None) over SECONDS."""
+def walk(engine: Engine, closed: bool, misplaced: np.ndarray = D, schedule=None):
+    """(measured poses (n, 4, 4), joint angles (n, N), the steering or None) over SECONDS, the figure
+    `misplaced` against the engine's world."""
     eng = copy.deepcopy(engine)
-    steer = PoseSteering(eng) if closed else None
+    steer = PoseSteering(eng, schedule=schedule) if closed else None
     poses, qs = [], []
     for f in eng.run(SECONDS):
-        measured = D @ f.body_in_world
+        measured = misplaced @ f.body_in_world
         poses.append(measured)
         qs.append(f.q.copy())
         if steer is not None:
@@ -56,6 +57,24 @@ def test_closed_loop_brings_a_misplaced_figure_onto_the_path_smoothly(engine):
     # a step in the angles would show) more than open loop does, +15 % for the correction's own motion
     jerk = lambda q: np.abs(np.diff(q, 2, axis=0)).max()  # noqa: E731
     assert jerk(closed_q) <= 1.15 * jerk(open_q)
+
+
+@pytest.mark.slow        # three 6 s walks of the engine: ~7 s
+def test_on_schedule_a_figure_behind_catches_up_gradually(engine):
+    behind = planar_pose(-0.03, 0.0, 0.0, 0.0)                  # 30 mm behind the engine's body
+    planned = copy.deepcopy(engine)
+    plan = np.array([f.body_in_world[0, 3] for f in planned.run(SECONDS)])   # straight along x
+    ref = copy.deepcopy(engine)                                 # its body's progress: the schedule
+    late, _, _ = walk(engine, closed=True, misplaced=behind)
+    kept, _, steer = walk(engine, closed=True, misplaced=behind,
+                          schedule=lambda k: float(ref.body.progress(k, 1)[0]))
+    assert steer is not None and steer.refused == 0
+    last = int(engine.gait.period_s * engine.rate_hz)
+    assert np.all(plan[-last:] - late[-last:, 0, 3] > 0.025)         # re-anchored only: still 30 mm late
+    assert np.all(np.abs(plan[-last:] - kept[-last:, 0, 3]) < 0.008)  # on schedule: caught up
+    # gradually: at most CATCH_UP_OF_SPEED (10 %) of the speed faster, so still late after a second
+    one_s = int(engine.rate_hz)
+    assert plan[one_s] - kept[one_s, 0, 3] > 0.03 - 0.15 * engine.gait.speed_mps * 1.0 - 0.005
 
 
 def test_a_reanchor_to_where_the_body_already_is_changes_no_frame(engine):
