@@ -129,18 +129,15 @@ def _key(r) -> tuple:
 
 
 def merged(old: list[dict], new: list[dict]) -> list[dict]:
-    """The rows of `old` with those of `new` in place of the rows of the same figure, gait, path and
-    loop, new ones added, in the order of CASES and PATHS (closed loop before open)."""
-    by = {_key(r): r for r in old}
-    by.update((_key(r), r) for r in new)
-    figs = [f for f, _ in CASES]
-    paths = list(PATHS)
-
-    def order(k: tuple) -> tuple:
-        f, _, p, loop = k
-        return (figs.index(f) if f in figs else len(figs), k[1], paths.index(p) if p in paths else len(paths),
-                loop != "closed")
-    return [by[k] for k in sorted(by, key=order)]
+    """The rows of `old` in their order with those of `new` in place of the rows of the same figure,
+    gait, path and loop; a new row of another loop goes just before its twin, any other at the end."""
+    fresh = {_key(r): r for r in new}
+    out: list[dict] = []
+    for r in old:
+        for k in [k for k in fresh if k[:3] == _key(r)[:3] and k != _key(r)]:
+            out.append(fresh.pop(k))
+        out.append(fresh.pop(_key(r), r))
+    return out + list(fresh.values())
 
 
 if __name__ == "__main__":
