@@ -28,7 +28,7 @@ ALLOWED = {
     "plotting": {"errors"},
     "live": {"errors", "files", "config", "limb", "figure.model", "figure.loader", "locomotion", "bridge"},
     "sim": {"errors", "files", "config", "limb", "figure.model", "figure.loader", "locomotion", "bridge", "drivers"},
-    "studio": {"errors", "figure.model", "figure.loader", "limb", "locomotion", "live"},
+    "studio": {"errors", "files", "config", "figure.model", "figure.loader", "limb", "locomotion", "live"},
     "cli": {"errors", "files", "config", "limb", "compiled", "figure.model", "figure.loader", "locomotion", "bridge",
             "drivers", "sim", "plotting", "live", "studio"},
     "__init__": {"compiled", "figure.model", "figure.loader", "limb", "locomotion"},

@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config.schema import Source
+from ..config.tomledit import trailing
 from ..errors import PodaError
 from ..figure.loader import figure_from_source, resolve_figure, shipped_figures
 from ..figure.model import Figure
@@ -73,10 +74,10 @@ def with_gait(text: str, gait: str, settings: dict[str, float], base: str | None
     gaits = doc["gaits"]
     if gait in gaits:
         table = gaits[gait]
-        tail = _trailing(table)
+        tail = trailing(table)
     else:
         last = list(gaits.keys())[-1:]
-        tail = _trailing(gaits[last[0]]) if last else []
+        tail = trailing(gaits[last[0]]) if last else []
         if last and not tail:
             gaits[last[0]].add(tomlkit.nl())
         table = tomlkit.table()
@@ -91,15 +92,6 @@ def with_gait(text: str, gait: str, settings: dict[str, float], base: str | None
         table[key] = value
     table.value.body.extend(tail)
     return tomlkit.dumps(doc)
-
-
-def _trailing(table) -> list:
-    """Remove and return the comments and blank lines at the end of a tomlkit table's body."""
-    body = table.value.body
-    tail: list = []
-    while body and body[-1][0] is None:
-        tail.insert(0, body.pop())
-    return tail
 
 
 def rounded(settings: dict[str, float]) -> dict[str, float]:

@@ -12,6 +12,8 @@ a recorded performance, the Python API), each validated when it is made.
                                          # time every joint's speed limit allows)
     Command.make("start") / ("stop") / ("estop")
     Command.make("look", x, y, z)        # a world point (m) the non-leg chains look at; no args: release
+    Command.make("figure", text)         # the figure file's whole TOML text, edited (the studio): its
+                                         # [gaits] taken live (poda_hw.live.refigure)
 
 A command is refused when it is made (PodaError, one line: the kind and what is wrong) — a wrong
 type, a count of arguments, a number that is not finite or out of its range (config/bounds.py). What
@@ -29,12 +31,14 @@ from typing import Any
 
 from ..config import bounds
 from ..errors import PodaError
+from .refigure import refigure
 
 #: kind → (argument kinds, least count): "f" a finite number, "s" a name, "p" a path spec, "o" an
-#: optional number (may be None)
+#: optional number (may be None), "t" a config file's text
 _SIGNATURES: dict[str, tuple[str, int]] = {
     "speed": ("f", 1), "turn": ("f", 1), "gait": ("s", 1), "period": ("f", 1), "duty": ("f", 1), "path": ("p", 1),
     "posture": ("so", 1), "start": ("", 0), "stop": ("", 0), "estop": ("", 0), "look": ("fff", 0),
+    "figure": ("t", 1),
 }
 #: kind → {argument index: (lo, hi)} of its numbers, in its units
 _RANGES: dict[str, dict[int, tuple[float, float]]] = {
@@ -93,6 +97,8 @@ class Command:
         return cls.make(*row)
 
     def __str__(self) -> str:
+        if self.kind == "figure":
+            return f"figure ({len(self.args[0].splitlines())} lines)"
         return " ".join([self.kind, *(("-" if a is None else f"{a:g}" if isinstance(a, float) else a)
                                       for a in self.args)])
 
@@ -115,6 +121,11 @@ def _argument(kind: str, i: int, code: str, value: Any) -> Any:
             raise PodaError(f"command {kind}: {value!r}{unit} is out of range; it must be a finite "
                             f"number in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}")
         return v
+    if code == "t":
+        if not isinstance(value, str) or not value.strip() or len(value) > bounds.MAX_CONFIG_BYTES:
+            raise PodaError(f"command {kind}: argument {i + 1} must be a config file's text of 1.."
+                            f"{bounds.MAX_CONFIG_BYTES} characters, not {str(value)[:40]!r}")
+        return value
     limit = bounds.MAX_NAME_CHARS if code == "s" else MAX_SPEC_CHARS
     if not isinstance(value, str) or not value.strip() or len(value) > limit \
             or not value.isprintable():
@@ -154,6 +165,8 @@ def apply(engine: Any, command: Command, watch: Any = None, watch_s: float = 0.0
         engine.stop()
     elif k == "look":
         engine.look_at(None if not a else a)
+    elif k == "figure":
+        return refigure(engine, a[0], **walk)
     else:
         raise PodaError(f"command {k} is not applied to the engine")
     return False
