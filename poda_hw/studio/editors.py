@@ -1,0 +1,176 @@
+"""The studio's editors: the figure file's values edited in the page, each edit tried on the document
+(`FigureDocument.edit`: the figure's own loader) and, accepted, sent to the engine as a live `figure`
+command (its whole text: the recording's commands table holds it, replays take it); `Save` writes the
+document back to its file.
+
+    editors = Editors(server, inbox, document, say, gait=lambda: "walk")
+
+Folders and labels (stable): *Gait phases* — `Phase LEG (cycles)` per leg, the relative phase R of
+eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no table for gets one,
+`base = NAME`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum force (N)`
+(the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default); *Path* — the
+presets `straight`, `circle`, `eight` (the live `path` command); and `Save`.
+
+A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
+back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
+poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`) stays in the document, saying so: it is
+taken when the saved figure is loaded again. When the engine refuses a figure command (its walk-through
+fails: `refused_line`), the document goes back to what it was before that edit.
+"""
+
+from __future__ import annotations
+
+import collections
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import tomlkit
+import viser
+
+from ..errors import PodaError
+from ..live.commands import Command
+from ..live.inbox import Inbox
+from ..live.refigure import LIVE_TABLES, changed_tables
+from ..locomotion.gait import named_gait
+from .document import FigureDocument, Key, one_line
+
+#: the studio's commands' source (as panels.SOURCE)
+SOURCE = "studio"
+#: Dynamics folder: (label, [dynamics] key); a force key at 0 is removed (its default)
+DYNAMICS = (("Mass (kg)", "mass_kg"), ("Gravity (m/s²)", "gravity_mps2"),
+            ("Vertical force (N)", "vertical_force_n"), ("Maximum force (N)", "max_force_n"))
+UNSET_AT_ZERO = frozenset({"vertical_force_n", "max_force_n"})
+#: the path presets (poda_hw.locomotion.path.parse_path specs)
+PRESETS = ("straight", "circle", "eight")
+
+
+def phase_label(leg: str) -> str:
+    return f"Phase {leg} (cycles)"
+
+
+class Editors:
+    """The editing folders in `server`'s GUI over `document`, sending to `inbox`; `say(line)` the
+    page's message line; `gait()` the name of the gait being walked. `document` is the latest accepted."""
+
+    def __init__(self, server: viser.ViserServer, inbox: Inbox, document: FigureDocument,
+                 say: Callable[[str], None], gait: Callable[[], str]):
+        self.inbox, self.document, self.say, self.gait = inbox, document, say, gait
+        self._sent: collections.deque[FigureDocument] = collections.deque(maxlen=64)  # before each figure sent
+        gui = server.gui
+        fig = document.figure
+        with gui.add_folder("Gait phases"):
+            phases = self.phases(gait())
+            self.phase = {leg: gui.add_number(phase_label(leg), initial_value=round(float(r), 4), step=0.01)
+                          for leg, r in zip(fig.leg_names, phases)}
+        for leg, handle in self.phase.items():
+            self._on(handle, self._phase_edits(leg))
+        with gui.add_folder("Dynamics"):
+            self.dynamics = {}
+            for label, key in DYNAMICS:
+                value = getattr(fig.dynamics, key)
+                if key == "mass_kg" and value is None:
+                    value = sum(s.mass_kg for s in fig.sections)
+                self.dynamics[key] = gui.add_number(label, initial_value=round(float(value or 0.0), 4), step=0.01)
+        for key, handle in self.dynamics.items():
+            self._on(handle, self._dynamics_edits(key))
+        with gui.add_folder("Path"):
+            self.presets = gui.add_button_group("Preset", options=list(PRESETS))
+        self.presets.on_click(lambda event: self._path(event.target.value))
+        self.save = gui.add_button("Save")
+        self.save.on_click(lambda _: self.write())
+
+    # -- values -----------------------------------------------------------------------------
+    def phases(self, name: str) -> np.ndarray:
+        """(n_legs,) the relative phases R of gait `name` in the document's figure (its table, else the
+        library gait's)."""
+        fig = self.document.figure
+        g = fig.gaits.get(name)
+        if g is None:
+            g = named_gait(name, fig.hips_in_body(), fig.leg_names)
+        return np.asarray(g.phase, float)
+
+    def _phase_edits(self, leg: str) -> Callable[[float], list[tuple[Key, Any]]]:
+        return lambda value: self._phase_edit(leg, value)
+
+    @staticmethod
+    def _dynamics_edits(key: str) -> Callable[[float], list[tuple[Key, Any]]]:
+        """The edit of a [dynamics] key to a value (0 for a force: the key removed, its default)."""
+        return lambda value: [(("dynamics", key), None if key in UNSET_AT_ZERO and value == 0.0 else value)]
+
+    def _phase_edit(self, leg: str, value: float) -> list[tuple[Key, Any]]:
+        """The edits that set `leg`'s phase of the walked gait to `value` (the whole phase table)."""
+        name = self.gait()
+        legs = self.document.figure.leg_names
+        phase = dict(zip(legs, (float(r) for r in self.phases(name))))
+        phase[leg] = value
+        table = tomlkit.inline_table()
+        table.update(phase)
+        edits: list[tuple[Key, Any]] = [(("gaits", name, "phase"), table)]
+        if self.document.get(("gaits", name)) is None:
+            edits.insert(0, (("gaits", name, "base"), name))
+        return edits
+
+    # -- the edits -----------------------------------------------------------------------------
+    def _on(self, handle: Any, edits: Callable[[float], list[tuple[Key, Any]]]) -> None:
+        """On a change of `handle`: `edits(value)` tried; refused, the control put back."""
+        last = [handle.value]
+
+        def changed(_: Any) -> None:
+            if handle.value == last[0]:
+                return
+            if self.apply(edits(float(handle.value))):
+                last[0] = handle.value
+            else:
+                handle.value = last[0]
+        handle.on_update(changed)
+
+    def apply(self, edits: list[tuple[Key, Any]]) -> bool:
+        """Try `edits` on the document; whether they were accepted (a refusal shown, nothing changed)."""
+        what = ", ".join(f"{'.'.join(str(p) for p in k)} = {_shown(v)}" for k, v in edits)
+        try:
+            new = self.document.edits(edits)
+        except PodaError as e:
+            self.say(f"refused: {one_line(e)}")
+            return False
+        old, self.document = self.document, new
+        changed = changed_tables(old.text, new.text)
+        if set(changed) <= LIVE_TABLES:
+            self._sent.append(old)
+            self.inbox.put(Command.make("figure", new.text), SOURCE)
+            self.say(f"sent {what}")
+        else:
+            self.say(f"{what}: valid; taken when the saved figure is loaded again "
+                     f"({', '.join(f'[{k}]' for k in changed)} is not taken live)")
+        return True
+
+    def refused_line(self, line: str) -> None:
+        """A line of the performer's: a refused figure command puts the document back to what it was
+        before that edit (the oldest sent and not yet answered)."""
+        if line.startswith("refused figure") and self._sent:
+            self.document = self._sent.popleft()
+            self._sent.clear()
+
+    def _path(self, preset: str) -> None:
+        try:
+            command = Command.make("path", preset)
+        except PodaError as e:
+            self.say(f"refused: {e}")
+            return
+        self.inbox.put(command, SOURCE)
+        self.say(f"sent {command}")
+
+    def write(self) -> None:
+        """Save: the document to its file (atomic, FILE.bak kept); the line says where, or why not."""
+        try:
+            path = self.document.save()
+        except PodaError as e:
+            self.say(f"not saved: {e}")
+            return
+        self.say(f"saved {path} (the previous file kept as {path.name}.bak)")
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {v:g}" for k, v in value.items()) + "}"
+    return "-" if value is None else f"{value:g}" if isinstance(value, float) else str(value)
