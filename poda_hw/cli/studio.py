@@ -1,7 +1,8 @@
 """`poda studio FIGURE`: the studio — a web page with the figure walking live in 3D and the panels that
 steer it (docs/studio.md): drive (speed, turn, gaits, postures, Start, Stop), gait timing (period,
-duty), and an E-STOP always in view. With a rig (`--rig RIG --port P|emulated`) the servos follow, as
-under `poda drive`: the same frame source, the same checks, the same shutdown.
+duty), the editors (gait phases, dynamics, path presets) with Save, and an E-STOP always in view. With a
+rig (`--rig RIG --port P|emulated`) the servos follow, as under `poda drive`: the same frame source,
+the same checks, the same shutdown.
 
 The page is served at http://127.0.0.1:8080 (printed at start; `--http HOST:PORT` to change it, port
 0 for any free one). Every control becomes a live command through the inbox, as `poda drive`'s inputs
@@ -13,9 +14,11 @@ from __future__ import annotations
 import ipaddress
 import signal
 import sys
+from pathlib import Path
 
 from ..bridge.shutdown import Interrupted, Signals, exit_code
 from ..errors import PodaError
+from ._gaitwrite import is_shipped
 from .drive import add_drive_flags, gait_names, perform, prepare, stopping_line
 
 DEFAULT_HTTP = ("127.0.0.1", 8080)
@@ -49,6 +52,7 @@ def http_address(text: str) -> tuple[str, int]:
 
 def run(args) -> int:
     try:
+        from ..studio.document import FigureDocument
         from ..studio.server import Studio
     except ImportError as e:
         raise PodaError(f"poda studio needs viser ({e.name} is missing): pip install 'poda_hw[studio]'") from None
@@ -59,7 +63,9 @@ def run(args) -> int:
             host, port = args.http
             studio = Studio(engine.figure, drive.inbox, drive.status, gaits=gait_names(engine.figure),
                             postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
-                            period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port)
+                            period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port,
+                            document=FigureDocument.load(engine.figure.source), gait=_walked(drive),
+                            unsaved=_unsaved(engine.figure.source))
             drive.performer.say = _both(drive.performer.say, studio.say)
             try:
                 print(f"studio on {studio.url}", file=sys.stderr, flush=True)
@@ -69,6 +75,20 @@ def run(args) -> int:
                 studio.close()
         except Interrupted as e:
             return exit_code(e.signum)
+
+
+def _walked(drive):
+    """The name of the gait the run walks (the frame source's, once it runs)."""
+    return lambda: (drive.status.performer.state() if drive.status.performer is not None
+                    else drive.engine.state()).gait
+
+
+def _unsaved(path: str) -> str | None:
+    """Why the studio's Save does not write `path` (a shipped figure, the installed package's), or None."""
+    if is_shipped(path):
+        return (f"{Path(path).stem} is a shipped figure: copy {path} beside your project and run "
+                f"poda studio on the copy")
+    return None
 
 
 def _both(*says):

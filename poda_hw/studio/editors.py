@@ -54,13 +54,15 @@ class Editors:
     page's message line; `gait()` the name of the gait being walked. `document` is the latest accepted."""
 
     def __init__(self, server: viser.ViserServer, inbox: Inbox, document: FigureDocument,
-                 say: Callable[[str], None], gait: Callable[[], str]):
-        self.inbox, self.document, self.say, self.gait = inbox, document, say, gait
+                 say: Callable[[str], None], gait: Callable[[], str], unsaved: str | None = None):
+        self.inbox, self.document, self.say, self.gait, self.unsaved = inbox, document, say, gait, unsaved
+        self._last: dict[str, float] = {}      # each control's value last accepted, by label
         self._sent: collections.deque[FigureDocument] = collections.deque(maxlen=64)  # before each figure sent
         gui = server.gui
         fig = document.figure
         with gui.add_folder("Gait phases"):
-            phases = self.phases(gait())
+            self._gait = gait()
+            phases = self.phases(self._gait)
             self.phase = {leg: gui.add_number(phase_label(leg), initial_value=round(float(r), 4), step=0.01)
                           for leg, r in zip(fig.leg_names, phases)}
         for leg, handle in self.phase.items():
@@ -112,17 +114,28 @@ class Editors:
         return edits
 
     # -- the edits -----------------------------------------------------------------------------
+    def follow_gait(self) -> None:
+        """Show the phases of the gait being walked when it changed (a Gait button)."""
+        name = self.gait()
+        if name == self._gait:
+            return
+        self._gait = name
+        for leg, r in zip(self.phase, self.phases(name)):
+            handle: Any = self.phase[leg]
+            handle.value = round(float(r), 4)
+            self._last[handle.label] = handle.value
+
     def _on(self, handle: Any, edits: Callable[[float], list[tuple[Key, Any]]]) -> None:
         """On a change of `handle`: `edits(value)` tried; refused, the control put back."""
-        last = [handle.value]
+        self._last[handle.label] = handle.value
 
         def changed(_: Any) -> None:
-            if handle.value == last[0]:
+            if handle.value == self._last[handle.label]:
                 return
             if self.apply(edits(float(handle.value))):
-                last[0] = handle.value
+                self._last[handle.label] = handle.value
             else:
-                handle.value = last[0]
+                handle.value = self._last[handle.label]
         handle.on_update(changed)
 
     def apply(self, edits: list[tuple[Key, Any]]) -> bool:
@@ -133,6 +146,8 @@ class Editors:
         except PodaError as e:
             self.say(f"refused: {one_line(e)}")
             return False
+        if new.text == self.document.text:
+            return True
         old, self.document = self.document, new
         changed = changed_tables(old.text, new.text)
         if set(changed) <= LIVE_TABLES:
@@ -161,7 +176,11 @@ class Editors:
         self.say(f"sent {command}")
 
     def write(self) -> None:
-        """Save: the document to its file (atomic, FILE.bak kept); the line says where, or why not."""
+        """Save: the document to its file (atomic, FILE.bak kept); the line says where, or why not
+        (`unsaved`: why this figure's file is not written, a shipped one)."""
+        if self.unsaved is not None:
+            self.say(f"not saved: {self.unsaved}")
+            return
         try:
             path = self.document.save()
         except PodaError as e:

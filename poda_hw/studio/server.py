@@ -20,6 +20,8 @@ import viser
 from ..figure.model import Figure
 from ..live.inbox import Inbox
 from ..locomotion.engine import Frame
+from .document import FigureDocument
+from .editors import Editors
 from .panels import Panels
 from .view import View
 
@@ -34,12 +36,15 @@ class Studio:
 
     def __init__(self, figure: Figure, inbox: Inbox, status: Callable[[], str], *, gaits: list[str],
                  postures: list[str], speed_mps: float, period_s: float, duty: float,
-                 host: str = "127.0.0.1", port: int = 8080):
+                 host: str = "127.0.0.1", port: int = 8080, document: FigureDocument | None = None,
+                 gait: Callable[[], str] = lambda: "", unsaved: str | None = None):
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large")
         self.host, self.port = host, int(self.server.get_port())
         self.panels = Panels(self.server, inbox, gaits=gaits, postures=postures, speed_mps=speed_mps,
                              period_s=period_s, duty=duty)
+        self.editors = (Editors(self.server, inbox, document, self.panels.say, gait, unsaved)
+                        if document is not None else None)   # the figure's editors and Save (editors.py)
         self.view = View(self.server, figure)
         self.status = status
         self.latest: Frame | None = None
@@ -60,6 +65,8 @@ class Studio:
     def say(self, line: str) -> None:
         """A line for the page's message line (a refused command's, from the performer)."""
         self.panels.say(line)
+        if self.editors is not None:
+            self.editors.refused_line(line)
 
     def _display(self) -> None:
         """Draw the latest frame at DISPLAY_HZ, and the status line, until closed."""
@@ -78,6 +85,8 @@ class Studio:
             if now >= next_status:
                 next_status = now + STATUS_EVERY_S
                 self.panels.status.content = self.status()
+                if self.editors is not None:
+                    self.editors.follow_gait()
 
     def close(self) -> None:
         """Stop drawing and close the server (its port freed)."""

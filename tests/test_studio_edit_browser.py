@@ -1,0 +1,88 @@
+"""The studio's editors in a real headless browser (Debian's Chromium driven by Playwright, as
+tests/test_studio_browser.py): a gait phase typed into the page reaches the engine (the frame source
+takes the figure command), a refused value shows its line in the page, `Save` clicked writes the file
+(its backup kept) and `poda check` passes on it. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+
+import pytest
+
+pytest.importorskip("viser")
+pytest.importorskip("playwright")
+
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
+from tests.test_drive import run_cli  # noqa: E402
+from tests.test_studio import Opened, until  # noqa: E402
+from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
+
+EDIT_SHOT = SHOT.with_name("studio_edit.png")
+
+pytestmark = [pytest.mark.studio,
+              pytest.mark.skipif(not CHROMIUM.exists(),
+                                 reason="no /usr/bin/chromium: the browser test needs Debian's chromium "
+                                        "(apt-get install chromium); playwright's own browser is not used")]
+
+
+def typed(page, label: str, value: str) -> None:
+    """Type `value` into the number field labelled `label` and press Enter (the page sends it)."""
+    box = page.get_by_label(label, exact=True)
+    box.fill(value, force=True, timeout=90_000)        # (the status line above it reflows the panel four times a second)
+    page.keyboard.press("Enter")
+
+
+@pytest.mark.slow
+def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_file(monkeypatch, tmp_path):
+    path = tmp_path / "quad.toml"
+    shutil.copy(resolve_figure("servo_quadruped"), path)
+    before = path.read_text()
+    opened = Opened(monkeypatch)
+    seen: dict = {}
+
+    def browse():
+        if not until(lambda: opened.studios, 120):
+            return
+        studio = opened.studios[0]
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM),
+                                         args=["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
+                                               "--enable-unsafe-swiftshader"])
+            try:
+                page = browser.new_page(viewport={"width": 900, "height": 700})
+                page.goto(studio.url)
+                page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=30_000)
+                seen["running"] = until(lambda: studio.status.performer is not None)
+                typed(page, "Mass (kg)", "-2")
+                seen["refused"] = until(lambda: "dynamics.mass_kg: must be in" in studio.panels.message.content, 10)
+                seen["refused_line"] = studio.panels.message.content
+                typed(page, "Phase rear_left (cycles)", "0.75")
+                typed(page, "Phase rear_right (cycles)", "0.25")
+                seen["taken"] = until(lambda: studio.status.performer.applied >= 2, 60)
+                seen["said"] = studio.panels.message.content
+                if os.environ.get("PODA_STUDIO_SCREENSHOT"):
+                    page.screenshot(path=str(EDIT_SHOT))
+                page.get_by_role("button", name="Save", exact=True).click(no_wait_after=True)
+                seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 10)
+                page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
+            finally:
+                browser.close()
+
+    t = threading.Thread(target=browse, daemon=True)
+    t.start()
+    code, err = run_cli(["studio", str(path), "--period", "2.5", "--rate", "50", "--http", "127.0.0.1:0",
+                         "--seconds", "400"])
+    t.join(30)
+    assert seen.get("running"), err
+    assert seen["refused"], seen.get("refused_line")
+    assert seen["taken"] and "refused figure" not in err, err
+    assert seen["saved"], err
+    assert code == 4, err
+    assert path.with_name("quad.toml.bak").read_text() == before
+    assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.5, 0.75, 0.25]
+    code, out = run_cli(["check", "-q", str(path)])
+    assert code == 0, out
