@@ -12,11 +12,12 @@ from poda_hw.live.inbox import MAX_WAITING, Inbox
 
 GOOD = [("speed", 0.1), ("turn", -30), ("gait", "trot"), ("period", 1.5), ("duty", 0.6), ("path", "circle:2"),
         ("posture", "sit"), ("posture", "sit", 2), ("posture", "sit", None), ("start",), ("stop",),
-        ("estop",), ("look",), ("look", 1, 2, 0.3)]
+        ("estop",), ("look",), ("look", 1, 2, 0.3), ("figure", "[figure]\nname = 'x'\n")]
 BAD = [("speed", math.nan), ("speed", math.inf), ("speed", -0.1), ("speed", "fast"), ("speed", True),
        ("speed", 10 ** 400), ("turn", 1e9), ("period", 0.0), ("gait", ""), ("gait", "x" * 65),
        ("gait", "a\x00b"), ("gait", 3), ("fly",), (None,), ("look", 1, 2), ("stop", 1), ("posture",),
-       ("posture", "sit", -1), ("posture", "sit", 0), ("path", ""), ("duty", 0.0), ("duty", 1.0), ("duty", 1.5)]
+       ("posture", "sit", -1), ("posture", "sit", 0), ("path", ""), ("duty", 0.0), ("duty", 1.0), ("duty", 1.5),
+       ("figure", ""), ("figure", 3), ("figure", "#" * ((1 << 20) + 1))]
 
 
 @pytest.mark.parametrize("args", GOOD, ids=str)

@@ -185,6 +185,7 @@ def test_the_editors_refuse_a_value_put_it_back_and_send_an_accepted_one(editors
     assert "[dynamics] is not taken live" in lines[-1] and inbox.take() == []
     eds.refused_line("refused figure (5 lines) (studio) before frame 9: the walk-through failed")
     assert eds.document.figure.gaits["walk"].phase[3] == pytest.approx(0.75)   # back before the last sent
+    assert [h.value for h in eds.phase.values()] == pytest.approx([0.0, 0.5, 0.25, 0.75])   # and shown
 
 
 def test_save_keeps_a_backup_passes_poda_check_and_walks_the_studio_s_frames(editors):
@@ -201,3 +202,23 @@ def test_save_keeps_a_backup_passes_poda_check_and_walks_the_studio_s_frames(edi
     b = [saved.step() for _ in range(150)]
     for name in ("q", "body_in_world", "feet_in_world"):
         np.testing.assert_array_equal(np.array([getattr(f, name) for f in a]), np.array([getattr(f, name) for f in b]))
+
+
+def released(handle, xy) -> None:
+    """A drag of `handle` to `xy` let go, as the page reports it (the update callbacks, phase "end")."""
+    handle.position = (*xy, 0.0)
+    for callback in handle._impl_aux.update_cb:
+        callback(viser.TransformControlsEvent(None, None, handle, "end"))
+
+
+def test_a_reference_handle_dragged_sets_the_leg_s_reference_from_its_hip(editors):
+    eds, inbox, lines, _ = editors
+    handle = eds.references["front_left"]
+    x, y, _ = handle.position
+    assert (x, y) == pytest.approx((0.09, 0.075))               # hip (0.09, 0.045) + (0, 0.030) from it
+    released(handle, (x + 0.01, y))
+    assert eds.document.get(("chain", "front_left", "reference_from_hip_m")) == pytest.approx([0.01, 0.03, -0.14])
+    assert "[chain] is not taken live" in lines[-1] and inbox.take() == []
+    released(handle, (x + 1.0, y))                               # out of reach: refused, the handle back
+    assert "reference leg position is out of reach" in lines[-1]
+    assert handle.position[0] == pytest.approx(x + 0.01)

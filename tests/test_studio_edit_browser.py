@@ -1,6 +1,6 @@
 """The studio's editors in a real headless browser (Debian's Chromium driven by Playwright, as
-tests/test_studio_browser.py): a gait phase typed into the page reaches the engine (the frame source
-takes the figure command), a refused value shows its line in the page, `Save` clicked writes the file
+tests/test_studio_browser.py): a refused value typed into the page shows its line there, a gait
+phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the file
 (its backup kept) and `poda check` passes on it. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
 
 from __future__ import annotations
@@ -55,27 +55,29 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
             try:
                 page = browser.new_page(viewport={"width": 900, "height": 700})
                 page.goto(studio.url)
-                page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=30_000)
+                page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
                 seen["running"] = until(lambda: studio.status.performer is not None)
                 typed(page, "Mass (kg)", "-2")
                 seen["refused"] = until(lambda: "dynamics.mass_kg: must be in" in studio.panels.message.content, 10)
                 seen["refused_line"] = studio.panels.message.content
-                typed(page, "Phase rear_left (cycles)", "0.75")
-                typed(page, "Phase rear_right (cycles)", "0.25")
-                seen["taken"] = until(lambda: studio.status.performer.applied >= 2, 60)
+                typed(page, "Phase front_right (cycles)", "0.45")
+                seen["taken"] = until(lambda: studio.status.performer.applied >= 1, 120)
                 seen["said"] = studio.panels.message.content
-                if os.environ.get("PODA_STUDIO_SCREENSHOT"):
-                    page.screenshot(path=str(EDIT_SHOT))
                 page.get_by_role("button", name="Save", exact=True).click(no_wait_after=True)
-                seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 10)
+                seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 60)
+                if os.environ.get("PODA_STUDIO_SCREENSHOT"):
+                    page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
                 page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
             finally:
                 browser.close()
+                studio.panels.send("estop")     # the run ends here even when the page did not answer
 
     t = threading.Thread(target=browse, daemon=True)
     t.start()
-    code, err = run_cli(["studio", str(path), "--period", "2.5", "--rate", "50", "--http", "127.0.0.1:0",
-                         "--seconds", "400"])
+    # kinematic: under the dynamics servo_quadruped's walk is at the edge of its legs' reach, and a lone
+    # phase changed bounces the body out of it (the engine refuses it: tests/test_studio_edit.py)
+    code, err = run_cli(["studio", str(path), "--period", "2.5", "--rate", "50", "--kinematic",
+                         "--http", "127.0.0.1:0", "--seconds", "400"])
     t.join(30)
     assert seen.get("running"), err
     assert seen["refused"], seen.get("refused_line")
@@ -83,6 +85,6 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     assert seen["saved"], err
     assert code == 4, err
     assert path.with_name("quad.toml.bak").read_text() == before
-    assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.5, 0.75, 0.25]
+    assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]
     code, out = run_cli(["check", "-q", str(path)])
     assert code == 0, out

@@ -8,12 +8,14 @@ document back to its file.
 Folders and labels (stable): *Gait phases* — `Phase LEG (cycles)` per leg, the relative phase R of
 eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no table for gets one,
 `base = NAME`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum force (N)`
-(the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default); *Path* — the
-presets `straight`, `circle`, `eight` (the live `path` command); and `Save`.
+(the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default); *Figure* — each
+leg's reference position a handle on the ground at the world origin (`/editors/reference/LEG`,
+dragged in the ground's plane: its `[[chain]] reference_from_hip_m`); *Path* — the presets
+`straight`, `circle`, `eight` (the live `path` command); and `Save`.
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
 back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
-poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`) stays in the document, saying so: it is
+poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`, a reference position) stays in the document, saying so: it is
 taken when the saved figure is loaded again. When the engine refuses a figure command (its walk-through
 fails: `refused_line`), the document goes back to what it was before that edit.
 """
@@ -76,11 +78,41 @@ class Editors:
                 self.dynamics[key] = gui.add_number(label, initial_value=round(float(value or 0.0), 4), step=0.01)
         for key, handle in self.dynamics.items():
             self._on(handle, self._dynamics_edits(key))
+        with gui.add_folder("Figure"):
+            gui.add_markdown("Reference leg positions: drag a leg's handle on the ground at the origin "
+                             "(the body frame, m)")
+        self.references = {c.name: self._reference_handle(server, c) for c in fig.legs}
         with gui.add_folder("Path"):
             self.presets = gui.add_button_group("Preset", options=list(PRESETS))
         self.presets.on_click(lambda event: self._path(event.target.value))
         self.save = gui.add_button("Save")
         self.save.on_click(lambda _: self.write())
+
+    def _reference_handle(self, server: viser.ViserServer, chain: Any) -> Any:
+        """A handle on the ground at `chain`'s reference position (x, y in the root frame, at the world
+        origin), moved in the ground's plane; let go, its `reference_from_hip_m` follows."""
+        at = self.document.figure.section_poses(self.document.figure.reference_q)[chain.parent]
+        ref = at[:3, :3] @ np.asarray(chain.reference_in_parent) + at[:3, 3]     # (a leg's: never None)
+        handle = server.scene.add_transform_controls(
+            f"/editors/reference/{chain.name}", scale=0.05, active_axes=(True, True, False), disable_rotations=True,
+            disable_sliders=True, position=(float(ref[0]), float(ref[1]), 0.0))
+        where = [np.array(handle.position, float)]
+
+        def released(event: Any) -> None:
+            if event.phase != "end":                # while dragging: nothing until it is let go
+                return
+            moved = np.array(handle.position, float) - where[0]
+            if not np.any(moved[:2]):
+                return
+            c = self.document.figure.chain(chain.name)
+            from_hip = np.asarray(c.reference_in_parent) - c.base[:3, 3]   # the file's key, inherited or not
+            value = [round(float(v), 5) for v in from_hip + at[:3, :3].T @ np.r_[moved[:2], 0.0]]
+            if self.apply([(("chain", chain.name, "reference_from_hip_m"), value)]):
+                where[0] = np.array(handle.position, float)
+            else:
+                handle.position = tuple(where[0])
+        handle.on_update(released)
+        return handle
 
     # -- values -----------------------------------------------------------------------------
     def phases(self, name: str) -> np.ndarray:
@@ -115,15 +147,15 @@ class Editors:
 
     # -- the edits -----------------------------------------------------------------------------
     def follow_gait(self) -> None:
-        """Show the phases of the gait being walked when it changed (a Gait button)."""
+        """Show the document's phases of the gait being walked when it changed (a Gait button)."""
         name = self.gait()
         if name == self._gait:
             return
         self._gait = name
         for leg, r in zip(self.phase, self.phases(name)):
             handle: Any = self.phase[leg]
-            handle.value = round(float(r), 4)
-            self._last[handle.label] = handle.value
+            self._last[handle.label] = round(float(r), 4)     # first: the update it makes is no edit
+            handle.value = self._last[handle.label]
 
     def _on(self, handle: Any, edits: Callable[[float], list[tuple[Key, Any]]]) -> None:
         """On a change of `handle`: `edits(value)` tried; refused, the control put back."""
@@ -161,10 +193,12 @@ class Editors:
 
     def refused_line(self, line: str) -> None:
         """A line of the performer's: a refused figure command puts the document back to what it was
-        before that edit (the oldest sent and not yet answered)."""
+        before that edit (the oldest sent and not yet answered), and the phases shown with it."""
         if line.startswith("refused figure") and self._sent:
             self.document = self._sent.popleft()
             self._sent.clear()
+            self._gait = ""                   # the controls show the document again
+            self.follow_gait()
 
     def _path(self, preset: str) -> None:
         try:
