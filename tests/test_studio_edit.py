@@ -25,6 +25,7 @@ from poda_hw.live.commands import Command, apply  # noqa: E402
 from poda_hw.live.inbox import Inbox  # noqa: E402
 from poda_hw.live.performer import Performer  # noqa: E402
 from poda_hw.locomotion.engine import Engine  # noqa: E402
+from poda_hw.locomotion.path import parse_path  # noqa: E402
 from poda_hw.studio.document import FigureDocument  # noqa: E402
 from poda_hw.studio.editors import Editors, phase_label  # noqa: E402
 from tests.test_drive import run_cli  # noqa: E402
@@ -222,3 +223,26 @@ def test_a_reference_handle_dragged_sets_the_leg_s_reference_from_its_hip(editor
     released(handle, (x + 1.0, y))                               # out of reach: refused, the handle back
     assert "reference leg position is out of reach" in lines[-1]
     assert handle.position[0] == pytest.approx(x + 0.01)
+
+
+def test_a_path_point_dragged_sends_the_path_through_the_points_and_the_engine_walks_it(editors, original):
+    eds, inbox, lines, _ = editors
+    inbox.take()
+    released(eds.points[2], (1.0, 0.4))
+    (sent,) = [a.command for a in inbox.take()]
+    assert sent.kind == "path" and sent.args == ("points:0.0000,0.0000;0.5000,0.0000;1.0000,0.4000",)
+    eds.add_point.value = True
+    eds.delete_point.value = True
+    eds.delete_point.value = True
+    assert [a.command.args[0].count(";") + 1 for a in inbox.take()] == [4, 3, 2]
+    eds.delete_point.value = True
+    assert lines[-1] == "refused: a path has two points at least" and inbox.take() == []
+    path = parse_path(sent.args[0])
+    assert path.length_m > 1.0 and np.allclose(path.spline.value(0.0), 0.0)
+    engine = copy.deepcopy(original[2])
+    apply(engine, sent)
+    assert engine.path.name == "points:3"
+    for spec, why in [("points:0,0", "at least two points"), ("points:0,0;0,0", "coincide"),
+                      ("points:0,0;a,1", "x,y pairs"), ("points:0,0;1e9,0", "within")]:
+        with pytest.raises(PodaError, match=why):
+            parse_path(spec)

@@ -32,7 +32,7 @@ pytestmark = [pytest.mark.studio,
 def typed(page, label: str, value: str) -> None:
     """Type `value` into the number field labelled `label` and press Enter (the page sends it)."""
     box = page.get_by_label(label, exact=True)
-    box.fill(value, force=True, timeout=90_000)        # (the status line above it reflows the panel four times a second)
+    box.fill(value, force=True, timeout=90_000)        # forced: the status line reflows the panel 4 times a second
     page.keyboard.press("Enter")
 
 

@@ -253,6 +253,22 @@ def eight(radius_m: float = RADIUS_DEFAULT_M, speed_mps: float | None = None) ->
     return BodyPath(spline, speed_mps=speed_mps, name=f"eight:{radius_m:g}")
 
 
+def through(spec: str, text: str) -> BodyPath:
+    """The open Catmull-Rom path through the points of `text` (`x,y;x,y;...`, metres: the studio's
+    control points), moved to start at the origin heading +x; PodaError naming `spec`."""
+    try:
+        pts = np.array([[float(v) for v in p.split(",")] for p in text.split(";")], dtype=float)
+    except ValueError:
+        raise PodaError(f"path '{spec[:80]}': points are x,y pairs of metres separated by ';'") from None
+    if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
+        raise PodaError(f"path '{spec[:80]}': at least two points, each x,y (metres)")
+    if not np.all(np.isfinite(pts)) or np.any(np.abs(pts) > MAX_PATH_M):
+        raise PodaError(f"path '{spec[:80]}': every coordinate a finite number of metres within ±{MAX_PATH_M:g}")
+    if np.any(np.all(np.diff(pts, axis=0) == 0, axis=1)):
+        raise PodaError(f"path '{spec[:80]}': two consecutive points coincide")
+    return BodyPath(_anchored(Spline(pts, "catmull_rom")), name=f"points:{len(pts)}")
+
+
 def _positive_metres(spec: str, text: str, default: float) -> float:
     if text == "":
         return default
@@ -267,8 +283,9 @@ def _positive_metres(spec: str, text: str, default: float) -> float:
 
 
 def parse_path(spec, speed_mps: float | None = None) -> BodyPath:
-    """A BodyPath from a CLI spec: `straight`, `straight:L`, `circle:R`, `eight:R` (metres), or a path
-    file `FILE.toml` (docs/paths.md). `speed_mps`, when given, replaces the path's own speed with a
+    """A BodyPath from a CLI spec: `straight`, `straight:L`, `circle:R`, `eight:R` (metres), the points
+    a Catmull-Rom path passes through, `points:x,y;x,y;...` (metres), or a path file `FILE.toml`
+    (docs/paths.md). `speed_mps`, when given, replaces the path's own speed with a
     constant. A BodyPath passes through (with its speed replaced when speed_mps is given)."""
     if isinstance(spec, BodyPath):
         return spec if speed_mps is None else spec.with_speed(speed_mps)
@@ -279,11 +296,14 @@ def parse_path(spec, speed_mps: float | None = None) -> BodyPath:
         path = load_path_file(spec)
         return path if speed_mps is None else path.with_speed(speed_mps)
     kind, _, arg = spec.partition(":")
+    if kind == "points":
+        path = through(spec, arg)
+        return path if speed_mps is None else path.with_speed(speed_mps)
     presets = {"straight": (straight, STRAIGHT_DEFAULT_M), "circle": (circle, RADIUS_DEFAULT_M),
                "eight": (eight, RADIUS_DEFAULT_M)}
     if kind not in presets:
-        raise PodaError(f"unknown path '{spec}': use straight[:L], circle[:R], eight[:R] (metres) "
-                        f"or FILE.toml")
+        raise PodaError(f"unknown path '{spec}': use straight[:L], circle[:R], eight[:R] (metres), "
+                        f"points:x,y;x,y;... or FILE.toml")
     make, default = presets[kind]
     return make(_positive_metres(spec, arg.strip(), default), speed_mps=speed_mps)
 

@@ -11,13 +11,16 @@ eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no
 (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default); *Figure* — each
 leg's reference position a handle on the ground at the world origin (`/editors/reference/LEG`,
 dragged in the ground's plane: its `[[chain]] reference_from_hip_m`); *Path* — the presets
-`straight`, `circle`, `eight` (the live `path` command); and `Save`.
+`straight`, `circle`, `eight`, and the control points of a path through them as handles on the ground
+at the origin (`/editors/path/I`), `Add point`, `Delete point` (each change the live `path` command
+`points:x,y;...`, walked from where the body is); and `Save`.
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
 back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
-poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`, a reference position) stays in the document, saying so: it is
-taken when the saved figure is loaded again. When the engine refuses a figure command (its walk-through
-fails: `refused_line`), the document goes back to what it was before that edit.
+poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`, a reference position) stays in the
+document, saying so: it is taken when the saved figure is loaded again. When the engine refuses a
+figure command (its walk-through fails: `refused_line`), the document goes back to what it was
+before that edit.
 """
 
 from __future__ import annotations
@@ -43,8 +46,11 @@ SOURCE = "studio"
 DYNAMICS = (("Mass (kg)", "mass_kg"), ("Gravity (m/s²)", "gravity_mps2"),
             ("Vertical force (N)", "vertical_force_n"), ("Maximum force (N)", "max_force_n"))
 UNSET_AT_ZERO = frozenset({"vertical_force_n", "max_force_n"})
-#: the path presets (poda_hw.locomotion.path.parse_path specs)
+#: the path presets (poda_hw.locomotion.path.parse_path specs); the control points the Path folder
+#: starts with (m: a gentle left bend) and how far beyond the last a point is added (m)
 PRESETS = ("straight", "circle", "eight")
+FIRST_POINTS_M = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.2))
+POINT_STEP_M = 0.3
 
 
 def phase_label(leg: str) -> str:
@@ -84,7 +90,17 @@ class Editors:
         self.references = {c.name: self._reference_handle(server, c) for c in fig.legs}
         with gui.add_folder("Path"):
             self.presets = gui.add_button_group("Preset", options=list(PRESETS))
+            gui.add_markdown("Control points: drag a point's handle on the ground at the origin (m); "
+                             "the path through them is walked from where the body is")
+            self.add_point = gui.add_button("Add point")
+            self.delete_point = gui.add_button("Delete point")
         self.presets.on_click(lambda event: self._path(event.target.value))
+        self._scene = server.scene
+        self.points: list[Any] = []                  # the path's control points' handles
+        for xy in FIRST_POINTS_M:
+            self._point(xy)
+        self.add_point.on_click(lambda _: self._add_point())
+        self.delete_point.on_click(lambda _: self._delete_point())
         self.save = gui.add_button("Save")
         self.save.on_click(lambda _: self.write())
 
@@ -199,6 +215,39 @@ class Editors:
             self._sent.clear()
             self._gait = ""                   # the controls show the document again
             self.follow_gait()
+
+    # -- the path's control points ----------------------------------------------------------------
+    def _point(self, xy: Any) -> None:
+        """A control point's handle at `xy` (m) on the ground, moved in its plane; let go, the path
+        through the points is sent."""
+        handle = self._scene.add_transform_controls(
+            f"/editors/path/{len(self.points)}", scale=0.04, active_axes=(True, True, False),
+            disable_rotations=True, disable_sliders=True, position=(float(xy[0]), float(xy[1]), 0.0))
+
+        def released(event: Any) -> None:
+            if event.phase == "end":
+                self._path(self.points_spec())
+        handle.on_update(released)
+        self.points.append(handle)
+
+    def points_spec(self) -> str:
+        """The path spec through the handles' points (`points:x,y;...`, poda_hw.locomotion.path)."""
+        return "points:" + ";".join(f"{h.position[0]:.4f},{h.position[1]:.4f}" for h in self.points)
+
+    def _add_point(self) -> None:
+        """A point POINT_STEP_M beyond the last, along the last segment; the path sent."""
+        a, b = (np.array(h.position[:2], float) for h in self.points[-2:])
+        d = b - a
+        self._point(b + POINT_STEP_M * d / max(float(np.linalg.norm(d)), 1e-9))
+        self._path(self.points_spec())
+
+    def _delete_point(self) -> None:
+        """The last point removed (two stay: a path has two at least); the path sent."""
+        if len(self.points) <= 2:
+            self.say("refused: a path has two points at least")
+            return
+        self.points.pop().remove()
+        self._path(self.points_spec())
 
     def _path(self, preset: str) -> None:
         try:
