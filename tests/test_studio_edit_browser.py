@@ -1,7 +1,8 @@
 """The studio's editors in a real headless browser (Debian's Chromium driven by Playwright, as
 tests/test_studio_browser.py): a refused value typed into the page shows its line there, a gait
-phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the file
-(its backup kept) and `poda check` passes on it. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
+phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the
+file (its backup kept) and `poda check` passes on it, and a path point's handle dragged with the mouse
+sends the path through the points, which the engine takes. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import os
 import shutil
 import threading
 
+import numpy as np
 import pytest
 
 pytest.importorskip("viser")
@@ -17,6 +19,7 @@ pytest.importorskip("playwright")
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
+from poda_hw.studio.editors import POINT_HANDLE_M  # noqa: E402
 from tests.test_drive import run_cli  # noqa: E402
 from tests.test_studio import Opened, until  # noqa: E402
 from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
@@ -34,6 +37,32 @@ def typed(page, label: str, value: str) -> None:
     box = page.get_by_label(label, exact=True)
     box.fill(value, force=True, timeout=90_000)        # forced: the status line reflows the panel 4 times a second
     page.keyboard.press("Enter")
+
+
+def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
+    """Drag the x arrow of the handle at `at` (3,) m `pixels` to the right with the mouse: the
+    camera put where the arrow shows (oblique, looking at it), the arrow's middle projected to the
+    page (the camera's vertical field of view and aspect, viser's CameraHandle)."""
+    (client,) = studio.server.get_clients().values()
+    camera = client.camera
+    eye = at + np.array([0.0, -0.6, 0.8])
+    camera.up_direction, camera.position, camera.look_at = (0.0, 0.0, 1.0), tuple(eye), tuple(at)
+    page.wait_for_timeout(3000)
+    grab = at + np.array([0.6 * POINT_HANDLE_M, 0.0, 0.0])
+    f = (at - eye) / np.linalg.norm(at - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = grab - eye
+    t = np.tan(camera.fov / 2) * (d @ f)
+    size = page.viewport_size
+    x = (1 + (d @ r) / (t * size["width"] / size["height"])) / 2 * size["width"]
+    y = (1 - (d @ u) / t) / 2 * size["height"]
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + pixels / 2, y, steps=5)
+    page.mouse.move(x + pixels, y, steps=5)
+    page.mouse.up()
 
 
 @pytest.mark.slow
@@ -67,6 +96,13 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 60)
                 if os.environ.get("PODA_STUDIO_SCREENSHOT"):
                     page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
+                point = studio.editors.points[2]
+                seen["point_before"] = tuple(point.position)
+                drag_x(page, studio, np.array(point.position, float), 60)
+                seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
+                                        and studio.panels.message.content.startswith("sent path points:"), 60)
+                seen["point_after"] = tuple(point.position)
+                seen["walked"] = until(lambda: studio.status.performer.applied >= 2, 120)
                 page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
             finally:
                 browser.close()
@@ -83,6 +119,10 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     assert seen["refused"], seen.get("refused_line")
     assert seen["taken"] and "refused figure" not in err, err
     assert seen["saved"], err
+    assert seen["dragged"], (seen["point_before"], seen["point_after"])
+    assert seen["point_after"][0] > seen["point_before"][0] + 0.05                # moved along x, in the plane
+    assert seen["point_after"][1:] == pytest.approx(seen["point_before"][1:], abs=1e-9)
+    assert seen["walked"] and "refused path" not in err, err
     assert code == 4, err
     assert path.with_name("quad.toml.bak").read_text() == before
     assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]

@@ -51,6 +51,8 @@ UNSET_AT_ZERO = frozenset({"vertical_force_n", "max_force_n"})
 PRESETS = ("straight", "circle", "eight")
 FIRST_POINTS_M = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.2))
 POINT_STEP_M = 0.3
+#: a path point's handle: the length of its arrows (m)
+POINT_HANDLE_M = 0.15
 
 
 def phase_label(leg: str) -> str:
@@ -221,7 +223,7 @@ class Editors:
         """A control point's handle at `xy` (m) on the ground, moved in its plane; let go, the path
         through the points is sent."""
         handle = self._scene.add_transform_controls(
-            f"/editors/path/{len(self.points)}", scale=0.04, active_axes=(True, True, False),
+            f"/editors/path/{len(self.points)}", scale=POINT_HANDLE_M, active_axes=(True, True, False),
             disable_rotations=True, disable_sliders=True, position=(float(xy[0]), float(xy[1]), 0.0))
 
         def released(event: Any) -> None:
