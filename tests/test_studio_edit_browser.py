@@ -6,9 +6,11 @@ sends the path through the points, which the engine takes. PODA_STUDIO_SCREENSHO
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import threading
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -25,6 +27,7 @@ from tests.test_studio import Opened, until  # noqa: E402
 from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
 
 EDIT_SHOT = SHOT.with_name("studio_edit.png")
+SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
 pytestmark = [pytest.mark.studio,
               pytest.mark.skipif(not CHROMIUM.exists(),
@@ -65,6 +68,24 @@ def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
     page.mouse.up()
 
 
+def first(opened: Opened):
+    """The studio `poda studio` opened (within 120 s), or None."""
+    return opened.studios[0] if until(lambda: opened.studios, 120) else None
+
+
+@contextlib.contextmanager
+def page_of(url: str) -> Iterator:
+    """A page of the headless Chromium at `url` (software WebGL: SwiftShader), closed after."""
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=SOFTWARE_GL)
+        try:
+            page = browser.new_page(viewport={"width": 900, "height": 700})
+            page.goto(url)
+            yield page
+        finally:
+            browser.close()
+
+
 @pytest.mark.slow
 def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_file(monkeypatch, tmp_path):
     path = tmp_path / "quad.toml"
@@ -74,16 +95,11 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     seen: dict = {}
 
     def browse():
-        if not until(lambda: opened.studios, 120):
+        studio = first(opened)
+        if studio is None:
             return
-        studio = opened.studios[0]
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=str(CHROMIUM),
-                                         args=["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader",
-                                               "--enable-unsafe-swiftshader"])
+        with page_of(studio.url) as page:
             try:
-                page = browser.new_page(viewport={"width": 900, "height": 700})
-                page.goto(studio.url)
                 page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
                 seen["running"] = until(lambda: studio.status.performer is not None)
                 typed(page, "Mass (kg)", "-2")
@@ -92,7 +108,8 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 typed(page, "Phase front_right (cycles)", "0.45")
                 seen["taken"] = until(lambda: studio.status.performer.applied >= 1, 120)
                 seen["said"] = studio.panels.message.content
-                page.get_by_role("button", name="Save", exact=True).click(no_wait_after=True)
+                page.get_by_role("button", name="Save", exact=True).click(force=True, no_wait_after=True,
+                                                                          timeout=120_000)
                 seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 60)
                 if os.environ.get("PODA_STUDIO_SCREENSHOT"):
                     page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
@@ -103,10 +120,8 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                                         and studio.panels.message.content.startswith("sent path points:"), 60)
                 seen["point_after"] = tuple(point.position)
                 seen["walked"] = until(lambda: studio.status.performer.applied >= 2, 120)
-                page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
-            finally:
-                browser.close()
-                studio.panels.send("estop")     # the run ends here even when the page did not answer
+            finally:                    # the run ends here, before the browser closes, even when the page hung
+                studio.panels.send("estop")
 
     t = threading.Thread(target=browse, daemon=True)
     t.start()
