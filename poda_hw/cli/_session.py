@@ -22,12 +22,14 @@ from __future__ import annotations
 import math
 import sys
 import time
+from pathlib import Path
 
 from ..bridge.shutdown import Signals, exit_code
 from ..bridge.telemetry import Telemetry
 from ..errors import PodaError
 from ..live.inbox import Inbox
 from ._bridge import EXIT_ESTOP
+from ._gaitwrite import is_shipped
 from ._physics import PhysicsJob, present_args
 from .drive import Drive, gait_names, perform, prepare, stopping_line
 
@@ -55,6 +57,7 @@ def session(args, signals: Signals, studio_class) -> int:
     """The studio run `args` asks for, served by `studio_class` (poda_hw.studio.server.Studio); the exit
     status (poda drive's: 4 when it ended disarmed, after an E-STOP)."""
     from ..studio.arming import ArmPanel
+    from ..studio.document import FigureDocument
     from ..studio.physics import PhysicsPanel
     from ..studio.servos import ServoPanel
     drive = prepare(args, signals)
@@ -75,7 +78,9 @@ def session(args, signals: Signals, studio_class) -> int:
     host, port = args.http
     studio = studio_class(engine.figure, drive.inbox, now.status, gaits=gait_names(engine.figure),
                           postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
-                          period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras)
+                          period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras,
+                          document=FigureDocument.load(engine.figure.source), gait=lambda: now.state().gait,
+                          unsaved=_unsaved(engine.figure.source))
     arm = arms[0]
     stream = {"telemetry": telemetry, "emulated": emulated} if drive.rig is not None else {}
     end_at = time.perf_counter() + args.seconds if args.seconds and math.isfinite(args.seconds) else math.inf
@@ -103,6 +108,14 @@ def session(args, signals: Signals, studio_class) -> int:
         studio.close()
         for em in emulated.values():
             em.close()
+
+
+def _unsaved(path: str) -> str | None:
+    """Why the studio's Save does not write `path` (a shipped figure, the installed package's), or None."""
+    if is_shipped(path):
+        return (f"{Path(path).stem} is a shipped figure: copy {path} beside your project and run "
+                f"poda studio on the copy")
+    return None
 
 
 def _signalled(signals: Signals) -> bool:

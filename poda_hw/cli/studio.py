@@ -1,7 +1,8 @@
 """`poda studio FIGURE`: the studio — a web page with the figure walking live in 3D and the panels that
 steer it (docs/studio.md): drive (speed, turn, gaits, postures, Start, Stop), gait timing (period,
-duty), and an E-STOP always in view. With a rig (`--rig RIG --port P|emulated`) the servos follow, as
-under `poda drive`: the same frame source, the same checks, the same shutdown.
+duty), the editors (gait phases, dynamics, path presets) with Save, and an E-STOP always in view. With a
+rig (`--rig RIG --port P|emulated`) the servos follow, as under `poda drive`: the same frame source,
+the same checks, the same shutdown.
 
 The page is served at http://127.0.0.1:8080 (printed at start; `--http HOST:PORT` to change it, port
 0 for any free one). Every control becomes a live command through the inbox, as `poda drive`'s inputs
@@ -52,6 +53,7 @@ def http_address(text: str) -> tuple[str, int]:
 
 def run(args) -> int:
     try:
+        from ..studio import document  # noqa: F401  (its tomlkit, asked for here: one line if missing)
         from ..studio.server import Studio
     except ImportError as e:
         raise PodaError(f"poda studio needs viser ({e.name} is missing): pip install 'poda_hw[studio]'") from None

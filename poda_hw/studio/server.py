@@ -21,6 +21,8 @@ import viser
 from ..figure.model import Figure
 from ..live.inbox import Inbox
 from ..locomotion.engine import Frame
+from .document import FigureDocument
+from .editors import Editors
 from .panels import Panels
 from .view import View
 
@@ -36,12 +38,15 @@ class Studio:
     def __init__(self, figure: Figure, inbox: Inbox, status: Callable[[], str], *, gaits: list[str],
                  postures: list[str], speed_mps: float, period_s: float, duty: float,
                  host: str = "127.0.0.1", port: int = 8080,
-                 extras: Iterable[Callable[[Studio], Any]] = ()):
+                 extras: Iterable[Callable[[Studio], Any]] = (), document: FigureDocument | None = None,
+                 gait: Callable[[], str] = lambda: "", unsaved: str | None = None):
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large")
         self.host, self.port = host, int(self.server.get_port())
         self.panels = Panels(self.server, inbox, gaits=gaits, postures=postures, speed_mps=speed_mps,
                              period_s=period_s, duty=duty)
+        self.editors = (Editors(self.server, inbox, document, self.panels.say, gait, unsaved)
+                        if document is not None else None)   # the figure's editors and Save (editors.py)
         self.view = View(self.server, figure)
         self.status = status
         #: more panels (servos.py, physics.py), each made by a factory of this studio; `refresh()`ed
@@ -65,6 +70,8 @@ class Studio:
     def say(self, line: str) -> None:
         """A line for the page's message line (a refused command's, from the performer)."""
         self.panels.say(line)
+        if self.editors is not None:
+            self.editors.refused_line(line)
 
     def _display(self) -> None:
         """Draw the latest frame at DISPLAY_HZ, and the status line, until closed."""
@@ -85,6 +92,8 @@ class Studio:
                 self.panels.status.content = self.status()
                 for extra in self.extras:
                     extra.refresh()
+                if self.editors is not None:
+                    self.editors.follow_gait()
 
     def close(self) -> None:
         """Stop drawing and close the server (its port freed)."""

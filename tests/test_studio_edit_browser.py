@@ -1,0 +1,145 @@
+"""The studio's editors in a real headless browser (Debian's Chromium driven by Playwright, as
+tests/test_studio_browser.py): a refused value typed into the page shows its line there, a gait
+phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the
+file (its backup kept) and `poda check` passes on it, and a path point's handle dragged with the mouse
+sends the path through the points, which the engine takes. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import threading
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+pytest.importorskip("playwright")
+
+from playwright.sync_api import sync_playwright  # noqa: E402
+
+from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
+from poda_hw.studio.editors import POINT_HANDLE_M  # noqa: E402
+from tests.test_drive import run_cli  # noqa: E402
+from tests.test_studio import Opened, until  # noqa: E402
+from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
+
+EDIT_SHOT = SHOT.with_name("studio_edit.png")
+SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+
+pytestmark = [pytest.mark.studio,
+              pytest.mark.skipif(not CHROMIUM.exists(),
+                                 reason="no /usr/bin/chromium: the browser test needs Debian's chromium "
+                                        "(apt-get install chromium); playwright's own browser is not used")]
+
+
+def typed(page, label: str, value: str) -> None:
+    """Type `value` into the number field labelled `label` and press Enter (the page sends it)."""
+    box = page.get_by_label(label, exact=True)
+    box.fill(value, force=True, timeout=90_000)        # forced: the status line reflows the panel 4 times a second
+    page.keyboard.press("Enter")
+
+
+def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
+    """Drag the x arrow of the handle at `at` (3,) m `pixels` to the right with the mouse: the
+    camera put where the arrow shows (oblique, looking at it), the arrow's middle projected to the
+    page (the camera's vertical field of view and aspect, viser's CameraHandle)."""
+    (client,) = studio.server.get_clients().values()
+    camera = client.camera
+    eye = at + np.array([0.0, -0.6, 0.8])
+    camera.up_direction, camera.position, camera.look_at = (0.0, 0.0, 1.0), tuple(eye), tuple(at)
+    page.wait_for_timeout(3000)
+    grab = at + np.array([0.6 * POINT_HANDLE_M, 0.0, 0.0])
+    f = (at - eye) / np.linalg.norm(at - eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = grab - eye
+    t = np.tan(camera.fov / 2) * (d @ f)
+    size = page.viewport_size
+    x = (1 + (d @ r) / (t * size["width"] / size["height"])) / 2 * size["width"]
+    y = (1 - (d @ u) / t) / 2 * size["height"]
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + pixels / 2, y, steps=5)
+    page.mouse.move(x + pixels, y, steps=5)
+    page.mouse.up()
+
+
+def first(opened: Opened):
+    """The studio `poda studio` opened (within 120 s), or None."""
+    return opened.studios[0] if until(lambda: opened.studios, 120) else None
+
+
+@contextlib.contextmanager
+def page_of(url: str) -> Iterator:
+    """A page of the headless Chromium at `url` (software WebGL: SwiftShader), closed after."""
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=SOFTWARE_GL)
+        try:
+            page = browser.new_page(viewport={"width": 900, "height": 700})
+            page.goto(url)
+            yield page
+        finally:
+            browser.close()
+
+
+@pytest.mark.slow
+def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_file(monkeypatch, tmp_path):
+    path = tmp_path / "quad.toml"
+    shutil.copy(resolve_figure("servo_quadruped"), path)
+    before = path.read_text()
+    opened = Opened(monkeypatch)
+    seen: dict = {}
+
+    def browse():
+        studio = first(opened)
+        if studio is None:
+            return
+        with page_of(studio.url) as page:
+            try:
+                page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
+                seen["running"] = until(lambda: studio.status.performer is not None)
+                typed(page, "Mass (kg)", "-2")
+                seen["refused"] = until(lambda: "dynamics.mass_kg: must be in" in studio.panels.message.content, 10)
+                seen["refused_line"] = studio.panels.message.content
+                typed(page, "Phase front_right (cycles)", "0.45")
+                seen["taken"] = until(lambda: studio.status.performer.applied >= 1, 120)
+                seen["said"] = studio.panels.message.content
+                page.get_by_role("button", name="Save", exact=True).click(force=True, no_wait_after=True,
+                                                                          timeout=120_000)
+                seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 60)
+                if os.environ.get("PODA_STUDIO_SCREENSHOT"):
+                    page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
+                point = studio.editors.points[2]
+                seen["point_before"] = tuple(point.position)
+                drag_x(page, studio, np.array(point.position, float), 60)
+                seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
+                                        and studio.panels.message.content.startswith("sent path points:"), 60)
+                seen["point_after"] = tuple(point.position)
+                seen["walked"] = until(lambda: studio.status.performer.applied >= 2, 120)
+            finally:                    # the run ends here, before the browser closes, even when the page hung
+                studio.panels.send("estop")
+
+    t = threading.Thread(target=browse, daemon=True)
+    t.start()
+    # kinematic: under the dynamics servo_quadruped's walk is at the edge of its legs' reach, and a lone
+    # phase changed bounces the body out of it (the engine refuses it: tests/test_studio_edit.py)
+    code, err = run_cli(["studio", str(path), "--period", "2.5", "--rate", "50", "--kinematic",
+                         "--http", "127.0.0.1:0", "--seconds", "400"])
+    t.join(30)
+    assert seen.get("running"), err
+    assert seen["refused"], seen.get("refused_line")
+    assert seen["taken"] and "refused figure" not in err, err
+    assert seen["saved"], err
+    assert seen["dragged"], (seen["point_before"], seen["point_after"])
+    assert seen["point_after"][0] > seen["point_before"][0] + 0.05                # moved along x, in the plane
+    assert seen["point_after"][1:] == pytest.approx(seen["point_before"][1:], abs=1e-9)
+    assert seen["walked"] and "refused path" not in err, err
+    assert code == 4, err
+    assert path.with_name("quad.toml.bak").read_text() == before
+    assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]
+    code, out = run_cli(["check", "-q", str(path)])
+    assert code == 0, out
