@@ -43,12 +43,15 @@ class Watch:
 
 
 def _reference_error(eng, f):
-    """Largest horizontal distance (m) of a foot from its reference under the body of frame f."""
+    """Largest horizontal distance (m) of a foot from its reference under the body of frame f (moved
+    with the centre of mass on a bend, poda_hw.locomotion.centred, as eq. 11's footholds are)."""
     T = f.body_in_world
+    shift = T[:2, :2] @ eng.footholds.centred.offset(f.index)
     errs = []
     for i, c in enumerate(eng.legs):
         S = T @ eng.bend.offset(f.index, c.parent)
-        errs.append(np.linalg.norm((S[:2, :3] @ c.reference_in_parent + S[:2, 3]) - f.feet_in_world[i, :2]))
+        ref = S[:2, :3] @ c.reference_in_parent + S[:2, 3] + shift
+        errs.append(np.linalg.norm(ref - f.feet_in_world[i, :2]))
     return max(errs)
 
 

@@ -2,11 +2,13 @@
 its spine) follow the path's turn, and the connector is solved to join them.
 
 A connector's yaw joints (axes along the root's z at its centre pose) share the path's turn: the
-carried section heads where the path was the section's distance behind (Δψ = −κ·L), so in a turn the
-rear follows the front and the spine curves. The carried section's offset from the root follows from
-the yaw joints alone (the connector's other joints at their centres); the offsets are computed for
-chunks of frames at once and kept until forgotten or a live change. The connector's own joint angles
-then come from its IK (eq. 6 with a full-pose target, `ConnectorSolver`).
+carried section heads where the path headed the section's distance L behind the root (Δψ = ψ(s − L) −
+ψ(s), −κ·L on a circle), so in a turn the rear follows the front and the spine curves, and where the
+curvature changes (a circle entered, an eight's crossing) the bend grows or reverses over the L the
+body walks, as the sections come onto the new curve — not at once. The carried section's offset
+from the root follows from the yaw joints alone (the connector's other joints at their centres);
+the offsets are computed for chunks of frames at once and kept until forgotten or a live change.
+The connector's own joint angles then come from its IK (eq. 6 with a full-pose target, `ConnectorSolver`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,11 @@ from ..compiled.pose_kernels import ConnectorSolver
 from ..figure.model import Figure
 from ..limb.kinematics import Chain, FoldedChain
 from .body import BodyModel
+
+
+def _wrapped(a: np.ndarray) -> np.ndarray:
+    """Angles a (rad) wrapped into [−π, π)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 class _Carried:
@@ -75,13 +82,30 @@ class ConnectorBend:
             T = self._chunks[(section, k0)] = cs.folded.forward_many(q) @ cs.chain.child_in_end
         return T
 
+    def turn(self, s_m: np.ndarray, back_m: float) -> np.ndarray:
+        """(n,) Δψ (rad): the path's heading back_m behind each progress s_m (n,) less its heading
+        there — where a section carried back_m behind the root heads when it follows the path (for
+        a circle of curvature κ, −κ·back_m). Behind an open path's start the path is taken to go on
+        with its first curvature, its mean over the first back_m (a live path or steering window
+        starts where the body is, on the turn it was on); a closed path is followed around its loop."""
+        path = self.body.path
+        s_m = np.asarray(s_m, dtype=float)
+        if path.closed:
+            back = path.wrap(s_m - back_m)
+            return _wrapped(path.frames(back)[:, 4] - path.frames(path.wrap(s_m))[:, 4])
+        s_m = np.minimum(s_m, path.length_m)
+        back = np.maximum(s_m - back_m, 0.0)
+        b = min(back_m, path.length_m)                 # the first curvature: the turn over the first b
+        h = path.frames(np.array([0.0, b]))[:, 4]
+        first = float(_wrapped(h[1:] - h[:1])[0]) / b if b > 0 else 0.0
+        before = np.maximum(back_m - s_m, 0.0)                   # how far behind the start
+        return _wrapped(path.frames(back)[:, 4] - path.frames(s_m)[:, 4]) - first * before
+
     def _angles(self, k0: int, n: int, cs: _Carried) -> np.ndarray:
         """(n, c.n) a connector's joint angles at frames k0 … k0 + n − 1: its centre angles with the
         path's turn (Δψ = −κ·L) spread evenly over its yaw joints, within its limits."""
-        c, path = cs.chain, self.body.path
-        s_m = self.body.progress(k0, n)
-        s_m = s_m if path.closed else np.minimum(s_m, path.length_m)
-        turn = -np.asarray(path.curvature(s_m), dtype=float) * cs.back_m
+        c = cs.chain
+        turn = self.turn(self.body.progress(k0, n), cs.back_m)
         q = np.tile(c.center, (n, 1))
         q[:, cs.yaw] += cs.signs * turn[:, None] / max(len(cs.yaw), 1)
         return np.clip(q, c.lower, c.upper)
@@ -99,6 +123,15 @@ class ConnectorBend:
             q_out[:, sl] = q_c
             residual[c.name] = r_c
         return residual
+
+    def solve_at(self, k: int, q: np.ndarray) -> None:
+        """Solve every connector in q (N,), the figure's joints, in place onto its carried section's
+        pose at frame k, to convergence: the first frame's legs stand on the bent sections, so its
+        connector must already be bent (not reach the bend over the frames after it)."""
+        for section, cs in self._carried.items():
+            sl = self.figure.slices[cs.chain.name]
+            target = self.offset(k, section) @ np.linalg.inv(cs.chain.child_in_end)
+            q[sl] = cs.solver.solve(q[sl], target, max_iter=200)[0]
 
     def forget_before(self, k: int) -> None:
         """Drop the chunks that end before frame k."""

@@ -335,6 +335,7 @@ class Engine:
     def _start(self) -> None:
         """Frame 0 mid-stride, as if the figure had always walked: the legs' states, then the joints."""
         self.footholds.start()
+        self.bend.solve_at(0, self.q)
         body = self.body.pose(0)[None]
         sections = np.array([self.bend.offset(0, c.parent) for c in self.legs])
         T_ws = body[:, None] @ sections

@@ -19,6 +19,7 @@ from ..figure.model import Figure
 from ..limb.ik import axis_angle
 from .bend import ConnectorBend
 from .body import BodyModel
+from .centred import CentredFootholds
 from .schedule import Schedule
 from .step import Step, Transfer, transfers_at
 
@@ -91,6 +92,8 @@ class FootholdPlanner:
         self.dt = dt_s
         self.foot_radius = np.array([c.foot_radius_m for c in self.legs])
         self.states: list[LegState] = []
+        #: every foothold moved with the centre of mass on a bend (poda_hw.locomotion.centred)
+        self.centred = CentredFootholds(figure, bend)
 
     @property
     def contact(self) -> np.ndarray:
@@ -124,12 +127,14 @@ class FootholdPlanner:
         return self.body.pose(k) @ self.bend.offset(k, self.legs[i].parent)
 
     def _foothold(self, i: int, k_touch: int) -> np.ndarray:
-        """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground."""
+        """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground,
+        moved with the centre of mass on a bend (`centred`)."""
         c = self.legs[i]
         f1 = self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt      # the next mid-stance
         T = pose_between(self.body, f1)
         S = self.bend.offset(int(round(f1)), c.parent)
         p = T[:2, :3] @ (S[:3, :3] @ c.reference_in_parent + S[:3, 3]) + T[:2, 3]
+        p = p + T[:2, :2] @ self.centred.offset(int(round(f1)))          # about the centre of mass
         return np.array([p[0], p[1], self.foot_radius[i]])
 
     def _in_section(self, k: int, i: int, p_w: np.ndarray) -> np.ndarray:
