@@ -77,7 +77,8 @@ def test_footholds_move_with_the_centre_of_mass_only_on_a_bend(fig):
 @pytest.mark.slow
 def test_the_circle_walk_stands_better_on_its_feet(fig):
     """The kinematic support margin (bench/support_margin.py) on the circle: the worst frame's
-    centre of mass was 37 mm outside its three feet; with the footholds moved, 23 mm."""
+    centre of mass was 37 mm outside its three feet; with the footholds moved, 23 mm (27 mm with
+    the feet 0.24 m apart instead of 0.18: the worst frame is then the start's)."""
     from bench.support_margin import run
     worst, _, _ = run("poda_quadruped", None, "circle:1.0", 2.5)
     assert worst > -0.030
