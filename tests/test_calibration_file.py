@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.cli import main
 from poda_hw.errors import ConfigError
+from tests.depth import depth
 
 CAL = "dxl.calibration.json"
 
@@ -73,7 +74,7 @@ documents = st.one_of(
 
 
 @pytest.mark.slow
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(**depth(60, 20), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(doc=documents)
 def test_any_calibration_bytes_load_or_are_refused_naming_the_file(doc, rig_path):
     cal = rig_path.parent / CAL

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from poda_hw.cli import main
 from poda_hw.figure.loader import shipped
+from tests.depth import depth
 
 FILES = [(kind, p) for kind in ("figures", "rigs", "paths") for p in shipped(kind)]
 HOSTILE = ["1e308", "-1e308", "nan", "-inf", "inf", "-1", "0", "1e-9", "9" * 400, '"x"', "true", "[1, [2]]",
@@ -51,7 +52,7 @@ def mutated(draw) -> tuple[str, str, bytes]:
     return kind, path.name, data
 
 
-@settings(max_examples=150, deadline=10_000, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(**depth(150, 40), deadline=10_000, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                     HealthCheck.too_slow])
 @given(mutated())
 def test_poda_check_on_a_mutated_config_is_ok_or_one_line_per_problem(capsys, case):

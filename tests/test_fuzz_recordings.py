@@ -22,6 +22,7 @@ from poda_hw.cli import main
 from poda_hw.cli import replay as replay_cli
 from poda_hw.sim.bus import EmulatedBus
 from tests.conftest import cli_with_emulated_buses
+from tests.depth import depth
 
 pytestmark = [pytest.mark.slow, pytest.mark.dynamixel]
 
@@ -114,7 +115,7 @@ def replay(path: Path) -> tuple[int, list[str], list[EmulatedBus]]:
                                         "--soft-start", "0"], mp)
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(**depth(120, 30), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(data=st.data())
 def test_any_damaged_recording_streams_or_is_refused_in_one_line_with_torque_off(walk, data):

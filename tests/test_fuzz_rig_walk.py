@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from poda_hw.bridge.rig import resolve_rig
 from poda_hw.sim.bus import EmulatedBus
 from tests.conftest import cli_with_emulated_buses
+from tests.depth import depth
 
 pytestmark = [pytest.mark.slow, pytest.mark.dynamixel]
 
@@ -49,7 +50,7 @@ def walk(rig: Path) -> tuple[int, list[str], list[EmulatedBus]]:
                                         "--seconds", "0.3", "--period", "2.5", "--soft-start", "0.05"], mp)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+@settings(**depth(25, 10), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                 HealthCheck.too_slow])
 @given(text=mutant())
 def test_a_mutated_rig_streams_or_is_refused_and_torque_ends_off(tmp_path, text):

@@ -30,8 +30,8 @@ moves faster than its limit: |Δq| · rate ≤ the servo's max_speed_rad_s on th
 check refuses comes to the performer's controlled stop), and a fair share of the commands take effect.
 
 PODA_PROPERTY_EXAMPLES=N runs N sequences per figure and body model, and N live sessions per figure
-(default 20: 300 in all, over the five shipped figures) — e.g. `PODA_PROPERTY_EXAMPLES=500 pytest
-tests/test_live_property.py` for a longer run (the bench).
+(default 10: 150 in all, over the five shipped figures; 20 under PODA_FUZZ_FULL=1, tests/depth.py) —
+e.g. `PODA_PROPERTY_EXAMPLES=500 pytest tests/test_live_property.py` for a longer run (the bench).
 """
 
 from __future__ import annotations
@@ -56,12 +56,13 @@ from poda_hw.live.inbox import Inbox
 from poda_hw.live.performer import Performer, SpeedCheck
 from poda_hw.locomotion.engine import Engine
 from poda_hw.locomotion.gait import NAMES, gait_pattern
+from tests.depth import FULL
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = sorted(ROOT.glob("configs/figures/*.toml"))
 #: the shipped rig of a figure (its servos' speeds are the session's limits)
 RIGS = {"servo_quadruped": "dxl_quadruped", "hexapod": "ax_hexapod"}
-EXAMPLES = int(os.environ.get("PODA_PROPERTY_EXAMPLES", "20"))
+EXAMPLES = int(os.environ.get("PODA_PROPERTY_EXAMPLES", "20" if FULL else "10"))
 TOL_M = 1e-4
 #: frames between commands, and walked after the last
 GAP_FRAMES = (0, 220)

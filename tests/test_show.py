@@ -19,6 +19,7 @@ from poda_hw.errors import PodaError
 from poda_hw.figure.loader import resolve_figure, resolve_shipped, shipped
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun
 from poda_hw.live.show import TAIL_S, load_show
+from tests.depth import depth
 
 SHOW = """figure = "servo_quadruped"
 seconds = 2.5
@@ -173,7 +174,7 @@ HOSTILE = ["1e308", "-1e308", "nan", "-inf", "inf", "-1", "0", "9" * 400, '"x"',
            "[" * 40 + "]" * 40, '"estop"', '"circle:0"', "[]", '["sit", 1e9]', '"\\u0000"', "1979-05-27"]
 
 
-@settings(max_examples=60, deadline=10_000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(**depth(60, 20), deadline=10_000, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.data())
 def test_a_mutated_show_loads_or_is_refused_naming_its_file(tmp_path, data):
     lines = resolve_shipped("quadruped_tour", "shows").read_text().splitlines()
