@@ -19,8 +19,10 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 	$(BIN)/poda warm
 
+# worksteal: each worker starts on its own contiguous half (a module's fixtures built once per worker) and an
+# idle worker takes tests from the end of the other's queue, so one long file no longer ends the run alone
 test: lint
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 --dist loadfile
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 --dist worksteal
 
 # ruff over the repository, mypy over poda_hw/ (both configured in pyproject.toml)
 lint: $(STAMP)
