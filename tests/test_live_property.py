@@ -248,6 +248,13 @@ def _must_take(eng: Engine) -> list[tuple[int, list[Command]]]:
     return out + ([(20, [Command.make("look", 0.5, 0.0, 0.3)])] if eng.aim.chains else [])
 
 
+def _must_play(eng: Engine) -> list[tuple[int, list[Command]]]:
+    """A session that plays (takes or refuses) a period and each posture of the figure, the kinds the
+    test asserts were played, whatever the random sessions drew."""
+    out = [(60, [Command.make("period", 1.1 * eng.gait.period_s)])]
+    return out + [(60, [Command.make("posture", name, 1.0)]) for name in sorted(eng.figure.postures)]
+
+
 class _Limits:
     """The joint speed invariant on frames handed out: on a rig the goal ticks its servos receive
     against their slew caps (bridge/safety.py: the servos' max speeds), else the engine's
@@ -325,6 +332,7 @@ def test_random_live_sessions_through_the_performer_keep_every_frame_safe(figure
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(sequence=sequences)
     @example(sequence=_must_take(base))
+    @example(sequence=_must_play(base))
     def run(sequence):
         eng, inbox, recorder, lines = _engine(figure_path, False, limit_rad_s), Inbox(), _Recorder(), []
         performer = Performer(eng, inbox, check, recorder=recorder, say=lines.append)
