@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import threading
 from collections.abc import Iterator
 
@@ -22,7 +23,7 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 
 from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
 from poda_hw.studio.editors import POINT_HANDLE_M  # noqa: E402
-from tests.test_drive import run_cli  # noqa: E402
+from tests.test_drive import RUNNING, run_cli  # noqa: E402
 from tests.test_studio import Opened, until  # noqa: E402
 from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
 
@@ -68,6 +69,11 @@ def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
     page.mouse.up()
 
 
+def performer(studio):
+    """The frame source of the arming in progress (the studio's status is cli/_session.py's _Now.status)."""
+    return studio.status.__self__.drive.status.performer
+
+
 def first(opened: Opened):
     """The studio `poda studio` opened (within 120 s), or None."""
     return opened.studios[0] if until(lambda: opened.studios, 120) else None
@@ -101,12 +107,12 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
         with page_of(studio.url) as page:
             try:
                 page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
-                seen["running"] = until(lambda: studio.status.performer is not None)
+                seen["running"] = until(lambda: performer(studio) is not None)
                 typed(page, "Mass (kg)", "-2")
                 seen["refused"] = until(lambda: "dynamics.mass_kg: must be in" in studio.panels.message.content, 10)
                 seen["refused_line"] = studio.panels.message.content
                 typed(page, "Phase front_right (cycles)", "0.45")
-                seen["taken"] = until(lambda: studio.status.performer.applied >= 1, 120)
+                seen["taken"] = until(lambda: performer(studio).applied >= 1, 120)
                 seen["said"] = studio.panels.message.content
                 page.get_by_role("button", name="Save", exact=True).click(force=True, no_wait_after=True,
                                                                           timeout=120_000)
@@ -119,9 +125,12 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
                                         and studio.panels.message.content.startswith("sent path points:"), 60)
                 seen["point_after"] = tuple(point.position)
-                seen["walked"] = until(lambda: studio.status.performer.applied >= 2, 120)
-            finally:                    # the run ends here, before the browser closes, even when the page hung
-                studio.panels.send("estop")
+                seen["walked"] = until(lambda: performer(studio).applied >= 2, 120)
+            finally:                    # the run ends here, before the browser closes, even when the page hung:
+                studio.panels.send("estop")             # E-STOP keeps the page (disarmed); SIGTERM ends the run
+                until(lambda: "disarmed" in studio.status(), 30)
+                if RUNNING.is_set():
+                    os.kill(os.getpid(), signal.SIGTERM)
 
     t = threading.Thread(target=browse, daemon=True)
     t.start()
@@ -138,7 +147,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     assert seen["point_after"][0] > seen["point_before"][0] + 0.05                # moved along x, in the plane
     assert seen["point_after"][1:] == pytest.approx(seen["point_before"][1:], abs=1e-9)
     assert seen["walked"] and "refused path" not in err, err
-    assert code == 4, err
+    assert code == 143, err
     assert path.with_name("quad.toml.bak").read_text() == before
     assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]
     code, out = run_cli(["check", "-q", str(path)])
