@@ -59,7 +59,8 @@ def run(args) -> int:
             host, port = args.http
             studio = Studio(engine.figure, drive.inbox, drive.status, gaits=gait_names(engine.figure),
                             postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
-                            period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port)
+                            period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port,
+                            outlook=lambda: None if (apart := drive.status.performer) is None else apart.outlook())
             drive.performer.say = _both(drive.performer.say, studio.say)
             try:
                 print(f"studio on {studio.url}", file=sys.stderr, flush=True)

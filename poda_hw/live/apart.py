@@ -23,6 +23,7 @@ from multiprocessing.connection import Connection
 from ..bridge.scheduling import realtime
 from ..bridge.stream import SWITCH_INTERVAL_S
 from ..locomotion.engine import EngineState, Frame
+from ..locomotion.outlook import Outlook
 from .ahead import crossing, end, fork, receive
 from .inbox import Arrival
 from .performer import EStop, Performer
@@ -75,7 +76,8 @@ def _perform(performer: Performer, conn: Connection, priority: int) -> None:
         else:
             reply = ("frame", frame)
         events, told.events = told.events, []
-        conn.send((*reply, events, performer.engine.state(), performer.applied, performer.refused))
+        conn.send((*reply, events, performer.engine.state(), performer.engine.outlook(), performer.applied,
+                   performer.refused))
 
 
 class Apart:
@@ -85,8 +87,8 @@ class Apart:
     `priority` > 0: the child and its threads under SCHED_FIFO at it (a stream's --realtime less one:
     below the stream's own threads, above the machine's other load, as a compute thread of the stream's
     process would be).
-    `applied`, `refused` and `state()` (the engine's, at the end of the block computed ahead) as the
-    child last said. Use it in a `with` (or call `close()`): the child ends there."""
+    `applied`, `refused`, `state()` and `outlook()` (the engine's, at the end of the block computed
+    ahead) as the child last said. Use it in a `with` (or call `close()`): the child ends there."""
 
     def __init__(self, performer: Performer, stop_when: Callable[[], bool] | None = None,
                  interrupted: Callable[[], bool] = lambda: False, priority: int = 0):
@@ -94,6 +96,7 @@ class Apart:
         self.stop_when, self.interrupted = stop_when, interrupted
         self.applied, self.refused = performer.applied, performer.refused
         self._state = performer.engine.state()
+        self._outlook = performer.engine.outlook()
         self._process, self._conn = fork(lambda conn: _perform(performer, conn, priority))
         self._asked = False
         self._depth = max(2, math.ceil(AHEAD_S * performer.engine.rate_hz))
@@ -113,6 +116,10 @@ class Apart:
 
     def state(self) -> EngineState:
         return self._state
+
+    def outlook(self) -> Outlook:
+        """The engine's plan around the block computed ahead (`locomotion.outlook`), as the child last said."""
+        return self._outlook
 
     def __iter__(self) -> Iterator[Frame]:
         return self
@@ -137,7 +144,7 @@ class Apart:
             self._ended = True
             raise StopIteration
         self._outstanding -= 1
-        kind, value, events, self._state, self.applied, self.refused = reply
+        kind, value, events, self._state, self._outlook, self.applied, self.refused = reply
         for event in events:
             if event[0] == "say":
                 self.say(event[1])

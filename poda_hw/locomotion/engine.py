@@ -41,6 +41,7 @@ from .dynamics import DynamicBody
 from .footholds import FootholdPlanner, LegChange
 from .gait import Gait, named_gait
 from .gaitwalk import DEFAULT_LIFT, GaitWalk
+from .outlook import Outlook, outlook_of
 from .path import BodyPath, parse_path
 from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .posture import Move, Pose, Poser, body_offset
@@ -940,6 +941,12 @@ class Engine:
         return EngineState(self.gait.speed_mps if moving else 0.0,
                            float(getattr(self, "turn_rate_dps", 0.0)) if moving else 0.0,
                            self.gait.name, posture, mode)
+
+    def outlook(self) -> Outlook:
+        """What the engine has planned around its next frame (`outlook.Outlook`: the legs' transfers,
+        the touchdowns it knows ahead), for a view; nothing is computed or changed."""
+        return outlook_of(self.schedule, self.footholds, self._block.changes if self._block is not None else [],
+                          self.index, self.dt)
 
     def __deepcopy__(self, memo: dict) -> Engine:
         """A copy that goes on exactly as this engine would (the live frame source's snapshot before a

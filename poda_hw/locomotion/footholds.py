@@ -33,11 +33,12 @@ class Planted:
 @dataclass(frozen=True)
 class Swinging:
     """A leg in transfer: its foot follows `transfer` from lift-off frame `k_lift` to touchdown frame
-    `k_touch`."""
+    `k_touch`, toward `foothold_w` (3,), the world foothold planned at lift-off (eq. 11)."""
 
     transfer: Transfer
     k_lift: int
     k_touch: int
+    foothold_w: np.ndarray
 
 
 LegState = Planted | Swinging
@@ -145,7 +146,7 @@ class FootholdPlanner:
         A, B = self._in_section(k_lift, i, foot_w), self._in_section(k_touch, i, hold)
         V0 = (self._in_section(k_lift + 1, i, foot_w) - A) / self.dt            # planted foot seen from the body
         V1 = (self._in_section(k_touch + 1, i, hold) - B) / self.dt
-        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * self.dt), k_lift, k_touch)
+        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * self.dt), k_lift, k_touch, hold)
 
     def _touch_down(self, i: int, k: int, swing: Swinging) -> Planted:
         """Leg i landing at frame k: planted where its transfer puts the foot at φ = 1 with the body's

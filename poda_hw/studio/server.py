@@ -1,12 +1,14 @@
 """The studio's server: a viser page (three.js over a websocket) with the 3D view and the panels, fed
 the frames the frame loop hands out.
 
-    studio = Studio(figure, inbox, status, gaits=..., postures=..., speed_mps=..., period_s=..., duty=...)
+    studio = Studio(figure, inbox, status, gaits=..., postures=..., speed_mps=..., period_s=..., duty=...,
+                    outlook=lambda: source.outlook())      # the engine's plan ahead (None: not yet)
     for frame in studio.tap(performer): ...     # the frame loop (poda drive's: to the rig, or at rate)
     studio.close()
 
 The frame loop only keeps the latest frame (`tap`: one reference assigned, no lock, no copy); a display
-thread draws it at DISPLAY_HZ and refreshes the status line, so the page never holds up the stream.
+thread draws it at DISPLAY_HZ, the gait diagram (gaitdiagram.py) at DIAGRAM_HZ and the status line,
+so the page never holds up the stream.
 """
 
 from __future__ import annotations
@@ -15,33 +17,46 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 
+import numpy as np
 import viser
 
 from ..figure.model import Figure
 from ..live.inbox import Inbox
 from ..locomotion.engine import Frame
+from ..locomotion.outlook import Outlook
+from .gaitdiagram import ROW_PX, WIDTH_PX, diagram
 from .panels import Panels
 from .view import View
 
-#: the display rate (frames/s drawn) and how often the status line is refreshed (s)
+#: the display rate (frames/s drawn), the gait diagram's (images/s) and how often the status line is
+#: refreshed (s)
 DISPLAY_HZ = 45.0
+DIAGRAM_HZ = 15.0
 STATUS_EVERY_S = 0.25
 
 
 class Studio:
     """The page at http://host:port (port 0: any free one; `port` says which), steering `inbox`;
-    `status()` the line shown of the walk (poda drive's status line)."""
+    `status()` the line shown of the walk (poda drive's status line), `outlook()` the engine's plan
+    ahead (`Apart.outlook`; None before the frames run)."""
 
     def __init__(self, figure: Figure, inbox: Inbox, status: Callable[[], str], *, gaits: list[str],
                  postures: list[str], speed_mps: float, period_s: float, duty: float,
-                 host: str = "127.0.0.1", port: int = 8080):
+                 host: str = "127.0.0.1", port: int = 8080,
+                 outlook: Callable[[], Outlook | None] = lambda: None):
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(control_width="large")
         self.host, self.port = host, int(self.server.get_port())
         self.panels = Panels(self.server, inbox, gaits=gaits, postures=postures, speed_mps=speed_mps,
                              period_s=period_s, duty=duty)
         self.view = View(self.server, figure)
-        self.status = status
+        with self.server.gui.add_folder("Gait diagram"):
+            self.diagram = self.server.gui.add_image(np.full((len(figure.legs) * ROW_PX, WIDTH_PX, 3), 255, np.uint8),
+                                                     label="Gait diagram", format="png")
+            self.server.gui.add_markdown("rows: " + ", ".join(figure.leg_names)
+                                         + "; dark support, pale transfer, red now, a period either side")
+        self.diagrams_drawn = 0
+        self.status, self.outlook = status, outlook
         self.latest: Frame | None = None
         self._closed = threading.Event()
         self._thread = threading.Thread(target=self._display, name="studio-display", daemon=True)
@@ -64,17 +79,22 @@ class Studio:
     def _display(self) -> None:
         """Draw the latest frame at DISPLAY_HZ, and the status line, until closed."""
         drawn: Frame | None = None
-        next_status = 0.0
+        next_status = next_diagram = 0.0
         period_s = 1.0 / DISPLAY_HZ
         due = time.monotonic()
         while not self._closed.wait(max(0.0, due - time.monotonic())):
             due = max(due + period_s, time.monotonic() - period_s)   # a fixed rate; a late draw not made up twice
             frame = self.latest
             self.view.follow = bool(self.panels.follow.value)
+            outlook = self.outlook()
             if frame is not None and frame is not drawn:
-                self.view.update(frame)
+                self.view.update(frame, outlook)
                 drawn = frame
             now = time.monotonic()
+            if frame is not None and outlook is not None and now >= next_diagram:
+                next_diagram = now + 1.0 / DIAGRAM_HZ
+                self.diagram.image = diagram(outlook, frame.t)
+                self.diagrams_drawn += 1
             if now >= next_status:
                 next_status = now + STATUS_EVERY_S
                 self.panels.status.content = self.status()

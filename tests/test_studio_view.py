@@ -1,0 +1,89 @@
+"""The studio's view, server side: the centre of mass, the upcoming footholds (each transferring foot
+lands where the view showed it would), the gait diagram (pale exactly where the engine's schedule has
+a leg in transfer), the drive pad and keys (the same live commands as the sliders), and the token a
+page beyond localhost must bring."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+
+from poda_hw.figure.loader import load_figure  # noqa: E402
+from poda_hw.locomotion.engine import Engine, Frame  # noqa: E402
+from poda_hw.locomotion.sway import section_masses  # noqa: E402
+from poda_hw.studio import gaitdiagram  # noqa: E402
+from poda_hw.studio.geometry import frame_geometry  # noqa: E402
+
+pytestmark = pytest.mark.studio
+
+
+@pytest.fixture(scope="module")
+def figure():
+    return load_figure("servo_quadruped")
+
+
+@pytest.fixture(scope="module")
+def server():
+    import viser
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+def test_the_centre_of_mass_is_the_whole_figure_s_at_the_frame_s_angles(figure):
+    q = figure.center.copy()
+    body = np.eye(4)
+    body[:3, 3] = [0.3, -0.2, 0.1]
+    frame = Frame(0.0, 0, body, q, np.zeros((len(figure.legs), 3)), np.ones(len(figure.legs), bool),
+                  np.zeros(len(figure.legs)))
+    poses = figure.section_poses(q)
+    masses = section_masses(figure)                   # the sway's model, at the centre angles
+    total = sum(m for m, _ in masses.values())
+    want = sum(m * (poses[s][:3, :3] @ c + poses[s][:3, 3]) for s, (m, c) in masses.items()) / total
+    assert np.allclose(frame_geometry(figure, frame).com, want + body[:3, 3], atol=1e-12)
+    bent = q + 0.3                                    # the legs moved: the centre of mass moves with them
+    moved = frame_geometry(figure, Frame(0.0, 0, body, bent, frame.feet_in_world, frame.contact,
+                                         frame.residual_m)).com
+    assert np.linalg.norm(moved - want - body[:3, 3]) > 1e-4
+
+
+@pytest.mark.slow
+def test_each_transferring_foot_lands_where_the_view_said_and_the_diagram_follows_the_schedule(figure, server):
+    from poda_hw.studio.view import View
+    view = View(server, figure)
+    engine = Engine(figure, gait="walk", path="straight:5", speed=0.04, rate_hz=50, kinematic=True,
+                    block_frames=16)
+    said: dict[int, np.ndarray] = {}                 # leg: the landing shown while in transfer
+    landed, checked_columns = 0, 0
+    prev = None
+    for _ in range(200):
+        frame = engine.step()
+        outlook = engine.outlook()
+        view.update(frame, outlook)
+        shown = view.upcoming(frame.index, frame.contact)
+        for leg, hold in enumerate(shown):
+            if prev is not None and frame.contact[leg] and not prev[leg]:       # touchdown now
+                assert leg in said, f"leg {leg} landed with no foothold shown"
+                assert np.linalg.norm(frame.feet_in_world[leg] - said.pop(leg)) < 2e-3
+                landed += 1
+            elif not frame.contact[leg]:
+                assert hold is not None and view.shown_footholds[leg] is not None
+                said[leg] = hold
+            else:
+                assert hold is None and view.shown_footholds[leg] is None
+        prev = np.array(frame.contact)
+        if frame.index % 25 == 0:
+            img = gaitdiagram.diagram(outlook, frame.t)
+            times = gaitdiagram.column_times(frame.t, outlook.period_s)
+            support = engine.schedule.support_block(times)
+            for leg in range(len(figure.legs)):
+                row = img[leg * gaitdiagram.ROW_PX]
+                pale = np.all(row == gaitdiagram.TRANSFER_RGB, axis=1)
+                dark = np.all(row == gaitdiagram.SUPPORT_RGB, axis=1)
+                assert np.array_equal(pale, ~support[:, leg] & (pale | dark))
+                assert np.array_equal(dark, support[:, leg] & (pale | dark))
+                checked_columns += int((pale | dark).sum())
+            assert np.all(img[:, gaitdiagram.WIDTH_PX // 2] == gaitdiagram.NOW_RGB)
+    assert landed >= 6 and checked_columns > 8 * gaitdiagram.WIDTH_PX
