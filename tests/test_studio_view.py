@@ -87,3 +87,29 @@ def test_each_transferring_foot_lands_where_the_view_said_and_the_diagram_follow
                 checked_columns += int((pale | dark).sum())
             assert np.all(img[:, gaitdiagram.WIDTH_PX // 2] == gaitdiagram.NOW_RGB)
     assert landed >= 6 and checked_columns > 8 * gaitdiagram.WIDTH_PX
+
+
+def test_the_pad_and_the_keys_send_the_sliders_speed_and_turn_commands(server):
+    from poda_hw.live.inbox import Inbox
+    from poda_hw.studio.drivepad import KEYS
+    from poda_hw.studio.panels import Panels
+    inbox = Inbox()
+    p = Panels(server, inbox, gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2, duty=0.75)
+
+    def sent():
+        return [(a.command.kind, *a.command.args) for a in inbox.take() if a.source == "studio"]
+    p.pad.value = "0.060 +30"                          # what the pad's script writes when dragged
+    assert sent() == [("speed", 0.06), ("turn", 30.0)] and (p.speed.value, p.turn.value) == (0.06, 30.0)
+    p.pad.value = "fast left"
+    assert p.message.content.startswith("refused: Pad 'fast left': give a speed") and not sent()
+    assert p.pad.value == "0.060 +30"                  # the field put back
+    p.pad.value = "0.5 0"                              # beyond the slider's top (0.12 m/s)
+    assert "the speed goes 0..0.12 m/s" in p.message.content and not sent()
+    p.key("faster")
+    p.key("left")
+    assert sent() == [("speed", 0.072), ("turn", 40.0)]
+    assert p.pad.value == "0.072 +40" and "left:27.78%;top:40.00%" in p.pad_view.content   # the puck moved
+    p.key("stop")
+    p.key("estop")
+    assert sent() == [("stop",), ("estop",)]
+    assert [h.hotkey for h in p.keys] == [k[1] for k in KEYS] and len(p.keys) == 10

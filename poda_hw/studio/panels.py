@@ -5,9 +5,14 @@ inbox, as `poda drive`'s inputs do — the same validation, the same frame sourc
                     period_s=1.2, duty=0.75)
 
 Labels are stable (tests and people find controls by them): `E-STOP` (first, outside every folder:
-always visible), `Start`, `Stop`, `Speed (m/s)`, `Turn (deg/s)`, `Gait`, `Posture`, `Period (s)`,
+always visible), `Start`, `Stop`, `Speed (m/s)`, `Turn (deg/s)`, `Pad`, `Gait`, `Posture`, `Period (s)`,
 `Duty`, `Follow`. A value `Command.make` refuses is shown in the message line (`say`), the control put
 back, and nothing is sent; what the engine refuses comes back through the performer's `say`.
+
+Driving by hand (drivepad.py): the pad (a 2-D area in the Drive folder, speed up, turn sideways)
+writes "SPEED TURN" into the `Pad` text field, and the keys (viser's command hotkeys: arrows or
+W/A/S/D step the speed and the turn, space = Stop, Escape = E-STOP) step the sliders: every way ends
+in the `Speed (m/s)` and `Turn (deg/s)` sliders' own `speed` and `turn` commands.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import viser
 from ..errors import PodaError
 from ..live.commands import Command
 from ..live.inbox import Inbox
+from .drivepad import KEYS, SPEED_KEY_STEPS, TURN_KEY_STEP_DPS, pad_html, pad_value, parse_pad
 
 #: the source the studio's commands are recorded with
 SOURCE = "studio"
@@ -35,7 +41,8 @@ class Panels:
 
     def __init__(self, server: viser.ViserServer, inbox: Inbox, *, gaits: list[str], postures: list[str],
                  speed_mps: float, period_s: float, duty: float):
-        self.inbox = inbox
+        self.inbox, self.server = inbox, server
+        self._from_pad = False
         gui = server.gui
         self.estop = gui.add_button("E-STOP", color="red")
         self.estop.on_click(self._click("estop"))
@@ -53,6 +60,12 @@ class Panels:
             self.turn = gui.add_slider("Turn (deg/s)", min=-MAX_TURN_DPS, max=MAX_TURN_DPS, step=1.0,
                                        initial_value=0.0)
             self._on(self.turn, "turn")
+            self.pad_view = gui.add_html(pad_html(self.speed.max, MAX_TURN_DPS, self.speed.value, 0.0))
+            self.pad = gui.add_text("Pad", initial_value=pad_value(self.speed.value, 0.0),
+                                    hint="speed (m/s) and turn (deg/s) the pad above writes; or type them")
+            self.pad.on_update(self._padded)
+            self.speed.on_update(lambda _: self._show_pad())
+            self.turn.on_update(lambda _: self._show_pad())
             self.gait = gui.add_button_group("Gait", options=gaits)
             self.gait.on_click(self._click("gait", named=True))
             self.posture = gui.add_button_group("Posture", options=postures) if postures else None
@@ -65,6 +78,48 @@ class Panels:
             self._on(self.duty, "duty")
         with gui.add_folder("View"):
             self.follow = gui.add_checkbox("Follow", initial_value=False)
+        self.keys = [self._key(label, hotkey, action) for label, hotkey, action in KEYS]
+
+    def _key(self, label: str, hotkey: Any, action: str) -> Any:
+        """A command-palette entry with its hotkey doing `action` (drivepad.KEYS)."""
+        handle = self.server.gui.add_command(label, hotkey=hotkey)
+        handle.on_trigger(lambda _: self.key(action))
+        return handle
+
+    def key(self, action: str) -> None:
+        """A key's action: "faster", "slower", "left", "right" step a slider; "stop", "estop" click."""
+        if action in ("stop", "estop"):
+            self.send(action)
+            return
+        if action in ("faster", "slower"):
+            step = self.speed.max / SPEED_KEY_STEPS * (1 if action == "faster" else -1)
+            _set(self.speed, round(min(max(self.speed.value + step, 0.0), self.speed.max), 3))
+        else:
+            step = TURN_KEY_STEP_DPS * (1 if action == "left" else -1)
+            _set(self.turn, min(max(self.turn.value + step, -MAX_TURN_DPS), MAX_TURN_DPS))
+
+    def _padded(self, _: Any) -> None:
+        """The pad's field changed (the pad dragged, or typed): the sliders take its speed and turn."""
+        try:
+            speed, turn = parse_pad(self.pad.value, self.speed.max, MAX_TURN_DPS)
+        except PodaError as e:
+            self.say(f"refused: {e}")
+            self._show_pad()
+            return
+        self._from_pad = True
+        try:
+            _set(self.speed, speed)
+            _set(self.turn, turn)
+        finally:
+            self._from_pad = False
+
+    def _show_pad(self) -> None:
+        """The pad and its field show the sliders' speed and turn (unless the pad itself moved them: its
+        puck is where the pointer put it)."""
+        if self._from_pad:
+            return
+        _set(self.pad, pad_value(self.speed.value, self.turn.value))
+        self.pad_view.content = pad_html(self.speed.max, MAX_TURN_DPS, self.speed.value, self.turn.value)
 
     def _click(self, kind: str, named: bool = False) -> Callable[[Any], None]:
         """A click's callback: send `kind` (with the button's name, for a group)."""
@@ -100,3 +155,9 @@ class Panels:
         """Show `line` in the message line (one line: the latest)."""
         self.message.content = line
 
+
+
+def _set(handle: Any, value: Any) -> None:
+    """Set a control's value as the page would (its callbacks run); mypy reads viser's value setter as
+    read-only (an asymmetric property, viser/_scene_handles.py says why)."""
+    handle.value = value
