@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("viser")
 
 from poda_hw.bridge.recording import load  # noqa: E402
-from poda_hw.cli.studio import http_address  # noqa: E402
+from poda_hw.cli.studio import http_address, needs_token  # noqa: E402
 from poda_hw.errors import PodaError  # noqa: E402
 from poda_hw.studio import server  # noqa: E402
 from poda_hw.studio.geometry import support_polygon  # noqa: E402
@@ -104,10 +104,12 @@ def test_the_studio_s_controls_steer_the_engine_and_the_bus_and_e_stop_cuts_torq
     assert studio_cmds == ['["stop"]', '["speed", 0.05]']
 
 
-def test_the_studio_binds_only_a_loopback_host():
+def test_the_studio_asks_for_a_token_beyond_a_loopback_host():
     assert http_address("127.0.0.1:0") == ("127.0.0.1", 0) and http_address("9000") == ("127.0.0.1", 9000)
-    assert http_address("[::1]:8080") == ("::1", 8080)
-    for bad in ("0.0.0.0:8080", "example.org:80", "127.0.0.1:http", "127.0.0.1:70000"):
+    assert http_address("[::1]:8080") == ("::1", 8080) and http_address("0.0.0.0:8080") == ("0.0.0.0", 8080)
+    assert [needs_token(h) for h in ("127.0.0.1", "::1", "localhost", "0.0.0.0", "192.168.1.20")] == \
+        [False, False, False, True, True]
+    for bad in ("example.org:80", "127.0.0.1:http", "127.0.0.1:70000"):
         with pytest.raises(PodaError, match=r"^--http "):
             http_address(bad)
 

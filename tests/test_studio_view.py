@@ -113,3 +113,39 @@ def test_the_pad_and_the_keys_send_the_sliders_speed_and_turn_commands(server):
     p.key("estop")
     assert sent() == [("stop",), ("estop",)]
     assert [h.hotkey for h in p.keys] == [k[1] for k in KEYS] and len(p.keys) == 10
+
+
+def test_beyond_localhost_the_page_and_its_websocket_are_refused_without_the_token(figure):
+    import urllib.error
+    import urllib.request
+
+    import viser
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    from poda_hw.live.inbox import Inbox
+    from poda_hw.studio.server import Studio
+    from poda_hw.studio.token import cookie_name, new_token
+    token = new_token()
+    studio = Studio(figure, Inbox(), lambda: "", gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2,
+                    duty=0.75, host="0.0.0.0", port=0, token=token)
+    try:
+        assert studio.url == f"http://0.0.0.0:{studio.port}/?token={token}"
+        base = f"127.0.0.1:{studio.port}"
+        for path in ("/", "/index.html", f"/?token={token[:-1]}x"):
+            with pytest.raises(urllib.error.HTTPError) as refused:
+                urllib.request.urlopen(f"http://{base}{path}", timeout=10)
+            assert refused.value.code == 403
+        with urllib.request.urlopen(f"http://{base}/?token={token}", timeout=10) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+            cookie = page.headers["Set-Cookie"]
+        assert cookie.startswith(f"{cookie_name(token)}={token};") and "HttpOnly" in cookie
+        protocol = [f"viser-v{viser.__version__}"]
+        with pytest.raises(InvalidStatus) as refused_ws:                  # no token: no handshake, no data
+            connect(f"ws://{base}", subprotocols=protocol, open_timeout=10)
+        assert refused_ws.value.response.status_code == 403
+        with connect(f"ws://{base}", subprotocols=protocol, open_timeout=10,
+                     additional_headers={"Cookie": cookie.split(";")[0]}) as ws:
+            assert len(ws.recv(timeout=10)) > 0                           # with it: the scene comes
+    finally:
+        studio.close()

@@ -4,8 +4,9 @@ duty), and an E-STOP always in view. With a rig (`--rig RIG --port P|emulated`) 
 under `poda drive`: the same frame source, the same checks, the same shutdown.
 
 The page is served at http://127.0.0.1:8080 (printed at start; `--http HOST:PORT` to change it, port
-0 for any free one). Every control becomes a live command through the inbox, as `poda drive`'s inputs
-do; a refused one shows its line in the page and changes nothing. Ctrl-C: a controlled stop; a second
+0 for any free one); beyond localhost only to a browser bringing the token printed in the address.
+Every control becomes a live command through the inbox, as `poda drive`'s inputs do; a refused one
+shows its line in the page and changes nothing. Ctrl-C: a controlled stop; a second
 Ctrl-C, SIGTERM or E-STOP: torque off at once. Exit status as poda drive's (4 after E-STOP)."""
 
 from __future__ import annotations
@@ -26,30 +27,37 @@ def register(sub) -> None:
                        description=__doc__)
     add_drive_flags(p)
     p.add_argument("--http", metavar="HOST:PORT", type=http_address, default=DEFAULT_HTTP,
-                   help="where the page is served (default 127.0.0.1:8080; only this machine: a loopback host)")
+                   help="where the page is served (default 127.0.0.1:8080: this machine only; another host, e.g. "
+                        "0.0.0.0:8080, asks for the token printed at start)")
     p.set_defaults(func=run)
 
 
 def http_address(text: str) -> tuple[str, int]:
-    """(host, port) of `HOST:PORT` or `PORT`; the host must be a loopback one (127.0.0.1, ::1,
-    localhost): the page has no token yet, so anyone who reached it could steer the puppet."""
+    """(host, port) of `HOST:PORT` or `PORT` (the host 127.0.0.1); the host an IP address (0.0.0.0: every
+    interface) or localhost. Beyond a loopback host the page asks for a token (`needs_token`)."""
     host, sep, port_text = text.rpartition(":")
     host = host.strip("[]") if sep else DEFAULT_HTTP[0]
     if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
         raise PodaError(f"--http {text}: {port_text!r} is not a TCP port (0..65535; 0: any free one)")
-    try:
-        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        loopback = False
-    if not loopback:
-        raise PodaError(f"--http {text}: the studio binds only a loopback host (127.0.0.1, ::1, localhost) "
-                        "until its page asks for a token")
+    if host != "localhost":
+        try:
+            ipaddress.ip_address(host)
+        except ValueError:
+            raise PodaError(f"--http {text}: {host!r} is not an IP address (0.0.0.0: every interface; "
+                            "127.0.0.1: this machine only)") from None
     return host, int(port_text)
+
+
+def needs_token(host: str) -> bool:
+    """Whether a page served on `host` asks for a token: any host but a loopback one (127.0.0.1, ::1,
+    localhost), since anyone who reaches the page could steer the puppet."""
+    return not (host == "localhost" or ipaddress.ip_address(host).is_loopback)
 
 
 def run(args) -> int:
     try:
         from ..studio.server import Studio
+        from ..studio.token import new_token
     except ImportError as e:
         raise PodaError(f"poda studio needs viser ({e.name} is missing): pip install 'poda_hw[studio]'") from None
     with Signals(requests=(signal.SIGINT,)) as signals:
@@ -60,7 +68,8 @@ def run(args) -> int:
             studio = Studio(engine.figure, drive.inbox, drive.status, gaits=gait_names(engine.figure),
                             postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
                             period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port,
-                            outlook=lambda: None if (apart := drive.status.performer) is None else apart.outlook())
+                            outlook=lambda: None if (apart := drive.status.performer) is None else apart.outlook(),
+                            token=new_token() if needs_token(host) else None)
             drive.performer.say = _both(drive.performer.say, studio.say)
             try:
                 print(f"studio on {studio.url}", file=sys.stderr, flush=True)

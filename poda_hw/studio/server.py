@@ -16,16 +16,19 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import nullcontext
 
 import numpy as np
 import viser
 
+from ..errors import PodaError
 from ..figure.model import Figure
 from ..live.inbox import Inbox
 from ..locomotion.engine import Frame
 from ..locomotion.outlook import Outlook
 from .gaitdiagram import ROW_PX, WIDTH_PX, diagram
 from .panels import Panels
+from .token import gated
 from .view import View
 
 #: the display rate (frames/s drawn), the gait diagram's (images/s) and how often the status line is
@@ -36,15 +39,22 @@ STATUS_EVERY_S = 0.25
 
 
 class Studio:
-    """The page at http://host:port (port 0: any free one; `port` says which), steering `inbox`;
+    """The page at `url` (port 0: any free one; `port` says which), steering `inbox` — with `token`
+    (token.py), only for a browser that brings it;
     `status()` the line shown of the walk (poda drive's status line), `outlook()` the engine's plan
     ahead (`Apart.outlook`; None before the frames run)."""
 
     def __init__(self, figure: Figure, inbox: Inbox, status: Callable[[], str], *, gaits: list[str],
                  postures: list[str], speed_mps: float, period_s: float, duty: float,
                  host: str = "127.0.0.1", port: int = 8080,
-                 outlook: Callable[[], Outlook | None] = lambda: None):
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+                 outlook: Callable[[], Outlook | None] = lambda: None, token: str | None = None):
+        self.token = token
+        with gated(token) if token is not None else nullcontext([True]) as made:
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        if not made:
+            self.server.stop()
+            raise PodaError("poda studio: viser no longer opens its server through websockets' serve, so the "
+                            "page cannot ask for a token: the studio does not serve beyond localhost")
         self.server.gui.configure_theme(control_width="large")
         self.host, self.port = host, int(self.server.get_port())
         self.panels = Panels(self.server, inbox, gaits=gaits, postures=postures, speed_mps=speed_mps,
@@ -64,7 +74,9 @@ class Studio:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}"
+        """The page's address (with the token when one is asked for)."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"http://{host}:{self.port}" + (f"/?token={self.token}" if self.token is not None else "")
 
     def tap(self, frames: Iterable[Frame]) -> Iterator[Frame]:
         """`frames`, each kept as the latest for the display on its way through."""
