@@ -64,7 +64,7 @@ class View:
         L = len(figure.legs)
         self.link_radius_m = 0.25 * float(min(c.foot_radius_m for c in figure.chains))
         self.n_links = sum(len(link_segments(c)) for c in figure.chains)
-        self.sections = self._batch("/figure/sections", box(), len(figure.sections), SECTION_RGB, opacity=0.85,
+        self.sections = self._batch("/figure/sections", box(), len(figure.sections), SECTION_RGB,
                                     scales=np.array([s.size_m for s in figure.sections], dtype=float))
         self.links = self._batch("/figure/links", cylinder(), self.n_links, LINK_RGB)
         self.foot_radius_m = np.array([float(c.foot_radius_m) for c in figure.legs])

@@ -1,0 +1,173 @@
+"""The studio's benchmark (issue 19), in the headless browser (Debian's Chromium driven by Playwright,
+software WebGL: SwiftShader): `poda studio FIGURE --rate 50` without a rig, the page open.
+
+- display: the page's animation frames per second (requestAnimationFrame over `window_s`, what
+  SwiftShader draws; an empty page's first, the browser's own ceiling on this machine) and the
+  view's updates per second (a frame drawn by the studio's display thread);
+  the page shows min(both) new frames a second — the target ≥ 30 with the PODA animal;
+- change → first new frame on screen: a key pressed in the page (ArrowUp: a `speed` command) →
+  the command taken by the performer (the recording's commands table: the frame k it took effect
+  before) → the view drawing frame k (server clock) → that drawing on screen: the server-to-page
+  delivery measured alone (a line put in the message line → seen in the page, polled every animation
+  frame) plus one animation frame. Target ≤ 100 ms. Where it goes is kept: press → command taken,
+  → frame k drawn (the frames computed ahead, poda_hw.live.apart's AHEAD_S, and the command's
+  preparation lead, poda_hw.live.performer), → on screen.
+
+    python -m bench.studio [--figure poda_quadruped] [--changes 5] [--window 5]   # writes results.json's "studio"
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import tempfile
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from poda_hw.bridge import recording
+from poda_hw.cli import main as poda
+from poda_hw.studio import server
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+FPS_TARGET = 30.0
+CHANGE_TARGET_S = 0.1
+_RAF_RATE = ("s => new Promise(done => { let n = 0; const t0 = performance.now();"
+             " function f() { n++; if (performance.now() - t0 < s * 1000) requestAnimationFrame(f);"
+             " else done(n / ((performance.now() - t0) / 1000)); } requestAnimationFrame(f); })")
+
+
+def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float) -> None:
+    """The page's side (a thread: the CLI keeps the main thread for its signals)."""
+    from playwright.sync_api import sync_playwright
+    t_end = time.monotonic() + 300
+    while not studios and time.monotonic() < t_end:
+        time.sleep(0.1)
+    studio = studios[0]
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1100, "height": 640})
+            seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
+            page.goto(studio.url)
+            page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
+            page.wait_for_timeout(2000)
+            n0, t0 = studio.view.frames_drawn, time.perf_counter()
+            seen["page_fps"] = page.evaluate(_RAF_RATE, window_s)
+            seen["view_fps"] = (studio.view.frames_drawn - n0) / (time.perf_counter() - t0)
+            page.mouse.click(300, 320)                         # the focus on the view, out of any field
+            rows = []
+            for i in range(changes):
+                marker = f"bench delivery {i}"
+                t_said = time.time()
+                studio.say(marker)
+                t_seen = page.wait_for_function("s => document.body.innerText.includes(s) && Date.now()", arg=marker,
+                                                polling="raf", timeout=60_000).json_value() / 1000.0
+                n_before = len(commands)
+                t_press = time.time()
+                page.keyboard.press("ArrowUp" if i % 2 == 0 else "ArrowDown")
+                t_taken = k = None
+                while time.time() < t_press + 30:
+                    if len(commands) > n_before:
+                        t_taken, k = commands[n_before]
+                        break
+                    time.sleep(0.002)
+                t_drawn = next((t for t, idx in list(drawn) if k is not None and idx >= k and t >= t_press), None)
+                while k is not None and t_drawn is None and time.time() < t_press + 30:
+                    time.sleep(0.002)
+                    t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
+                if t_taken is not None and t_drawn is not None:
+                    rows.append({"taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
+                                 "delivery_s": t_seen - t_said})
+                page.wait_for_timeout(1500)
+            seen["rows"] = rows
+            page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
+        finally:
+            browser.close()
+
+
+def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0) -> dict:
+    """The measures (see the module doc), medians over `changes` key presses."""
+    studios: list = []
+    commands: deque = deque()                # (time.time() the parent heard it, frame k)
+    drawn: deque = deque(maxlen=5000)        # (time.time(), frame index) of each frame the view drew
+    cls, add = server.Studio, recording.Recorder.add_command
+
+    class Watched(cls):  # type: ignore[misc, valid-type]
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            update = self.view.update
+
+            def timed(frame, outlook=None):
+                update(frame, outlook)
+                drawn.append((time.time(), frame.index))
+            self.view.update = timed
+            studios.append(self)
+
+    def heard(self, index, source, command_json):
+        if source == "studio":
+            commands.append((time.time(), int(index)))
+        add(self, index, source, command_json)
+
+    seen: dict = {}
+    server.Studio, recording.Recorder.add_command = Watched, heard
+    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s), daemon=True)
+    thread.start()
+    try:
+        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(io.StringIO()), \
+                contextlib.redirect_stdout(io.StringIO()):
+            code = poda(["studio", figure, "--rate", "50", "--http", "127.0.0.1:0", "--seconds", "600",
+                         "--record", os.path.join(tmp, "bench.npz")])
+    finally:
+        server.Studio, recording.Recorder.add_command = cls, add
+    thread.join(30)
+    rows = seen.get("rows", [])
+    page_fps, view_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0)
+    blank_fps = seen.get("blank_fps", 0.0)
+    med = {key: float(np.median([r[key] for r in rows])) if rows else float("nan")
+           for key in ("taken_s", "drawn_s", "delivery_s")}
+    on_screen_s = med["drawn_s"] + med["delivery_s"] + 1.0 / max(page_fps, 1e-9)
+    load = os.getloadavg()
+    return dict(figure=figure, exit=code, blank_fps=blank_fps, page_fps=page_fps, view_fps=view_fps,
+                display_fps=min(page_fps, view_fps),
+                fps_met=min(page_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
+                on_screen_s=on_screen_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
+                load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
+
+
+def table(r: dict) -> list[str]:
+    return [f"{r['figure']} at 50 frames/s, no rig, headless Chromium (SwiftShader), load average "
+            f"{r['load_average'][0]:.1f} on this machine; medians of {r['changes']} key presses.", "",
+            "| empty page frames/s | page frames/s | view frames/s | shown frames/s (≥ 30) "
+            "| press → command taken ms | → its frame drawn ms | server → page ms | → on screen ms (≤ 100) |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|",
+            f"| {r['blank_fps']:.1f} | {r['page_fps']:.1f} | {r['view_fps']:.1f} | {r['display_fps']:.1f} "
+            f"{'met' if r['fps_met'] else 'MISSED'} | {r['taken_s'] * 1e3:.0f} | {r['drawn_s'] * 1e3:.0f} "
+            f"| {r['delivery_s'] * 1e3:.0f} | {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} |"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.studio", description=__doc__)
+    ap.add_argument("--figure", default="poda_quadruped")
+    ap.add_argument("--changes", type=int, default=5)
+    ap.add_argument("--window", type=float, default=5.0, help="seconds the page's frame rate is counted over")
+    ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
+    args = ap.parse_args(argv)
+    r = run(args.figure, args.changes, args.window)
+    print("\n".join(table(r)))
+    out = Path(args.out)
+    results = json.loads(out.read_text()) if out.exists() else {}
+    results["studio"] = r
+    out.write_text(json.dumps(results, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
