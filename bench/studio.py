@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
     results["studio"] = r
-    out.write_text(json.dumps(results, indent=1) + "\n")
+    out.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
     return 0
 
 
