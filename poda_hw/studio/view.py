@@ -4,13 +4,14 @@
     view.update(frame, outlook)   # from the display thread (Studio), never the frame loop
 
 Each kind of solid is one batched mesh (meshes.py: one message a frame for all the links, all the
-feet, ...). Drawn: a ground grid; each section a box of its `size_m`; every chain's links as thin cylinders; each
-foot a sphere of its radius (solid colour in support, pale in transfer); the footprints (where feet
-planted, the last MAX_FOOTPRINTS); the support polygon on the ground; the body path behind (the last
-MAX_TRAIL points); the centre of mass (the whole figure's at the frame's joint angles,
+feet, ...), opaque (translucent boxes washed the whole picture out under SwiftShader). Drawn: a ground
+grid; each section a box of its `size_m`; every chain's links as thin cylinders; each foot a sphere
+of its radius (solid colour in support, pale in transfer); the footprints (where feet planted, the
+last MAX_FOOTPRINTS); the support polygon on the ground; the body path behind (the last MAX_TRAIL
+points); the centre of mass (the whole figure's at the frame's joint angles,
 `geometry.frame_geometry`) as a dark ball and its projection on the ground as a dark disc; each leg in
 transfer's upcoming foothold — where it lands, from the engine's `Outlook` (locomotion/outlook.py) —
-as a ring of its foot's radius on the ground. The camera follows the body (`follow`: a chase camera at
+as a magenta disc of its foot's radius on the ground. The camera follows the body (`follow`: a chase camera at
 a fixed offset, looking at the ground under the body) or stays where the viewer put it.
 """
 
