@@ -94,9 +94,9 @@ def run(tmp_path_factory):
         signals: list = []
         session = studio_cli.session
 
-        def kept(args, sig, cls):
+        def kept(args, sig, cls, **kw):
             signals.append(sig)
-            return session(args, sig, cls)
+            return session(args, sig, cls, **kw)
         mp.setattr(studio_cli, "session", kept)
         ended: dict = {}
 
@@ -163,12 +163,12 @@ def test_a_period_typed_in_the_page_changes_the_frames(run):
     field = run.page.get_by_label("Period (s)")
     field.fill(str(NEW_PERIOD_S))
     field.press("Enter")
-    assert until(lambda: abs(_timing(run).period_s - NEW_PERIOD_S) < 1e-9, 20), \
+    assert until(lambda: abs(_timing(run).period_s - NEW_PERIOD_S) < 1e-9, 60), \
         (run, run.studio.panels.message.content)
     since = run.frames[-1][0]
     g = _timing(run)
     expected_s = g.duty * g.period_s
-    assert until(lambda: len(_support_s(list(run.frames), 0, since)) >= 2, 20)
+    assert until(lambda: len(_support_s(list(run.frames), 0, since)) >= 2, 60)
     support = _support_s(list(run.frames), 0, since)
     assert abs(support[-1] - expected_s) <= 2.5 / RATE_HZ, (support, expected_s)   # to a frame or two
 

@@ -52,10 +52,16 @@ class _Now:
         performer = self.drive.status.performer
         return performer.state() if performer is not None else self.drive.engine.state()
 
+    def outlook(self):
+        """The engine's plan ahead (`Apart.outlook`), None before the frames run."""
+        performer = self.drive.status.performer
+        return None if performer is None else performer.outlook()
 
-def session(args, signals: Signals, studio_class) -> int:
+
+def session(args, signals: Signals, studio_class, token: str | None = None) -> int:
     """The studio run `args` asks for, served by `studio_class` (poda_hw.studio.server.Studio); the exit
-    status (poda drive's: 4 when it ended disarmed, after an E-STOP)."""
+    status (poda drive's: 4 when it ended disarmed, after an E-STOP); `token`: the one the page asks
+    for (served beyond localhost), or None."""
     from ..studio.arming import ArmPanel
     from ..studio.document import FigureDocument
     from ..studio.physics import PhysicsPanel
@@ -80,7 +86,7 @@ def session(args, signals: Signals, studio_class) -> int:
                           postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
                           period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras,
                           document=FigureDocument.load(engine.figure.source), gait=lambda: now.state().gait,
-                          unsaved=_unsaved(engine.figure.source))
+                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token)
     arm = arms[0]
     stream = {"telemetry": telemetry, "emulated": emulated} if drive.rig is not None else {}
     end_at = time.perf_counter() + args.seconds if args.seconds and math.isfinite(args.seconds) else math.inf
