@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import io
 import os
+import signal
 import threading
 import time
 import types
@@ -48,6 +49,15 @@ def needs(marker: str) -> types.ModuleType:
     """The extra's module, or skip the calling test (or module) naming the pip extra."""
     module, extra = EXTRAS[marker]
     return pytest.importorskip(module, reason=f"{module} not installed: pip install 'poda_hw[{extra}]'")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C as Python's default in this process and the processes it starts: a shell without job control
+    starts a background `make test &` (and nohup its command) with SIGINT ignored, which every child
+    inherits — then the tests that stop `poda emulate` or a walk with SIGINT, and the ones that check the
+    handlers a run leaves, fail on the caller's setting, not the code's."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_runtest_setup(item: pytest.Item) -> None:
