@@ -63,9 +63,12 @@ def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
     x = (1 + (d @ r) / (t * size["width"] / size["height"])) / 2 * size["width"]
     y = (1 - (d @ u) / t) / 2 * size["height"]
     page.mouse.move(x, y)
+    page.wait_for_timeout(1500)         # the hover seen first: SwiftShader draws a frame a second or slower
     page.mouse.down()
+    page.wait_for_timeout(500)
     page.mouse.move(x + pixels / 2, y, steps=5)
     page.mouse.move(x + pixels, y, steps=5)
+    page.wait_for_timeout(500)
     page.mouse.up()
 
 
@@ -121,9 +124,12 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                     page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
                 point = studio.editors.points[2]
                 seen["point_before"] = tuple(point.position)
-                drag_x(page, studio, np.array(point.position, float), 60)
-                seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
-                                        and studio.panels.message.content.startswith("sent path points:"), 60)
+                for _ in range(3):      # a drag the page missed (its frame not drawn yet, on a busy machine) again
+                    drag_x(page, studio, np.array(point.position, float), 60)
+                    seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
+                                            and studio.panels.message.content.startswith("sent path points:"), 20)
+                    if seen["dragged"]:
+                        break
                 seen["point_after"] = tuple(point.position)
                 seen["walked"] = until(lambda: performer(studio).applied >= 2, 120)
             finally:                    # the run ends here, before the browser closes, even when the page hung:
