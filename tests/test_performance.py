@@ -15,6 +15,7 @@ from poda_hw.figure.loader import load_figure
 from poda_hw.live.commands import Command, apply
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun, engine_args
 from poda_hw.live.script import Cue, Script, run_script
+from poda_hw.locomotion.engine import Engine
 from tests.test_replay import edited
 
 FRAMES = 160
@@ -174,3 +175,38 @@ def test_a_performance_that_skipped_frames_reruns_them(performance, tmp_path):
     rec = load(edited(performance, tmp_path, frame_index=keep, **arrays))
     q, dq = check_rerun(rec, Performance.of(rec, "p.npz"), "p.npz")
     assert dq <= REPLAY_TOL and np.abs(q - full.q).max() <= REPLAY_TOL   # the skipped frames computed again
+
+
+#: a live drive's block size and a steered walk whose path window regrows at other frames at another
+#: block size (the CI failure of 4bfb83f: 2.5e-6 apart at frame 423 when the re-run took 64 a block)
+STEERED = [Cue(56, Command.make("start")), Cue(103, Command.make("speed", 0.03)), Cue(177, Command.make("turn", 4.0)),
+           Cue(294, Command.make("gait", "walk"))]
+
+
+def record_steered(figure, path: Path, block_frames: int, frames: int = 430) -> Path:
+    """A performance recorded as a live drive records it: the engine made first (LIVE_BLOCK_FRAMES a
+    block), its arguments read from it (cli/_common.py settings_of)."""
+    engine = Engine(figure, gait="trot", rate_hz=50.0, block_frames=block_frames)
+    args = engine_args(gait="trot", rate_hz=engine.rate_hz, block_frames=engine.block_frames)
+    rec = Recorder(figure.joint_names, figure.leg_names, 50.0, figure.text,
+                   {"figure": str(figure.source), "engine": args})
+    for f in run_script(engine, Script(STEERED), frames,
+                        lambda k, c: rec.add_command(k, "test", c.command.to_json())):
+        rec.add(f)
+    rec.save(path, overwrite=True)
+    rec.close()
+    return path
+
+
+@pytest.mark.slow
+def test_a_steered_performance_reruns_at_the_block_size_it_was_recorded_at(figure, tmp_path):
+    rec = load(record_steered(figure, tmp_path / "steered.npz", 16))
+    assert rec.settings["engine"]["block_frames"] == 16
+    q, dq = check_rerun(rec, Performance.of(rec, "steered.npz"), "steered.npz")
+    assert dq <= REPLAY_TOL
+
+
+@pytest.mark.parametrize("block", [0, -3, 10**9, 2.5, "16", True])
+def test_a_recordings_block_size_is_checked(block):
+    with pytest.raises(PodaError, match=r"are not an engine's \(block_frames: an integer in \[1, 1024\]"):
+        build_engine(load_figure("servo_quadruped"), {**engine_args(), "block_frames": block})

@@ -159,4 +159,4 @@ def settings_of(engine: Engine, args) -> dict:
             "kinematic": engine.kinematic,
             "engine": engine_args(**{key: getattr(args, flag, None) for flag, key in _ENGINE_FLAGS.items()},
                                   rate_hz=engine.rate_hz, kinematic=engine.kinematic, dynamics=engine.dynamics,
-                                  joint_speed_rad_s=engine.joint_speed_rad_s)}
+                                  joint_speed_rad_s=engine.joint_speed_rad_s, block_frames=engine.block_frames)}

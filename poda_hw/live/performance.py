@@ -26,12 +26,14 @@ from ..config.schema import Source
 from ..errors import PodaError
 from ..figure.loader import figure_from_source
 from ..figure.model import Dynamics, Figure
-from ..locomotion.engine import Engine, Frame
+from ..locomotion.engine import BLOCK_FRAMES, Engine, Frame
 from .commands import Command
 from .script import Cue, Script, run_script
 
 #: the most a re-run's frame may differ from the recorded one (rad for q, m for body and feet)
 REPLAY_TOL = 1e-9
+#: the most frames a block a recording may ask its re-run's engine for (a live drive's are 16, the default 64)
+MAX_BLOCK_FRAMES = 1024
 #: Engine keyword → its key in `engine_args`
 _ARGS = {"gait": "gait", "path": "path", "speed": "speed_mps", "period": "period_s", "stroke": "stroke_m",
          "step_height": "step_height_m", "rate_hz": "rate_hz", "kinematic": "kinematic"}
@@ -40,12 +42,14 @@ _ARGS = {"gait": "gait", "path": "path", "speed": "speed_mps", "period": "period
 def engine_args(*, gait: str | None = None, path: str | None = None, speed_mps: float | None = None,
                 period_s: float | None = None, stroke_m: float | None = None, step_height_m: float | None = None,
                 rate_hz: float = 100.0, kinematic: bool = False, dynamics: Dynamics | None = None,
-                joint_speed_rad_s=None) -> dict:
+                joint_speed_rad_s=None, block_frames: int = BLOCK_FRAMES) -> dict:
     """The JSON form of an Engine's arguments (None: the figure's or the default), `settings["engine"]`;
-    `joint_speed_rad_s` (n,) the joints' speed limits (a rig's servos'), which time postures."""
+    `joint_speed_rad_s` (n,) the joints' speed limits (a rig's servos'), which time postures;
+    `block_frames` the frames it computes at a time — kept, because a steered walk's frames depend on
+    it at the micrometre level (its path window regrows before a block: `Engine._steer_ahead`)."""
     out: dict[str, Any] = {"gait": gait, "path": path, "speed_mps": speed_mps, "period_s": period_s,
                            "stroke_m": stroke_m, "step_height_m": step_height_m, "rate_hz": float(rate_hz),
-                           "kinematic": bool(kinematic)}
+                           "kinematic": bool(kinematic), "block_frames": int(block_frames)}
     if dynamics is not None:
         out["dynamics"] = asdict(dynamics)
     if joint_speed_rad_s is not None:
@@ -70,7 +74,10 @@ def build_engine(figure: Figure, args: dict) -> Engine:
                     for v in speeds):
                 raise TypeError(f"joint_speed_rad_s: {figure.n_joints} positive speeds, not {speeds!r}")
             kw["joint_speed_rad_s"] = np.array(speeds, dtype=float)
-        return Engine(figure, **kw)
+        block = args.get("block_frames", BLOCK_FRAMES)   # (a recording from before it was kept: the default)
+        if isinstance(block, bool) or not isinstance(block, int) or not 1 <= block <= MAX_BLOCK_FRAMES:
+            raise TypeError(f"block_frames: an integer in [1, {MAX_BLOCK_FRAMES}], not {block!r}")
+        return Engine(figure, block_frames=block, **kw)
     except (TypeError, ValueError) as e:
         raise PodaError(f"engine arguments {args!r} are not an engine's ({e})") from None
 

@@ -190,7 +190,10 @@ class Engine:
     (`poda_hw.locomotion.dynamics`, parameters from the figure's [dynamics] table or `dynamics`), or, with
     `kinematic=True`, follows the path exactly at the commanded speed (the kinematic model). Unset
     parameters come from the figure's [locomotion] table, then from defaults. Impossible requests
-    raise before any frame. Frames are computed `block_frames` at a time (the frames do not depend on it)."""
+    raise before any frame. Frames are computed `block_frames` at a time: the frames do not depend on it
+    (to rounding), except a steered walk's (`turn_rate_dps`), whose path window regrows before a block
+    (`_steer_ahead`), refitted where it regrows: micrometres apart, growing with the walk. A re-run
+    that must equal its frames uses the same `block_frames` (poda_hw.live.performance keeps it)."""
 
     #: the velocity steering in force (`command(turn_rate_dps=...)`), None on a fixed path
     _steer: Steer | None = None
