@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from poda_hw.bridge.rig import load_rig
+from poda_hw.bridge.stream import EXIT_FAULT
 from poda_hw.cli._drivers import emulated_buses
 from poda_hw.drivers.dynamixel import DynamixelDriver
 from poda_hw.drivers.registry import load_driver
@@ -144,6 +145,21 @@ def test_mujoco_driver_is_a_plugin_that_simulates_the_rig():
     h = drv.read_health()
     assert h.load_raw.shape == (12,) and np.any(h.load_raw != 0)
     assert drv.close() == []
+
+
+@pytest.mark.slow
+@pytest.mark.dynamixel
+def test_a_demo_whose_stream_ends_early_says_so_and_exits_non_zero(tmp_path, capsys, stream_clock, monkeypatch):
+    """A servo that vanishes mid-walk ends the demo's stream (a fault): the demo still writes what was
+    streamed, says how far it got, and exits with the stream's fault status (it exited 0 before)."""
+    import poda_hw.cli.demo as demo
+    from poda_hw.cli import main
+    monkeypatch.setattr(demo, "emulated_buses", lambda rig: emulated_buses(rig, faults="vanish@0.2"))
+    code = main(["demo", "--out", str(tmp_path), "--seconds", "0.5"])
+    err = capsys.readouterr().err
+    assert code == EXIT_FAULT, err
+    assert "demo: the stream ended after" in err and "of 50 frames (fault: " in err
+    assert (tmp_path / "demo_summary.json").stat().st_size > 0
 
 
 def test_mujoco_driver_needs_the_rig_as_its_port():

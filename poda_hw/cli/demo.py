@@ -14,7 +14,7 @@ import numpy as np
 
 from ..bridge.recording import Recorder
 from ..bridge.rig import load_rig
-from ..bridge.stream import Stream, StreamOptions
+from ..bridge.stream import Stream, StreamOptions, StreamResult
 from ..figure.loader import load_figure, shipped_figures
 from ..files import atomic_output, write_text
 from ..locomotion.engine import Engine
@@ -60,14 +60,19 @@ def run(args) -> int:
                        f"{figure.name}, {engine.gait.name} on {engine.path.name}", tmp)
     print(f"recording: {recording}\ngait plot: {plot}")
     if not args.no_twin:
-        video, summary_path = twin_run(engine, frames, out)
+        video, summary_path, result = twin_run(engine, frames, out)
         print(f"video: {video}\nsummary: {summary_path}")
+        if result.exit_code != 0:
+            print(f"demo: the stream ended after {result.frames} of {len(frames)} frames ({result.reason}: "
+                  f"{result.message}); the video and summary show what was streamed", file=sys.stderr)
+            return result.exit_code
     return 0
 
 
-def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
+def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path, StreamResult]:
     """Stream `frames` through the Dynamixel driver and a pty to the MuJoCo-moved emulated bus;
-    render what the twin did and report it."""
+    render what the twin did and report it; the stream's result (a fault ends it early: its exit
+    status is the demo's)."""
     from ..sim.mj import mujoco
     from ..sim.preview import report_of
     from ..sim.twin import Twin
@@ -119,4 +124,4 @@ def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path]:
                         "p99_late_ms": float(np.percentile(late, 99) * 1e3) if len(late) else 0.0},
                 bus={k: int(v) for k, v in stats.items()})
     path = write_text(out / "demo_summary.json", json.dumps(data, indent=2) + "\n", True, "demo")
-    return video, path
+    return video, path, result
