@@ -24,6 +24,7 @@ import struct
 import numpy as np
 
 from .base import BusFault, BusSpec, ServoInfo, ServoSpec
+from .dxl_crc import install as install_crc
 from .sdkbus import SdkDriver
 
 #: Protocol 2.0 status error byte: bit 7 flags a latched hardware error, bits 0-6 the error number
@@ -95,7 +96,11 @@ class DynamixelDriver(SdkDriver):
         return write * byte_s, read * byte_s + delays * bus.return_delay_us * 1e-6
 
     def _packet_handler(self):
-        return self.sdk.PacketHandler(float(self.bus.protocol))
+        """The SDK's packet handler; on Protocol 2.0 with its CRC computed a word at a time (`dxl_crc`)."""
+        ph = self.sdk.PacketHandler(float(self.bus.protocol))
+        if float(self.bus.protocol) == 2.0:
+            install_crc(ph)
+        return ph
 
     def _encode(self, value: int, size: int, sign_bit: int | None) -> list[int]:
         # what DXL_LOBYTE/HIBYTE of DXL_LOWORD/HIWORD give (little-endian, two's complement), in one call
