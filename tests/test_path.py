@@ -131,6 +131,18 @@ def test_bad_specs_refused(spec, msg):
         parse_path(spec)
 
 
+def test_a_points_spec_takes_speed_keys_checked_as_a_file_s():
+    p = parse_path("points:0,0;1,0;2,0.5@0,0.02;0.5,0.08")
+    np.testing.assert_array_equal(p.speed_keys, [[0.0, 0.02], [0.5, 0.08]])
+    assert p.speed(0.25) == pytest.approx(0.05) and p.speed(1.5) == pytest.approx(0.08)
+    assert parse_path("points:0,0;1,0").speed_keys is None
+    for keys, msg in [("0.5,0.02;0.1,0.05", "strictly increasing"), ("0,x", "s,v pairs"),
+                      ("0,0.1,3", "s,v pairs"), ("0,1e9", "at most"), ("0,0.1;9,0.1", "must lie in"),
+                      ("0,-0.1", "v_mps >= 0")]:
+        with pytest.raises(PodaError, match=msg):
+            parse_path(f"points:0,0;1,0;2,0.5@{keys}")
+
+
 def test_shipped_example_path_file_loads():
     f = resources.files("poda_hw.configs") / "paths" / "slalom.toml"
     p = parse_path(str(f))

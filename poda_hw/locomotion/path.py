@@ -255,7 +255,10 @@ def eight(radius_m: float = RADIUS_DEFAULT_M, speed_mps: float | None = None) ->
 
 def through(spec: str, text: str) -> BodyPath:
     """The open Catmull-Rom path through the points of `text` (`x,y;x,y;...`, metres: the studio's
-    control points), moved to start at the origin heading +x; PodaError naming `spec`."""
+    control points), moved to start at the origin heading +x, with speed keys after an `@` when given
+    (`...@s,v;s,v`: the speed v m/s at s m along the path, piecewise linear in arclength as a path
+    file's [[speed]] keys); PodaError naming `spec`."""
+    text, at, speeds = text.partition("@")
     try:
         pts = np.array([[float(v) for v in p.split(",")] for p in text.split(";")], dtype=float)
     except ValueError:
@@ -266,7 +269,19 @@ def through(spec: str, text: str) -> BodyPath:
         raise PodaError(f"path '{spec[:80]}': every coordinate a finite number of metres within ±{MAX_PATH_M:g}")
     if np.any(np.all(np.diff(pts, axis=0) == 0, axis=1)):
         raise PodaError(f"path '{spec[:80]}': two consecutive points coincide")
-    return BodyPath(_anchored(Spline(pts, "catmull_rom")), name=f"points:{len(pts)}")
+    keys = None
+    if at:
+        try:
+            keys = np.array([[float(v) for v in p.split(",")] for p in speeds.split(";")], dtype=float)
+        except ValueError:
+            raise PodaError(f"path '{spec[:80]}': speed keys are s,v pairs (m, m/s) separated by ';'") from None
+        if keys.ndim != 2 or keys.shape[1] != 2 or np.any(keys[:, 1] > MAX_SPEED_MPS):
+            raise PodaError(f"path '{spec[:80]}': speed keys are s,v pairs (m, m/s), each speed at most "
+                            f"{MAX_SPEED_MPS:g} m/s")
+    try:
+        return BodyPath(_anchored(Spline(pts, "catmull_rom")), speed_keys=keys, name=f"points:{len(pts)}")
+    except PodaError as e:
+        raise PodaError(f"path '{spec[:80]}': {e}") from None
 
 
 def _positive_metres(spec: str, text: str, default: float) -> float:
@@ -284,7 +299,8 @@ def _positive_metres(spec: str, text: str, default: float) -> float:
 
 def parse_path(spec, speed_mps: float | None = None) -> BodyPath:
     """A BodyPath from a CLI spec: `straight`, `straight:L`, `circle:R`, `eight:R` (metres), the points
-    a Catmull-Rom path passes through, `points:x,y;x,y;...` (metres), or a path file `FILE.toml`
+    a Catmull-Rom path passes through, `points:x,y;x,y;...[@s,v;...]` (metres; speed keys), or a path
+    file `FILE.toml`
     (docs/paths.md). `speed_mps`, when given, replaces the path's own speed with a
     constant. A BodyPath passes through (with its speed replaced when speed_mps is given)."""
     if isinstance(spec, BodyPath):
