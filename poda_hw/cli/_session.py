@@ -66,6 +66,7 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
     from ..studio.document import FigureDocument
     from ..studio.physics import PhysicsPanel
     from ..studio.servos import ServoPanel
+    from ..studio.step import StepPanel, walked_keys
     drive = prepare(args, signals)
     engine = drive.engine
     telemetry = Telemetry(drive.rig) if drive.rig is not None else None
@@ -78,7 +79,9 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
         return arms[0]
     def physics_panel(s) -> PhysicsPanel:             # the preview of the present settings
         return PhysicsPanel(s.server, s.say, lambda: PhysicsJob(present_args(args, now.state(), engine.figure)))
-    extras = [arm_panel, physics_panel]
+    def step_panel(s) -> StepPanel:                   # the walked legs' key positions, the handles following
+        return StepPanel(s.server, s.editors, walked_keys(engine), lambda: s.latest)
+    extras = [arm_panel, physics_panel, step_panel]
     if telemetry is not None:
         extras.append(lambda s: ServoPanel(s.server, telemetry.rows))
     host, port = args.http

@@ -275,6 +275,8 @@ class Editors:
 
 
 def _shown(value: Any) -> str:
+    if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+        return f"[{len(value)} key positions]"
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k} = {v:g}" for k, v in value.items()) + "}"
     return "-" if value is None else f"{value:g}" if isinstance(value, float) else str(value)

@@ -1,0 +1,147 @@
+"""The studio's Step panel, server side (no browser: the values and drags set as the page would): a
+key leg position dragged writes the leg's `step` (the leg in IK at it), one out of reach or a gain out
+of [0, 1] refused with its line and nothing changed, the centre angles per key written in degrees,
+the saved file walks the new step."""
+
+from __future__ import annotations
+
+import shutil
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+pytest.importorskip("tomlkit")
+
+import viser  # noqa: E402
+import viser.transforms as vtf  # noqa: E402
+
+from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
+from poda_hw.limb.clearance import chain_points  # noqa: E402
+from poda_hw.live.inbox import Inbox  # noqa: E402
+from poda_hw.locomotion.engine import Engine  # noqa: E402
+from poda_hw.studio.document import FigureDocument  # noqa: E402
+from poda_hw.studio.editors import Editors  # noqa: E402
+from poda_hw.studio.step import StepPanel, walked_keys  # noqa: E402
+from tests.test_drive import run_cli  # noqa: E402
+
+pytestmark = pytest.mark.studio
+
+RATE_HZ = 50.0
+
+
+def dragged(handle, position, phases=("start", "update", "end")) -> None:
+    """A drag of `handle` to `position` (3,) as the page reports it (its update callbacks)."""
+    for phase in phases:
+        handle.position = tuple(position)
+        for callback in handle._impl_aux.update_cb:
+            callback(viser.TransformControlsEvent(None, None, handle, phase))
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory):
+    """servo_quadruped (a copy) walked 1.5 s, and on one viser server its editors over the copy's
+    document and the Step panel, its latest frame the engine's."""
+    path = tmp_path_factory.mktemp("step") / "quad.toml"
+    shutil.copy(resolve_figure("servo_quadruped"), path)
+    engine = Engine(load_figure(path), rate_hz=RATE_HZ)
+    now = SimpleNamespace(frame=None, gait="walk", timing=(engine.gait.period_s, engine.gait.duty))
+    for _ in range(int(1.5 * RATE_HZ)):
+        now.frame = engine.step()
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    inbox, lines = Inbox(), []
+    eds = Editors(server, inbox, FigureDocument.load(path), lines.append, gait=lambda: now.gait)
+    step = StepPanel(server, eds, walked_keys(engine), lambda: now.frame)
+    yield SimpleNamespace(path=path, engine=engine, now=now, inbox=inbox, lines=lines, editors=eds, step=step)
+    server.stop()
+
+
+def world(node) -> np.ndarray:
+    """(4, 4) a scene frame's pose."""
+    T = np.eye(4)
+    T[:3, :3] = vtf.SO3(np.asarray(node.wxyz, float)).as_matrix()
+    T[:3, 3] = node.position
+    return T
+
+
+def test_the_key_handles_are_the_walked_step_in_the_leg_s_section_which_they_follow(studio):
+    step, engine, frame = studio.step, studio.engine, studio.now.frame
+    chain = engine.figure.chain("front_left")
+    keys = walked_keys(engine)["front_left"]
+    assert len(step.handles) == len(keys) == 5                          # the default step's five
+    for h, k in zip(step.handles, keys):
+        np.testing.assert_allclose(h.position, chain.reference_in_parent + k.foot_m, atol=1e-9)
+    step.refresh()
+    section = np.asarray(frame.body_in_world) @ engine.figure.section_poses(frame.q)["body"]
+    np.testing.assert_allclose(world(step.root), section, atol=1e-6)
+    assert [b.label for b in step.boxes] == ["Centre abduct (deg)", "Gain abduct", "Centre hip (deg)",
+                                             "Gain hip", "Centre knee (deg)", "Gain knee"]
+    assert [b.value for b in step.boxes] == pytest.approx([0.0, 0.2, -35.0, 0.1, 70.0, 0.1])
+
+
+def test_a_key_dragged_moves_the_leg_in_ik_and_writes_the_step_an_engine_walks(studio):
+    step, eds, lines, inbox = studio.step, studio.editors, studio.lines, studio.inbox
+    chain = eds.document.figure.chain("front_left")
+    apex = np.array(step.handles[2].position, float)
+    higher = apex + [0.0, 0.0, 0.012]
+    dragged(step.handles[2], higher, phases=("start", "update"))
+    assert step.dragging and step.key.value == "3"
+    q, residual = step.pose_at(2, higher)                               # the leg drawn there, in IK
+    pts, _ = chain_points(chain, q[None])
+    np.testing.assert_allclose(pts[0, -1], higher, atol=1e-4)
+    np.testing.assert_allclose(step.ghost.batched_positions[-1], 0.5 * (pts[0, -3] + pts[0, -1]), atol=1e-9)
+    dragged(step.handles[2], higher, phases=("end",))
+    assert not step.dragging
+    assert "[chain] is not taken live" in lines[-1] and inbox.take() == []    # kept for Save
+    keys = eds.document.figure.chain("front_left").step_keys
+    np.testing.assert_allclose(keys[2].foot_m, [0.0, 0.0, 0.040], atol=1e-9)
+    assert eds.document.get(("chain", "front_left", "step"))[2] == {"foot_m": [0.0, 0.0, 0.04]}
+    # out of reach: refused with its line, the handle back, the document as it was
+    before = eds.document.text
+    dragged(step.handles[2], higher + [0.0, 0.0, 0.5])
+    assert lines[-1].startswith(f"refused: {studio.path}:") and "chain[0].step[2].foot_m: the foot is out of " \
+        "the leg's reach" in lines[-1]
+    np.testing.assert_allclose(step.handles[2].position, higher, atol=1e-9)
+    assert eds.document.text == before
+    # an engine on the document walks the higher step: the foot's swing rises by the 12 mm
+    heights = []
+    for fig in (load_figure(resolve_figure("servo_quadruped")), eds.document.figure):
+        e = Engine(fig, rate_hz=RATE_HZ, kinematic=True)
+        z = np.array([e.step().feet_in_world[0, 2] for _ in range(int(2 * e.gait.period_s * RATE_HZ))])
+        heights.append(z.max() - z.min())
+    assert heights[1] - heights[0] == pytest.approx(0.012, abs=0.003)
+
+
+def test_a_key_s_centre_and_gain_boxes_write_the_key_or_are_refused(studio):
+    step, eds, lines = studio.step, studio.editors, studio.lines
+    step.key.value = "1"
+    gain = step.boxes[1]
+    gain.value = 1.5
+    assert lines[-1].startswith("refused: ") and "chain[0].step[0].gains: every gain must be in [0, 1]" in lines[-1]
+    assert gain.value == pytest.approx(0.2) and eds.document.figure.chain("front_left").step_keys[0].gains is None
+    step.boxes[0].value = 10.0                                        # Centre abduct (deg)
+    assert "not taken live" in lines[-1]
+    k = eds.document.figure.chain("front_left").step_keys[0]
+    np.testing.assert_allclose(k.centers, np.radians([10.0, -35.0, 70.0]))
+    assert eds.document.get(("chain", "front_left", "step"))[0]["centers"] == [10.0, -35.0, 70.0]
+    # Save keeps it: poda check passes and the file's keys are the page's
+    eds.save.value = True
+    assert lines[-1].startswith("saved ")
+    code, err = run_cli(["check", "-q", str(studio.path)])
+    assert code == 0, err
+    saved = load_figure(studio.path).chain("front_left").step_keys
+    np.testing.assert_allclose(saved[0].centers, k.centers)
+    np.testing.assert_allclose(saved[2].foot_m, [0.0, 0.0, 0.040])
+
+
+def test_another_leg_chosen_shows_its_keys_in_its_section(studio):
+    step, eds = studio.step, studio.editors
+    step.leg.value = "rear_right"           # a mirror of rear_left, a copy of front_left: its step mirrored
+    chain = eds.document.figure.chain("rear_right")
+    front = eds.document.figure.chain("front_left").step_keys
+    assert len(step.handles) == 5 and step.key.options == ("1", "2", "3", "4", "5")
+    for h, k, f in zip(step.handles, chain.step_keys, front):
+        np.testing.assert_allclose(k.foot_m, f.foot_m * [1.0, -1.0, 1.0])
+        np.testing.assert_allclose(h.position, chain.reference_in_parent + k.foot_m, atol=1e-9)
+    step.leg.value = "front_left"
