@@ -43,16 +43,18 @@ def typed(page, label: str, value: str) -> None:
     page.keyboard.press("Enter")
 
 
-def drag_x(page, studio, at: np.ndarray, pixels: int) -> None:
-    """Drag the x arrow of the handle at `at` (3,) m `pixels` to the right with the mouse: the
-    camera put where the arrow shows (oblique, looking at it), the arrow's middle projected to the
-    page (the camera's vertical field of view and aspect, viser's CameraHandle)."""
+def drag_x(page, studio, i: int, pixels: int) -> None:
+    """Drag the x arrow of path point i's handle `pixels` to the right with the mouse: the camera put
+    where the arrow shows (oblique, looking at it, from the right of the handle's frame), the arrow's
+    middle projected to the page (the camera's vertical field of view and aspect, viser's
+    CameraHandle). The handle's frame is where the path was last sent from (`point_in_world`)."""
     (client,) = studio.server.get_clients().values()
     camera = client.camera
-    eye = at + np.array([0.0, -0.6, 0.8])
+    at, axes = studio.editors.point_in_world(i)
+    eye = at + axes @ np.array([0.0, -0.6, 0.0]) + np.array([0.0, 0.0, 0.8])
     camera.up_direction, camera.position, camera.look_at = (0.0, 0.0, 1.0), tuple(eye), tuple(at)
     page.wait_for_timeout(3000)
-    grab = at + np.array([0.6 * POINT_HANDLE_M, 0.0, 0.0])
+    grab = at + axes @ np.array([0.6 * POINT_HANDLE_M, 0.0, 0.0])
     f = (at - eye) / np.linalg.norm(at - eye)
     r = np.cross(f, [0.0, 0.0, 1.0])
     r /= np.linalg.norm(r)
@@ -125,7 +127,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 point = studio.editors.points[2]
                 seen["point_before"] = tuple(point.position)
                 for _ in range(3):      # a drag the page missed (its frame not drawn yet, on a busy machine) again
-                    drag_x(page, studio, np.array(point.position, float), 60)
+                    drag_x(page, studio, 2, 60)
                     seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
                                             and studio.panels.message.content.startswith("sent path points:"), 20)
                     if seen["dragged"]:

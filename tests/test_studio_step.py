@@ -1,10 +1,13 @@
-"""The studio's Step panel, server side (no browser: the values and drags set as the page would): a
-key leg position dragged writes the leg's `step` (the leg in IK at it), one out of reach or a gain out
-of [0, 1] refused with its line and nothing changed, the centre angles per key written in degrees,
-the saved file walks the new step."""
+"""The studio's Step panel and the handles where the body is, server side (no browser: the values and
+drags set as the page would): a key leg position dragged writes the leg's `step` (the leg in IK at
+it), one out of reach or a gain out of [0, 1] refused with its line and nothing changed, the centre
+angles per key written in degrees, the saved file walks the new step; the reference handles follow
+the body, the path's handles lie on the path walked; the slalom preset and speed keys sent (a bad key
+refused); the Period and Duty boxes show a new gait's timing without sending it."""
 
 from __future__ import annotations
 
+import copy
 import shutil
 from types import SimpleNamespace
 
@@ -17,12 +20,15 @@ pytest.importorskip("tomlkit")
 import viser  # noqa: E402
 import viser.transforms as vtf  # noqa: E402
 
-from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
+from poda_hw.figure.loader import load_figure, resolve_figure, resolve_shipped  # noqa: E402
 from poda_hw.limb.clearance import chain_points  # noqa: E402
+from poda_hw.live.commands import apply  # noqa: E402
 from poda_hw.live.inbox import Inbox  # noqa: E402
 from poda_hw.locomotion.engine import Engine  # noqa: E402
+from poda_hw.locomotion.path import parse_path  # noqa: E402
 from poda_hw.studio.document import FigureDocument  # noqa: E402
-from poda_hw.studio.editors import Editors  # noqa: E402
+from poda_hw.studio.editors import SPEED_KEYS, Editors  # noqa: E402
+from poda_hw.studio.panels import Panels  # noqa: E402
 from poda_hw.studio.step import StepPanel, walked_keys  # noqa: E402
 from tests.test_drive import run_cli  # noqa: E402
 
@@ -41,8 +47,9 @@ def dragged(handle, position, phases=("start", "update", "end")) -> None:
 
 @pytest.fixture(scope="module")
 def studio(tmp_path_factory):
-    """servo_quadruped (a copy) walked 1.5 s, and on one viser server its editors over the copy's
-    document and the Step panel, its latest frame the engine's."""
+    """servo_quadruped (a copy) walked 1.5 s, and on one viser server its panels, its editors over the
+    copy's document and the Step panel, their latest frame the engine's (settable); `state` the gait
+    and timing the editors are told are walked."""
     path = tmp_path_factory.mktemp("step") / "quad.toml"
     shutil.copy(resolve_figure("servo_quadruped"), path)
     engine = Engine(load_figure(path), rate_hz=RATE_HZ)
@@ -51,9 +58,14 @@ def studio(tmp_path_factory):
         now.frame = engine.step()
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     inbox, lines = Inbox(), []
-    eds = Editors(server, inbox, FigureDocument.load(path), lines.append, gait=lambda: now.gait)
+    panels = Panels(server, inbox, gaits=["walk", "trot"], postures=[], speed_mps=engine.gait.speed_mps,
+                    period_s=engine.gait.period_s, duty=engine.gait.duty)
+    panels.say = lines.append
+    eds = Editors(server, inbox, FigureDocument.load(path), lines.append, gait=lambda: now.gait,
+                  frame=lambda: now.frame, timing=lambda: now.timing, panels=panels)
     step = StepPanel(server, eds, walked_keys(engine), lambda: now.frame)
-    yield SimpleNamespace(path=path, engine=engine, now=now, inbox=inbox, lines=lines, editors=eds, step=step)
+    yield SimpleNamespace(path=path, engine=engine, now=now, inbox=inbox, lines=lines, panels=panels,
+                          editors=eds, step=step)
     server.stop()
 
 
@@ -75,8 +87,8 @@ def test_the_key_handles_are_the_walked_step_in_the_leg_s_section_which_they_fol
     step.refresh()
     section = np.asarray(frame.body_in_world) @ engine.figure.section_poses(frame.q)["body"]
     np.testing.assert_allclose(world(step.root), section, atol=1e-6)
-    assert [b.label for b in step.boxes] == ["Centre abduct (deg)", "Gain abduct", "Centre hip (deg)",
-                                             "Gain hip", "Centre knee (deg)", "Gain knee"]
+    assert [b.label for b in step.boxes] == ["Centre abduct (deg)", "Gain abduct (0–1)", "Centre hip (deg)",
+                                             "Gain hip (0–1)", "Centre knee (deg)", "Gain knee (0–1)"]
     assert [b.value for b in step.boxes] == pytest.approx([0.0, 0.2, -35.0, 0.1, 70.0, 0.1])
 
 
@@ -145,3 +157,59 @@ def test_another_leg_chosen_shows_its_keys_in_its_section(studio):
         np.testing.assert_allclose(k.foot_m, f.foot_m * [1.0, -1.0, 1.0])
         np.testing.assert_allclose(h.position, chain.reference_in_parent + k.foot_m, atol=1e-9)
     step.leg.value = "front_left"
+
+
+def test_the_reference_handles_follow_the_body_and_the_path_handles_lie_on_the_path_walked(studio):
+    eds, now, engine, inbox = studio.editors, studio.now, studio.engine, studio.inbox
+    eds.refresh()
+    np.testing.assert_allclose(world(eds.body_frame), now.frame.body_in_world, atol=1e-6)
+    ref = engine.figure.chain("front_left").reference_in_parent   # body = root section: its own frame
+    np.testing.assert_allclose(eds.references["front_left"].position, ref, atol=1e-9)
+    inbox.take()
+    dragged(eds.points[1], (0.5, 0.1, 0.0), phases=("end",))           # the path bends at its start
+    (sent,) = [a.command for a in inbox.take()]
+    walker = copy.deepcopy(engine)
+    apply(walker, sent)
+    walked = walker.path
+    T = np.asarray(now.frame.body_in_world)
+    for i in range(len(eds.points)):                                   # each point on the walked path
+        at, _ = eds.point_in_world(i)
+        s = np.linspace(0.0, walked.length_m, 4001)
+        gap = np.min(np.linalg.norm(walked.position(s) - at[:2], axis=1))
+        assert gap < 0.01, (i, gap)
+    at0, _ = eds.point_in_world(0)
+    assert np.linalg.norm(at0[:2] - T[:2, 3]) < 0.02                  # the first where the body was
+
+
+def test_the_slalom_preset_and_speed_keys_are_sent_and_a_bad_key_refused(studio):
+    eds, inbox, lines, engine = studio.editors, studio.inbox, studio.lines, studio.engine
+    inbox.take()
+    assert "slalom" in eds.presets.options
+    eds.presets.value = "slalom"                                      # the click
+    (sent,) = [a.command for a in inbox.take()]
+    assert sent.args == (str(resolve_shipped("slalom", "paths")),)
+    np.testing.assert_allclose(parse_path(sent.args[0]).speed_keys[:2], [[0.0, 0.05], [0.5, 0.15]])
+    box = eds.speed_keys
+    assert box.label == SPEED_KEYS
+    box.value = "0,0.02; 0.4,0.05"
+    (sent,) = [a.command for a in inbox.take()]
+    assert sent.args[0].endswith("@0,0.02;0.4,0.05")
+    walker = copy.deepcopy(engine)
+    apply(walker, sent)
+    np.testing.assert_allclose(walker.path.speed_keys, [[0.0, 0.02], [0.4, 0.05]])
+    for bad, why in [("0.4,0.02;0.1,0.05", "strictly increasing"), ("0,fast", "s,v pairs"),
+                     ("0,0.02;99,0.05", "must lie in")]:
+        box.value = bad
+        assert lines[-1].startswith("refused: path 'points:") and why in lines[-1], lines[-1]
+        assert box.value == "0,0.02; 0.4,0.05" and inbox.take() == []
+
+
+def test_the_period_and_duty_boxes_show_a_new_gait_s_timing_and_send_nothing(studio):
+    panels, eds, now, inbox = studio.panels, studio.editors, studio.now, studio.inbox
+    inbox.take()
+    now.gait, now.timing = "trot", (1.25, 0.6)
+    eds.refresh()
+    assert (panels.period.value, panels.duty.value) == (1.25, 0.6) and inbox.take() == []
+    panels.period.value = 1.5                                         # typed after it: sent as before
+    assert [a.command.args for a in inbox.take()] == [(1.5,)]
+    now.gait = "walk"

@@ -89,7 +89,8 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
                           postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
                           period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras,
                           document=FigureDocument.load(engine.figure.source), gait=lambda: now.state().gait,
-                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token)
+                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token,
+                          timing=lambda: (now.state().period_s, now.state().duty))
     arm = arms[0]
     stream = {"telemetry": telemetry, "emulated": emulated} if drive.rig is not None else {}
     end_at = time.perf_counter() + args.seconds if args.seconds and math.isfinite(args.seconds) else math.inf

@@ -3,17 +3,22 @@
 command (its whole text: the recording's commands table holds it, replays take it); `Save` writes the
 document back to its file.
 
-    editors = Editors(server, inbox, document, say, gait=lambda: "walk")
+    editors = Editors(server, inbox, document, say, gait=lambda: "walk", frame=lambda: studio.latest,
+                      timing=lambda: (period_s, duty), panels=panels)
+    editors.refresh()      # the display thread: the handles follow the body, the boxes the gait
 
 Folders and labels (stable): *Gait phases* — `Phase LEG (cycles)` per leg, the relative phase R of
 eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no table for gets one,
-`base = NAME`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum force (N)`
-(the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default); *Figure* — each
-leg's reference position a handle on the ground at the world origin (`/editors/reference/LEG`,
-dragged in the ground's plane: its `[[chain]] reference_from_hip_m`); *Path* — the presets
-`straight`, `circle`, `eight`, and the control points of a path through them as handles on the ground
-at the origin (`/editors/path/I`), `Add point`, `Delete point` (each change the live `path` command
-`points:x,y;...`, walked from where the body is); and `Save`.
+`base = NAME`; a new gait walked, they show its phases, and the panels' `Period (s)` and `Duty` its
+timing, `timing()`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum
+force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default);
+*Figure* — each leg's reference position a handle at its foot in the body's frame
+(`/editors/reference/LEG`, the frame following the body of `frame()`, dragged in its x-y plane: its
+`[[chain]] reference_from_hip_m`); *Path* — the presets `straight`, `circle`, `eight` and the shipped
+path files (`slalom`), and the control points of a path through them as handles on the ground
+(`/editors/path/I`, their frame placed where the path was last sent from: on the path walked),
+`Add point`, `Delete point`, `Speed keys (m, m/s)` (each change the live `path` command
+`points:x,y;...@s,v;...`, walked from where the body is); and `Save`.
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
 back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
@@ -32,13 +37,19 @@ from typing import Any
 import numpy as np
 import tomlkit
 import viser
+import viser.transforms as vtf
 
 from ..errors import PodaError
+from ..figure.loader import shipped
 from ..live.commands import Command
 from ..live.inbox import Inbox
 from ..live.refigure import LIVE_TABLES, changed_tables
+from ..locomotion.engine import Frame
 from ..locomotion.gait import named_gait
+from ..locomotion.path import parse_path
+from ..locomotion.spline import Spline
 from .document import FigureDocument, Key, one_line
+from .panels import Panels
 
 #: the studio's commands' source (as panels.SOURCE)
 SOURCE = "studio"
@@ -46,13 +57,38 @@ SOURCE = "studio"
 DYNAMICS = (("Mass (kg)", "mass_kg"), ("Gravity (m/s²)", "gravity_mps2"),
             ("Vertical force (N)", "vertical_force_n"), ("Maximum force (N)", "max_force_n"))
 UNSET_AT_ZERO = frozenset({"vertical_force_n", "max_force_n"})
-#: the path presets (poda_hw.locomotion.path.parse_path specs); the control points the Path folder
-#: starts with (m: a gentle left bend) and how far beyond the last a point is added (m)
+#: the path presets (poda_hw.locomotion.path.parse_path specs), then the shipped path files
+#: (configs/paths/: `slalom`); the control points the Path folder starts with (m: a gentle left
+#: bend) and how far beyond the last a point is added (m)
 PRESETS = ("straight", "circle", "eight")
 FIRST_POINTS_M = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.2))
 POINT_STEP_M = 0.3
 #: a path point's handle: the length of its arrows (m)
 POINT_HANDLE_M = 0.15
+
+
+#: the scene frames the reference handles (the body's, following it) and the path's points (where the
+#: path was last sent from, on the ground) are drawn in; the speed keys' field
+REFERENCES = "/editors/reference"
+POINTS = "/editors/path"
+SPEED_KEYS = "Speed keys (m, m/s)"
+
+
+def presets() -> dict[str, str]:
+    """The Path folder's presets: name → path spec (the shipped path files by their stem)."""
+    return {**{p: p for p in PRESETS}, **{f.stem: str(f) for f in shipped("paths")}}
+
+
+def path_placement(body_in_world: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Where the points (n, 2) of a `points:` path lie in the world when it is walked from the body
+    at `body_in_world` (4, 4): the frame (its origin (2,) m, its heading rad) that takes the points
+    onto the walked path — the path moved to start at the origin heading +x
+    (`locomotion.path.through`), then placed at the body, heading where it heads (`BodyPath.placed`)."""
+    d0 = Spline(points, "catmull_rom").d1(0.0)
+    turn = float(np.arctan2(d0[1], d0[0]))
+    yaw = float(np.arctan2(body_in_world[1, 0], body_in_world[0, 0])) - turn
+    c, s = np.cos(yaw), np.sin(yaw)
+    return body_in_world[:2, 3] - np.array([[c, -s], [s, c]]) @ points[0], yaw
 
 
 def phase_label(leg: str) -> str:
@@ -64,8 +100,12 @@ class Editors:
     page's message line; `gait()` the name of the gait being walked. `document` is the latest accepted."""
 
     def __init__(self, server: viser.ViserServer, inbox: Inbox, document: FigureDocument,
-                 say: Callable[[str], None], gait: Callable[[], str], unsaved: str | None = None):
+                 say: Callable[[str], None], gait: Callable[[], str], unsaved: str | None = None, *,
+                 frame: Callable[[], Frame | None] = lambda: None,
+                 timing: Callable[[], tuple[float, float] | None] = lambda: None, panels: Panels | None = None):
         self.inbox, self.document, self.say, self.gait, self.unsaved = inbox, document, say, gait, unsaved
+        self.frame, self.timing, self.panels = frame, timing, panels
+        self.dragging = False                  # a reference handle held: its frame not moved under it
         self._last: dict[str, float] = {}      # each control's value last accepted, by label
         self._sent: collections.deque[FigureDocument] = collections.deque(maxlen=64)  # before each figure sent
         gui = server.gui
@@ -87,17 +127,23 @@ class Editors:
         for key, handle in self.dynamics.items():
             self._on(handle, self._dynamics_edits(key))
         with gui.add_folder("Figure"):
-            gui.add_markdown("Reference leg positions: drag a leg's handle on the ground at the origin "
-                             "(the body frame, m)")
+            gui.add_markdown("Reference leg positions: drag a leg's handle at its foot, in the body's frame "
+                             "(m; it follows the body)")
+        self._scene = server.scene
+        self.body_frame = server.scene.add_frame(REFERENCES, show_axes=False)
         self.references = {c.name: self._reference_handle(server, c) for c in fig.legs}
         with gui.add_folder("Path"):
-            self.presets = gui.add_button_group("Preset", options=list(PRESETS))
-            gui.add_markdown("Control points: drag a point's handle on the ground at the origin (m); "
-                             "the path through them is walked from where the body is")
+            self.presets = gui.add_button_group("Preset", options=list(presets()))
+            gui.add_markdown("Control points: drag a point's handle on the ground (m); the path through them "
+                             "is walked from where the body is, and drawn there")
             self.add_point = gui.add_button("Add point")
             self.delete_point = gui.add_button("Delete point")
-        self.presets.on_click(lambda event: self._path(event.target.value))
-        self._scene = server.scene
+            self.speed_keys: Any = gui.add_text(SPEED_KEYS, initial_value="",
+                                           hint="s,v;s,v: v m/s at s m along the path; empty: the gait's speed")
+        self.presets.on_click(self._preset)
+        self._keys_sent = ""
+        self.speed_keys.on_update(lambda _: self._speed_keys())
+        self.path_frame = server.scene.add_frame(POINTS, show_axes=False)
         self.points: list[Any] = []                  # the path's control points' handles
         for xy in FIRST_POINTS_M:
             self._point(xy)
@@ -107,16 +153,17 @@ class Editors:
         self.save.on_click(lambda _: self.write())
 
     def _reference_handle(self, server: viser.ViserServer, chain: Any) -> Any:
-        """A handle on the ground at `chain`'s reference position (x, y in the root frame, at the world
-        origin), moved in the ground's plane; let go, its `reference_from_hip_m` follows."""
+        """A handle at `chain`'s reference position in the root section's frame (REFERENCES, which
+        follows the body), moved in that frame's x-y plane; let go, its `reference_from_hip_m` follows."""
         at = self.document.figure.section_poses(self.document.figure.reference_q)[chain.parent]
         ref = at[:3, :3] @ np.asarray(chain.reference_in_parent) + at[:3, 3]     # (a leg's: never None)
         handle = server.scene.add_transform_controls(
-            f"/editors/reference/{chain.name}", scale=0.05, active_axes=(True, True, False), disable_rotations=True,
-            disable_sliders=True, position=(float(ref[0]), float(ref[1]), 0.0))
+            f"{REFERENCES}/{chain.name}", scale=0.05, active_axes=(True, True, False), disable_rotations=True,
+            disable_sliders=True, position=(float(ref[0]), float(ref[1]), float(ref[2])))
         where = [np.array(handle.position, float)]
 
         def released(event: Any) -> None:
+            self.dragging = event.phase != "end"
             if event.phase != "end":                # while dragging: nothing until it is let go
                 return
             moved = np.array(handle.position, float) - where[0]
@@ -164,11 +211,29 @@ class Editors:
         return edits
 
     # -- the edits -----------------------------------------------------------------------------
+    def refresh(self) -> None:
+        """From the display thread: the reference handles follow the body (`follow_body`), and the
+        phases, period and duty shown follow the gait walked (`follow_gait`)."""
+        self.follow_body()
+        self.follow_gait()
+
+    def follow_body(self) -> None:
+        """The reference handles' frame at the body's pose in the latest frame (not while one is held)."""
+        frame = self.frame()
+        if frame is not None and not self.dragging:
+            T = np.asarray(frame.body_in_world, float)
+            self.body_frame.position = tuple(T[:3, 3])
+            self.body_frame.wxyz = tuple(vtf.SO3.from_matrix(T[:3, :3]).wxyz)
+
     def follow_gait(self) -> None:
-        """Show the document's phases of the gait being walked when it changed (a Gait button)."""
+        """Show the document's phases of the gait being walked when it changed (a Gait button), and its
+        period and duty in the Gait timing boxes (`timing()`)."""
         name = self.gait()
         if name == self._gait:
             return
+        timing = self.timing()
+        if self.panels is not None and timing is not None:
+            self.panels.show_timing(*timing)
         self._gait = name
         for leg, r in zip(self.phase, self.phases(name)):
             handle: Any = self.phase[leg]
@@ -223,7 +288,7 @@ class Editors:
         """A control point's handle at `xy` (m) on the ground, moved in its plane; let go, the path
         through the points is sent."""
         handle = self._scene.add_transform_controls(
-            f"/editors/path/{len(self.points)}", scale=POINT_HANDLE_M, active_axes=(True, True, False),
+            f"{POINTS}/{len(self.points)}", scale=POINT_HANDLE_M, active_axes=(True, True, False),
             disable_rotations=True, disable_sliders=True, position=(float(xy[0]), float(xy[1]), 0.0))
 
         def released(event: Any) -> None:
@@ -233,8 +298,23 @@ class Editors:
         self.points.append(handle)
 
     def points_spec(self) -> str:
-        """The path spec through the handles' points (`points:x,y;...`, poda_hw.locomotion.path)."""
-        return "points:" + ";".join(f"{h.position[0]:.4f},{h.position[1]:.4f}" for h in self.points)
+        """The path spec through the handles' points with the speed keys (`points:x,y;...@s,v;...`,
+        poda_hw.locomotion.path)."""
+        keys = "".join(self.speed_keys.value.split())
+        return ("points:" + ";".join(f"{h.position[0]:.4f},{h.position[1]:.4f}" for h in self.points)
+                + (f"@{keys}" if keys else ""))
+
+    def _preset(self, event: Any) -> None:
+        self._path(presets()[event.target.value])
+
+    def _speed_keys(self) -> None:
+        """The speed keys typed: the path through the points sent with them; refused, the field back."""
+        if self.speed_keys.value == self._keys_sent:
+            return
+        if self._path(self.points_spec()):
+            self._keys_sent = self.speed_keys.value
+        else:
+            self.speed_keys.value = self._keys_sent
 
     def _add_point(self) -> None:
         """A point POINT_STEP_M beyond the last, along the last segment; the path sent."""
@@ -251,14 +331,30 @@ class Editors:
         self.points.pop().remove()
         self._path(self.points_spec())
 
-    def _path(self, preset: str) -> None:
+    def _path(self, spec: str) -> bool:
+        """Send the path `spec`; whether it was valid (a refusal shown). The engine walks it from
+        where the body is, heading where it heads (`Engine.command(path=...)`): the points' frame goes
+        there (`path_placement`), so their handles lie on the path walked."""
         try:
-            command = Command.make("path", preset)
+            command = Command.make("path", spec)
+            parse_path(spec)
         except PodaError as e:
             self.say(f"refused: {e}")
-            return
+            return False
         self.inbox.put(command, SOURCE)
         self.say(f"sent {command}")
+        frame = self.frame()
+        if frame is not None and spec.startswith("points:"):
+            xy, yaw = path_placement(np.asarray(frame.body_in_world, float),
+                                     np.array([h.position[:2] for h in self.points], float))
+            self.path_frame.position = (float(xy[0]), float(xy[1]), 0.0)
+            self.path_frame.wxyz = tuple(vtf.SO3.from_z_radians(yaw).wxyz)
+        return True
+
+    def point_in_world(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Control point i's handle in the world: its position (3,) m and its frame's axes (3, 3)."""
+        R = vtf.SO3(np.asarray(self.path_frame.wxyz, float)).as_matrix()
+        return np.asarray(self.path_frame.position, float) + R @ np.asarray(self.points[i].position, float), R
 
     def write(self) -> None:
         """Save: the document to its file (atomic, FILE.bak kept); the line says where, or why not

@@ -43,6 +43,7 @@ class Panels:
                  speed_mps: float, period_s: float, duty: float):
         self.inbox, self.server = inbox, server
         self._from_pad = False
+        self._last: dict[str, Any] = {}         # each control's value last sent, by label
         gui = server.gui
         self.estop = gui.add_button("E-STOP", color="red")
         self.estop.on_click(self._click("estop"))
@@ -129,16 +130,23 @@ class Panels:
 
     def _on(self, handle: Any, kind: str) -> None:
         """Send `kind` with the control's value when it changes; a value refused puts the control back."""
-        last = [handle.value]
+        self._last[handle.label] = handle.value
 
         def changed(_: Any) -> None:
-            if handle.value == last[0]:
+            if handle.value == self._last[handle.label]:
                 return
             if self.send(kind, float(handle.value)):
-                last[0] = handle.value
+                self._last[handle.label] = handle.value
             else:
-                handle.value = last[0]
+                handle.value = self._last[handle.label]
         handle.on_update(changed)
+
+    def show_timing(self, period_s: float, duty: float) -> None:
+        """Show the gait's `period_s` and `duty` in the Gait timing boxes (a new gait walked: its own
+        timing), sending nothing."""
+        for handle, value in ((self.period, round(period_s, 3)), (self.duty, round(duty, 3))):
+            self._last[handle.label] = value          # first: the update it makes is no command
+            _set(handle, value)
 
     def send(self, kind: str, *args: Any) -> bool:
         """Make the command and put it in the inbox; whether it was valid (a refusal shown)."""

@@ -52,7 +52,8 @@ class Studio:
                  host: str = "127.0.0.1", port: int = 8080,
                  extras: Iterable[Callable[[Studio], Any]] = (), document: FigureDocument | None = None,
                  gait: Callable[[], str] = lambda: "", unsaved: str | None = None,
-                 outlook: Callable[[], Outlook | None] = lambda: None, token: str | None = None):
+                 outlook: Callable[[], Outlook | None] = lambda: None, token: str | None = None,
+                 timing: Callable[[], tuple[float, float] | None] = lambda: None):
         self.token = token
         with gated(token) if token is not None else nullcontext([True]) as made:
             self.server = viser.ViserServer(host=host, port=port, verbose=False)
@@ -64,7 +65,8 @@ class Studio:
         self.host, self.port = host, int(self.server.get_port())
         self.panels = Panels(self.server, inbox, gaits=gaits, postures=postures, speed_mps=speed_mps,
                              period_s=period_s, duty=duty)
-        self.editors = (Editors(self.server, inbox, document, self.panels.say, gait, unsaved)
+        self.editors = (Editors(self.server, inbox, document, self.panels.say, gait, unsaved,
+                                frame=lambda: self.latest, timing=timing, panels=self.panels)
                         if document is not None else None)   # the figure's editors and Save (editors.py)
         self.view = View(self.server, figure)
         with self.server.gui.add_folder("Gait diagram"):
@@ -125,7 +127,7 @@ class Studio:
                 for extra in self.extras:
                     extra.refresh()
                 if self.editors is not None:
-                    self.editors.follow_gait()
+                    self.editors.refresh()
 
     def close(self) -> None:
         """Stop drawing and close the server (its port freed)."""

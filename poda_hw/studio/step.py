@@ -7,7 +7,8 @@ Support and Transfer Trajectories*) — each edit tried on the editors' document
     step.refresh()         # the display thread: the handles follow the leg's section
 
 *Step* folder, stable labels: `Step leg` (the leg edited), `Key` (its key positions, 1 … N), and for
-the chosen key one box per joint: `Centre JOINT (deg)` (m for a prismatic joint) and `Gain JOINT`.
+the chosen key one box per joint: `Centre JOINT (deg)` (m for a prismatic joint) and
+`Gain JOINT (0–1)`.
 In the view, a handle per key position (`/editors/step/key/I`, moved in 3D) in the leg's section
 frame, which follows the walking figure; the leg drawn (blue) in IK at the key moved (`solve_ik`
 from its reference posture, under the key's centre angles and gains, eq. 6) while it moves, and the
@@ -55,7 +56,7 @@ def centre_label(chain: Chain, j: int) -> str:
 
 
 def gain_label(chain: Chain, j: int) -> str:
-    return f"Gain {chain.joint_names[j]}"
+    return f"Gain {chain.joint_names[j]} (0–1)"
 
 
 def step_array(chain: Chain, keys: list[KeyPosition]) -> tomlkit.items.Array:
@@ -246,7 +247,7 @@ class StepPanel:
 
     # -- the boxes -----------------------------------------------------------------------------
     def _boxes(self, chain: Chain) -> None:
-        """One `Centre JOINT` and one `Gain JOINT` box per joint of `chain`, for the chosen key."""
+        """One `Centre JOINT (deg)` and one `Gain JOINT (0–1)` box per joint of `chain`, for the chosen key."""
         for b in self.boxes:
             b.remove()
         self.boxes = []
