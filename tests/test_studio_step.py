@@ -212,4 +212,10 @@ def test_the_period_and_duty_boxes_show_a_new_gait_s_timing_and_send_nothing(stu
     assert (panels.period.value, panels.duty.value) == (1.25, 0.6) and inbox.take() == []
     panels.period.value = 1.5                                         # typed after it: sent as before
     assert [a.command.args for a in inbox.take()] == [(1.5,)]
-    now.gait = "walk"
+    eds.refresh()                                                     # not yet taken: the box keeps it
+    assert panels.period.value == 1.5
+    now.timing = (1.5, 0.6)                                           # taken
+    eds.refresh()
+    now.gait, now.timing = "walk", (2.5, 0.75)                        # walk clicked: its own timing again
+    eds.refresh()
+    assert (panels.period.value, panels.duty.value) == (2.5, 0.75) and inbox.take() == []

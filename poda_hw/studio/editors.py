@@ -106,6 +106,7 @@ class Editors:
         self.inbox, self.document, self.say, self.gait, self.unsaved = inbox, document, say, gait, unsaved
         self.frame, self.timing, self.panels = frame, timing, panels
         self.dragging = False                  # a reference handle held: its frame not moved under it
+        self._timing: tuple[float, float] | None = None     # the engine's (period s, duty) last shown
         self._last: dict[str, float] = {}      # each control's value last accepted, by label
         self._sent: collections.deque[FigureDocument] = collections.deque(maxlen=64)  # before each figure sent
         gui = server.gui
@@ -226,14 +227,17 @@ class Editors:
             self.body_frame.wxyz = tuple(vtf.SO3.from_matrix(T[:3, :3]).wxyz)
 
     def follow_gait(self) -> None:
-        """Show the document's phases of the gait being walked when it changed (a Gait button), and its
-        period and duty in the Gait timing boxes (`timing()`)."""
+        """Show the engine's period and duty (`timing()`) in the Gait timing boxes whenever they change
+        (a Gait clicked: its own timing; a period typed: the same once taken, so no flicker while it
+        waits), and the document's phases of the gait being walked when it changed."""
+        timing = self.timing()
+        if timing is not None and timing != self._timing:
+            self._timing = timing
+            if self.panels is not None:
+                self.panels.show_timing(*timing)
         name = self.gait()
         if name == self._gait:
             return
-        timing = self.timing()
-        if self.panels is not None and timing is not None:
-            self.panels.show_timing(*timing)
         self._gait = name
         for leg, r in zip(self.phase, self.phases(name)):
             handle: Any = self.phase[leg]
