@@ -2,7 +2,9 @@
 tests/test_studio_browser.py): a refused value typed into the page shows its line there, a gait
 phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the
 file (its backup kept) and `poda check` passes on it, and a path point's handle dragged with the mouse
-sends the path through the points, which the engine takes. PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png."""
+sends the path through the points, which the engine takes; the figure stopped, a Step key's handle
+dragged writes the leg's step (kept for Save). PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png
+and docs/img/studio_step.png."""
 
 from __future__ import annotations
 
@@ -19,15 +21,18 @@ import pytest
 pytest.importorskip("viser")
 pytest.importorskip("playwright")
 
+import viser.transforms as vtf  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
 from poda_hw.studio.editors import POINT_HANDLE_M  # noqa: E402
+from poda_hw.studio.step import KEY_HANDLE_M, StepPanel  # noqa: E402
 from tests.test_drive import RUNNING, run_cli  # noqa: E402
 from tests.test_studio import Opened, until  # noqa: E402
 from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
 
 EDIT_SHOT = SHOT.with_name("studio_edit.png")
+STEP_SHOT = SHOT.with_name("studio_step.png")
 SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
 pytestmark = [pytest.mark.studio,
@@ -43,18 +48,18 @@ def typed(page, label: str, value: str) -> None:
     page.keyboard.press("Enter")
 
 
-def drag_x(page, studio, i: int, pixels: int) -> None:
-    """Drag the x arrow of path point i's handle `pixels` to the right with the mouse: the camera put
-    where the arrow shows (oblique, looking at it, from the right of the handle's frame), the arrow's
-    middle projected to the page (the camera's vertical field of view and aspect, viser's
-    CameraHandle). The handle's frame is where the path was last sent from (`point_in_world`)."""
+def drag_x(page, studio, at: np.ndarray, axes: np.ndarray, pixels: int, arrow_m: float = POINT_HANDLE_M) -> None:
+    """Drag the x arrow (`arrow_m` long) of the handle at `at` (3,) m in the world, its frame's axes
+    `axes` (3, 3), `pixels` to the right with the mouse: the camera put where the arrow shows
+    (oblique, looking at it, from the right of the handle's frame, as far as the arrow is long), the
+    arrow's middle projected to the page (the camera's vertical field of view and aspect, viser's
+    CameraHandle)."""
     (client,) = studio.server.get_clients().values()
     camera = client.camera
-    at, axes = studio.editors.point_in_world(i)
-    eye = at + axes @ np.array([0.0, -0.6, 0.0]) + np.array([0.0, 0.0, 0.8])
+    eye = at + (arrow_m / POINT_HANDLE_M) * (axes @ np.array([0.0, -0.6, 0.0]) + np.array([0.0, 0.0, 0.8]))
     camera.up_direction, camera.position, camera.look_at = (0.0, 0.0, 1.0), tuple(eye), tuple(at)
     page.wait_for_timeout(3000)
-    grab = at + axes @ np.array([0.6 * POINT_HANDLE_M, 0.0, 0.0])
+    grab = at + axes @ np.array([0.6 * arrow_m, 0.0, 0.0])
     f = (at - eye) / np.linalg.norm(at - eye)
     r = np.cross(f, [0.0, 0.0, 1.0])
     r /= np.linalg.norm(r)
@@ -127,13 +132,34 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 point = studio.editors.points[2]
                 seen["point_before"] = tuple(point.position)
                 for _ in range(3):      # a drag the page missed (its frame not drawn yet, on a busy machine) again
-                    drag_x(page, studio, 2, 60)
+                    drag_x(page, studio, *studio.editors.point_in_world(2), 60)
                     seen["dragged"] = until(lambda: tuple(point.position) != seen["point_before"]
                                             and studio.panels.message.content.startswith("sent path points:"), 20)
                     if seen["dragged"]:
                         break
                 seen["point_after"] = tuple(point.position)
                 seen["walked"] = until(lambda: performer(studio).applied >= 2, 120)
+                # the Step panel: the figure stood still (its handles follow it), key 3 dragged forward
+                studio.panels.send("stop")
+                seen["stood"] = until(lambda: performer(studio).state().mode == "standing", 120)
+                (step,) = [e for e in studio.extras if isinstance(e, StepPanel)]
+                page.wait_for_timeout(1000)                        # the handles' frame put at the stand
+                root = vtf.SO3(np.asarray(step.root.wxyz, float)).as_matrix()
+                key = np.asarray(step.root.position, float) + root @ np.asarray(step.handles[2].position, float)
+                for _ in range(3):
+                    drag_x(page, studio, key, root, 40, KEY_HANDLE_M)
+                    seen["stepped"] = until(lambda: studio.editors.document.figure.chain("front_left").step_keys
+                                            is not None, 20)
+                    if seen["stepped"]:
+                        break
+                seen["step_said"] = studio.panels.message.content
+                if os.environ.get("PODA_STUDIO_SCREENSHOT"):       # the leg from its side, the Step folder
+                    (client,) = studio.server.get_clients().values()
+                    aside = key + [0.11, 0.04, 0.02]                 # the leg left of the panel
+                    client.camera.position, client.camera.look_at = tuple(aside + [0.12, -0.32, 0.06]), tuple(aside)
+                    page.get_by_text("Step leg", exact=True).scroll_into_view_if_needed(timeout=60_000)
+                    page.wait_for_timeout(3000)
+                    page.screenshot(path=str(STEP_SHOT), timeout=120_000)
             finally:                    # the run ends here, before the browser closes, even when the page hung:
                 studio.panels.send("estop")             # E-STOP keeps the page (disarmed); SIGTERM ends the run
                 until(lambda: "disarmed" in studio.status(), 30)
@@ -155,8 +181,12 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     assert seen["point_after"][0] > seen["point_before"][0] + 0.05                # moved along x, in the plane
     assert seen["point_after"][1:] == pytest.approx(seen["point_before"][1:], abs=1e-9)
     assert seen["walked"] and "refused path" not in err, err
+    assert seen["stood"] and seen["stepped"], err
+    assert "chain.front_left.step = [5 key positions]: valid; taken when the saved figure is loaded again" \
+        in seen["step_said"]
     assert code == 143, err
     assert path.with_name("quad.toml.bak").read_text() == before
     assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]
+    assert load_figure(path).chain("front_left").step_keys is None            # saved before the key moved
     code, out = run_cli(["check", "-q", str(path)])
     assert code == 0, out
