@@ -147,6 +147,19 @@ def test_a_key_s_centre_and_gain_boxes_write_the_key_or_are_refused(studio):
     np.testing.assert_allclose(saved[2].foot_m, [0.0, 0.0, 0.040])
 
 
+def test_a_reference_position_edited_moves_the_key_handles_with_it(studio):
+    step, eds = studio.step, studio.editors
+    handle = eds.references["front_left"]
+    before = np.array([h.position for h in step.handles])
+    dragged(handle, np.array(handle.position) + [0.005, 0.0, 0.0], phases=("end",))
+    assert "reference_from_hip_m" in studio.lines[-1]
+    step.refresh()
+    np.testing.assert_allclose(np.array([h.position for h in step.handles]), before + [0.005, 0.0, 0.0], atol=1e-6)
+    dragged(handle, np.array(handle.position) - [0.005, 0.0, 0.0], phases=("end",))
+    step.refresh()
+    np.testing.assert_allclose(np.array([h.position for h in step.handles]), before, atol=1e-6)
+
+
 def test_another_leg_chosen_shows_its_keys_in_its_section(studio):
     step, eds = studio.step, studio.editors
     step.leg.value = "rear_right"           # a mirror of rear_left, a copy of front_left: its step mirrored

@@ -94,6 +94,7 @@ class StepPanel:
         self.curve: Any = None
         self.handles: list[Any] = []
         self.boxes: list[Any] = []
+        self.shown = np.zeros((0, 3))          # the key positions the handles show (N, 3) m
         self.dragging = False
         with server.gui.add_folder("Step") as self.folder:
             server.gui.add_markdown("Key leg positions of a leg's step: drag a key's handle (m, in the leg's "
@@ -115,20 +116,24 @@ class StepPanel:
         engine's."""
         return list(self.chain.step_keys or self.defaults[self.leg.value])
 
+    def where(self) -> np.ndarray:
+        """(N, 3) the chosen leg's key positions in its section (m): what the handles show."""
+        return np.asarray(self.chain.reference_in_parent, float) + np.array([k.foot_m for k in self.keys()])
+
     def show(self) -> None:
         """The chosen leg's handles, curve, key list and boxes, from the document."""
         for h in self.handles:
             h.remove()
         keys, chain = self.keys(), self.chain
-        ref = np.asarray(chain.reference_in_parent, float)
-        self.handles = [self._handle(i, ref + k.foot_m) for i, k in enumerate(keys)]
+        self.shown = self.where()
+        self.handles = [self._handle(i, at) for i, at in enumerate(self.shown)]
         options = [str(i + 1) for i in range(len(keys))]
         chosen = self.key.value if self.key.value in options else options[0]
+        self._boxes(chain)
         self.key.options = options
         self.key.value = chosen
-        self._boxes(chain)
         self._draw_curve(keys)
-        self.pose_at(int(chosen) - 1, ref + keys[int(chosen) - 1].foot_m)
+        self.pose_at(int(chosen) - 1, self.shown[int(chosen) - 1])
 
     def _leg_chosen(self) -> None:
         self.show()
@@ -141,9 +146,16 @@ class StepPanel:
             self.pose_at(i, np.asarray(self.chain.reference_in_parent, float) + self.keys()[i].foot_m)
 
     def refresh(self) -> None:
-        """Put the group at the chosen leg's section in the latest frame (not while a key is dragged)."""
+        """Put the group at the chosen leg's section in the latest frame, and the handles where the
+        document has the keys (its reference position edited, a copied leg's keys written), not while
+        a key is dragged."""
+        if self.dragging:
+            return
+        where = self.where()
+        if where.shape != self.shown.shape or not np.allclose(where, self.shown):
+            self.show()
         frame = self.frame()
-        if frame is None or self.dragging:
+        if frame is None:
             return
         fig = self.editors.document.figure
         T = np.asarray(frame.body_in_world, float) @ fig.section_poses(frame.q)[self.chain.parent]
@@ -232,6 +244,7 @@ class StepPanel:
     def _write(self, keys: list[KeyPosition]) -> bool:
         ok = self.editors.apply([(("chain", self.leg.value, "step"), step_array(self.chain, keys))])
         if ok:
+            self.shown = self.where()
             self._draw_curve(self.keys())
         return ok
 
@@ -251,7 +264,7 @@ class StepPanel:
         for b in self.boxes:
             b.remove()
         self.boxes = []
-        self._shown: dict[str, float] = {}
+        self._boxed: dict[str, float] = {}
         with self.folder:
             for j in range(chain.n):
                 c = self.server.gui.add_number(centre_label(chain, j), initial_value=0.0, step=0.1)
@@ -272,12 +285,12 @@ class StepPanel:
         centres, gains = self._values(int(self.key.value) - 1)
         for j, (c, g) in enumerate(zip(self.boxes[0::2], self.boxes[1::2])):
             for box, v in ((c, centres[j]), (g, gains[j])):
-                self._shown[box.label] = float(v)       # first: the update it makes is no edit
+                self._boxed[box.label] = float(v)       # first: the update it makes is no edit
                 box.value = float(v)
 
     def _edited(self, j: int, what: str, box: Any) -> Callable[[Any], None]:
         def changed(_: Any) -> None:
-            if float(box.value) == self._shown.get(box.label):
+            if float(box.value) == self._boxed.get(box.label):
                 return
             i = int(self.key.value) - 1
             centres, gains = self._values(i)
@@ -289,8 +302,8 @@ class StepPanel:
                 gains[j] = float(box.value)
                 ok = self.set_key(i, gains=gains)
             if ok:
-                self._shown[box.label] = float(box.value)
+                self._boxed[box.label] = float(box.value)
                 self.pose_at(i, chain.reference_in_parent + self.keys()[i].foot_m)
             else:
-                box.value = self._shown[box.label]
+                box.value = self._boxed[box.label]
         return changed
