@@ -160,6 +160,27 @@ def test_a_reference_position_edited_moves_the_key_handles_with_it(studio):
     np.testing.assert_allclose(np.array([h.position for h in step.handles]), before, atol=1e-6)
 
 
+def test_keys_added_and_deleted_and_the_last_two_kept(studio):
+    step, eds, lines = studio.step, studio.editors, studio.lines
+    step.leg.value = "rear_left"                    # a copy of front_left: its keys inherited until written
+    inherited = [k.foot_m for k in eds.document.figure.chain("rear_left").step_keys]
+    step.key.value = "3"
+    step.add_key.value = True                                          # the click
+    keys = eds.document.figure.chain("rear_left").step_keys
+    assert len(keys) == len(step.handles) == 6 and step.key.value == "4" and "not taken live" in lines[-1]
+    np.testing.assert_allclose(keys[3].foot_m, 0.5 * (inherited[2] + inherited[3]))
+    assert len(eds.document.figure.chain("front_left").step_keys) == 5          # its own, unchanged
+    for n in (5, 4, 3, 2):
+        step.delete_key.value = True
+        assert len(eds.document.figure.chain("rear_left").step_keys) == len(step.handles) == n
+    before = eds.document.text
+    step.delete_key.value = True
+    assert "chain[2].step: a step needs at least 2 key positions, got 1" in lines[-1]
+    assert eds.document.text == before and len(step.handles) == 2
+    eds.document = eds.document.edit(("chain", "rear_left", "step"), None)      # rear_left a copy again
+    step.leg.value = "front_left"
+
+
 def test_another_leg_chosen_shows_its_keys_in_its_section(studio):
     step, eds = studio.step, studio.editors
     step.leg.value = "rear_right"           # a mirror of rear_left, a copy of front_left: its step mirrored

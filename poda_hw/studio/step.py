@@ -6,9 +6,9 @@ Support and Transfer Trajectories*) — each edit tried on the editors' document
     step = StepPanel(server, editors, keys, frame=lambda: studio.latest)   # keys: {leg: [KeyPosition]}
     step.refresh()         # the display thread: the handles follow the leg's section
 
-*Step* folder, stable labels: `Step leg` (the leg edited), `Key` (its key positions, 1 … N), and for
-the chosen key one box per joint: `Centre JOINT (deg)` (m for a prismatic joint) and
-`Gain JOINT (0–1)`.
+*Step* folder, stable labels: `Step leg` (the leg edited), `Key` (its key positions, 1 … N), `Add key`
+(half-way after the chosen one), `Delete key` (the chosen; two stay), and for the chosen key one box
+per joint: `Centre JOINT (deg)` (m for a prismatic joint) and `Gain JOINT (0–1)`.
 In the view, a handle per key position (`/editors/step/key/I`, moved in 3D) in the leg's section
 frame, which follows the walking figure; the leg drawn (blue) in IK at the key moved (`solve_ik`
 from its reference posture, under the key's centre angles and gains, eq. 6) while it moves, and the
@@ -23,6 +23,7 @@ goes back and nothing changes. A walking engine takes no new step live (`live.re
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -96,14 +97,19 @@ class StepPanel:
         self.boxes: list[Any] = []
         self.shown = np.zeros((0, 3))          # the key positions the handles show (N, 3) m
         self.dragging = False
+        self._lock = threading.RLock()
         with server.gui.add_folder("Step") as self.folder:
             server.gui.add_markdown("Key leg positions of a leg's step: drag a key's handle (m, in the leg's "
                                     "section); the leg follows in IK. Kept for Save, taken at the next run "
                                     "(a walking engine takes no new step live).")
             self.leg: Any = server.gui.add_dropdown("Step leg", options=legs, initial_value=legs[0])
             self.key: Any = server.gui.add_dropdown("Key", options=["1"], initial_value="1")
+            self.add_key = server.gui.add_button("Add key")
+            self.delete_key = server.gui.add_button("Delete key")
         self.leg.on_update(lambda _: self._leg_chosen())
         self.key.on_update(lambda _: self._key_chosen())
+        self.add_key.on_click(lambda _: self.insert_key(int(self.key.value) - 1))
+        self.delete_key.on_click(lambda _: self.remove_key(int(self.key.value) - 1))
         self.show()
 
     # -- what is shown -------------------------------------------------------------------------
@@ -122,6 +128,10 @@ class StepPanel:
 
     def show(self) -> None:
         """The chosen leg's handles, curve, key list and boxes, from the document."""
+        with self._lock:              # from the page's callbacks and the display thread (refresh)
+            self._show()
+
+    def _show(self) -> None:
         for h in self.handles:
             h.remove()
         keys, chain = self.keys(), self.chain
@@ -151,9 +161,10 @@ class StepPanel:
         a key is dragged."""
         if self.dragging:
             return
-        where = self.where()
-        if where.shape != self.shown.shape or not np.allclose(where, self.shown):
-            self.show()
+        with self._lock:
+            where = self.where()
+            if where.shape != self.shown.shape or not np.allclose(where, self.shown):
+                self._show()
         frame = self.frame()
         if frame is None:
             return
@@ -240,6 +251,25 @@ class StepPanel:
         k = keys[i]
         keys[i] = KeyPosition(k.foot_m, k.centers if centers is None else centers, k.gains if gains is None else gains)
         return self._write(keys)
+
+    def insert_key(self, i: int) -> None:
+        """A key added after key i, half-way to the next (after the last: between it and the one
+        before), with the leg's own centre angles and gains, and chosen; refused, said."""
+        keys = self.keys()
+        j = min(i, len(keys) - 2)
+        foot = 0.5 * (keys[j].foot_m + keys[j + 1].foot_m)
+        if self.pose_at(j, self.chain.reference_in_parent + foot)[1] > REACH_TOL_M:
+            self.editors.say(f"refused: {self._where(j + 1, 'foot_m')}: a key half-way is out of the leg's reach")
+        elif self._write(keys[:j + 1] + [KeyPosition(foot)] + keys[j + 1:]):
+            self.show()
+            self.key.value = str(j + 2)
+
+    def remove_key(self, i: int) -> None:
+        """Key i removed (the loader keeps two at least: refused, said)."""
+        keys = self.keys()
+        if self._write(keys[:i] + keys[i + 1:]):
+            self.show()
+            self.key.value = str(max(i, 1))
 
     def _write(self, keys: list[KeyPosition]) -> bool:
         ok = self.editors.apply([(("chain", self.leg.value, "step"), step_array(self.chain, keys))])
