@@ -66,6 +66,7 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
     from ..studio.document import FigureDocument
     from ..studio.physics import PhysicsPanel
     from ..studio.servos import ServoPanel
+    from ..studio.step import StepPanel, walked_keys
     drive = prepare(args, signals)
     engine = drive.engine
     telemetry = Telemetry(drive.rig) if drive.rig is not None else None
@@ -78,7 +79,9 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
         return arms[0]
     def physics_panel(s) -> PhysicsPanel:             # the preview of the present settings
         return PhysicsPanel(s.server, s.say, lambda: PhysicsJob(present_args(args, now.state(), engine.figure)))
-    extras = [arm_panel, physics_panel]
+    def step_panel(s) -> StepPanel:                   # the walked legs' key positions, the handles following
+        return StepPanel(s.server, s.editors, walked_keys(engine), lambda: s.latest)
+    extras = [arm_panel, physics_panel, step_panel]
     if telemetry is not None:
         extras.append(lambda s: ServoPanel(s.server, telemetry.rows))
     host, port = args.http
@@ -86,7 +89,8 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
                           postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
                           period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras,
                           document=FigureDocument.load(engine.figure.source), gait=lambda: now.state().gait,
-                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token)
+                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token,
+                          timing=lambda: (now.state().period_s, now.state().duty))
     arm = arms[0]
     stream = {"telemetry": telemetry, "emulated": emulated} if drive.rig is not None else {}
     end_at = time.perf_counter() + args.seconds if args.seconds and math.isfinite(args.seconds) else math.inf
