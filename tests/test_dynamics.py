@@ -183,6 +183,19 @@ def test_yaw_follows_the_circle_when_mid_stances_fall_on_frame_boundaries():
     assert yaw[-1] - yaw[0] > 0.3
 
 
+@pytest.mark.parametrize("fig_name", ["poda_quadruped", "servo_quadruped"])
+def test_on_a_circle_the_yaw_has_no_steady_lag_behind_the_motion(fig_name):
+    # the legs' mid-stances before frame 0 commit no turn (the figure stood): committed, their pushes
+    # were lost and only their restores integrated, a lasting yaw-rate deficit — on the 1 m circle a
+    # steady lag of 8.9° (PODA's walk) and 2.3° (the servo quadruped's) behind the velocity's heading
+    eng = Engine(figure(fig_name), path="circle:1.0")
+    per = int(round(eng.gait.period_s * eng.rate_hz))
+    ks = range(3 * per, 5 * per)
+    err = [(eng.body.yaw(k) - np.arctan2(*eng.body.velocity(k)[::-1]) + np.pi) % (2 * np.pi) - np.pi for k in ks]
+    assert abs(np.degrees(np.mean(err))) <= 0.5
+    assert eng.body.yaw(5 * per) - eng.body.yaw(3 * per) > 0.1          # it turns
+
+
 @pytest.mark.parametrize("kinematic", [False, True], ids=["dynamics", "kinematic"])
 def test_the_spine_bends_with_the_turn_and_joins_the_sections_by_ik(kinematic):
     fig = figure("poda_quadruped")

@@ -247,15 +247,17 @@ class DynamicBody(BodyModel):
         reach = np.where(cyc[:, :, 0] <= t_end, cyc[:, :, 3], -np.inf).max()
         self._ensure_translation(int(np.ceil(reach / self.dt)) + 2)
         vel = self._trans.rows("v", self._trans.base, self._trans.top)
-        if self._trans.base > 0:
-            # walking again after a stop (`resumed`): a mid-stance before the first frame of its own
-            # (a gait change made while starting moved it) commits nothing — the stance turned the body
-            # until then, and the body's velocity there is not this model's
-            first = self._trans.base * self.dt
-            for i in range(len(self._committed)):
-                t_mid = self.schedule.cycle_at(i, top * self.dt).t_mid
-                if t_mid < first - 1e-9:
-                    self._committed[i] = max(self._committed[i], t_mid)
+        # a mid-stance before the model's first frame commits nothing: at the start the figure stood
+        # (frames before 0 are at rest), after a stop (`resumed`; a gait change made while starting
+        # may have moved it) the stance turned the body until then and its velocity there is not this
+        # model's. Committed, a cycle whose push was before the first frame would integrate only its
+        # restore: a lasting yaw-rate deficit, −α·push, and on a circle a steady lag behind the
+        # velocity's heading (the PODA walk: 8.9°, servo_quadruped's walk 2.3°)
+        first = self._trans.base * self.dt
+        for i in range(len(self._committed)):
+            t_mid = self.schedule.cycle_at(i, top * self.dt).t_mid
+            if t_mid < first - 1e-9:
+                self._committed[i] = max(self._committed[i], t_mid)
         rows = self._yaws.append(n)
         self.kernels.yaw(cyc, cnt, vel, self._trans.base, top, float(self.dt), self._ys, self._alpha_legs,
                          self._committed, rows["yaw"], rows["omega"], rows["alpha"], rows["committed"],
