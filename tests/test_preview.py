@@ -78,7 +78,7 @@ def test_physics_preview_of_the_servo_quadrupeds_default_gaits_walks_forward(gai
 @pytest.mark.parametrize("gait", [None, "trot", "bound"])
 def test_physics_preview_the_poda_animal_walks_trots_and_bounds_on_its_derived_actuators(gait):
     """The paper's animal (25 kg of sections, 63 joints) on actuators sized to it (no servos named,
-    margin 5): its walk (library duty 0.75, 1 s), its trot (duty 0.6, 0.8 s) and its bound (duty
+    margin 5): its walk (library duty 0.75, 1 s), its trot (duty 0.75, 0.9 s) and its bound (duty
     0.6, 0.4 s) carry it 2 m straight ahead within the physics table's bar: ≥ 90 % of the commanded
     distance, heading within 10°, upright. (On actuators of the XL430's 1.5 N·m it fell at once; on
     the library's duty-0.5 trot it tips over its diagonal; at margin 2 or the library's duty-0.35
