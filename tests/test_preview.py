@@ -91,6 +91,19 @@ def test_physics_preview_the_poda_animal_walks_trots_and_bounds_on_its_derived_a
     assert rep.min_upright > 0.8 and not rep.fell
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("gait", [None, "trot"])
+def test_physics_preview_the_poda_animal_walks_and_trots_the_circle_closed_loop(gait):
+    """The physics table's PODA rows on circle:1.0 (closed loop, bench/physics_table.py): the walk
+    within 10° of the path's tangent (10.3° while the yaw lagged its velocity by 8.9°), the trot
+    (duty 0.75, 0.9 s) without a fall (at duty 0.6, 0.8 s it rolled outward and fell at 61 %)."""
+    eng = Engine(load_figure("poda_quadruped"), gait=gait, path="circle:1.0")
+    rep = physics_preview(eng, 2.0 / eng.gait.speed_mps, closed_loop=True, stop_when_fallen=True)
+    assert rep.commanded_distance_m > 1.9 and rep.distance_ratio >= 0.9
+    assert max(rep.heading_error_deg, rep.path_heading_error_deg) <= 10
+    assert rep.min_upright > 0.8 and not rep.fell
+
+
 def test_physics_preview_servos_too_weak_let_the_body_sink():
     """With 1 % of the servos' torque the legs fold onto their joint limits: the body sinks far below
     its standing height (what the fall test looks at, with uprightness)."""
