@@ -78,7 +78,7 @@ def test_physics_preview_of_the_servo_quadrupeds_default_gaits_walks_forward(gai
 @pytest.mark.parametrize("gait", [None, "trot", "bound"])
 def test_physics_preview_the_poda_animal_walks_trots_and_bounds_on_its_derived_actuators(gait):
     """The paper's animal (25 kg of sections, 63 joints) on actuators sized to it (no servos named,
-    margin 5): its walk (library duty 0.75, 1 s), its trot (duty 0.6, 0.8 s) and its bound (duty
+    margin 5): its walk (library duty 0.75, 1 s), its trot (duty 0.75, 0.9 s) and its bound (duty
     0.6, 0.4 s) carry it 2 m straight ahead within the physics table's bar: ≥ 90 % of the commanded
     distance, heading within 10°, upright. (On actuators of the XL430's 1.5 N·m it fell at once; on
     the library's duty-0.5 trot it tips over its diagonal; at margin 2 or the library's duty-0.35
@@ -88,6 +88,19 @@ def test_physics_preview_the_poda_animal_walks_trots_and_bounds_on_its_derived_a
     assert rep.commanded_distance_m > 1.8                 # (the bound's body starts from rest: 1.86 m)
     assert 0.9 < rep.distance_ratio < 1.3
     assert max(rep.heading_error_deg, rep.path_heading_error_deg) < 10
+    assert rep.min_upright > 0.8 and not rep.fell
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("gait", [None, "trot"])
+def test_physics_preview_the_poda_animal_walks_and_trots_the_circle_closed_loop(gait):
+    """The physics table's PODA rows on circle:1.0 (closed loop, bench/physics_table.py): the walk
+    within 10° of the path's tangent (10.3° while the yaw lagged its velocity by 8.9°), the trot
+    (duty 0.75, 0.9 s) without a fall (at duty 0.6, 0.8 s it rolled outward and fell at 61 %)."""
+    eng = Engine(load_figure("poda_quadruped"), gait=gait, path="circle:1.0")
+    rep = physics_preview(eng, 2.0 / eng.gait.speed_mps, closed_loop=True, stop_when_fallen=True)
+    assert rep.commanded_distance_m > 1.9 and rep.distance_ratio >= 0.9
+    assert max(rep.heading_error_deg, rep.path_heading_error_deg) <= 10
     assert rep.min_upright > 0.8 and not rep.fell
 
 
