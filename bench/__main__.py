@@ -234,7 +234,7 @@ def main(argv=None) -> int:
         results["cold"] = cold_start.run(1 if args.quick else 3, cold=not args.quick)
     if "live" in only:
         print("live latency, OSC message to the servos' goals:", flush=True)
-        results["live"] = osc_latency.run(8 if args.quick else 20)
+        results["live"] = osc_latency.run(8 if args.quick else 20, realtime=10)   # SCHED_FIFO: load
     if "ik" in only:
         from . import ik_step
         print("leg IK step, PODA animal:", flush=True)

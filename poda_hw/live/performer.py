@@ -32,7 +32,7 @@ command costs the stream no slot (and no bus watchdog), at the price of its late
 A consumer behind (`unsent`, `offer`: the live frame source computed apart, `poda_hw.live.apart`, holds
 frames the performer handed out but it has not sent): a command is prepared for a frame counted from the
 consumer's first unsent frame (OFFER_FRAMES more for the offer's round trip), from a snapshot kept of the
-block it falls in (KEPT_BASES blocks back); once prepared its first block is offered to the consumer,
+block it falls in (kept back to the consumer's unsent frame); once prepared its first block is offered to the consumer,
 and taken (the frames handed out since dropped there) it is adopted from that frame, handed out again
 from there; not taken (the consumer sent that frame meanwhile), it is prepared again further ahead.
 
@@ -143,9 +143,8 @@ MAX_TRIES = 4
 FIRST_COST_S = 0.1
 LEAD_MARGIN = 1.5
 #: with a consumer behind the performer (`offer`): the frames more a command is prepared ahead for, its
-#: offer's round trip (the consumer answers before its next frame); the snapshots kept back
+#: offer's round trip (the consumer answers before its next frame)
 OFFER_FRAMES = 2
-KEPT_BASES = 4
 
 
 class _Refused(PodaError):
@@ -259,7 +258,9 @@ class Performer:
         #: frames already handed out — whether it took them (had not sent frame k yet); None: none
         self.unsent: int | None = None
         self.offer: Callable[[int, list[Frame], Engine], bool] | None = None
-        self._bases: collections.deque[tuple[int, Engine]] = collections.deque(maxlen=KEPT_BASES)
+        #: with a consumer behind: (k0, snapshot at frame k0) of the blocks of this walk from the one
+        #: the consumer's first unsent frame is in
+        self._bases: collections.deque[tuple[int, Engine]] = collections.deque()
         self.limit = frames
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
@@ -602,6 +603,8 @@ class Performer:
         self._k0, self._pos = plan.k, 0
         if self.offer is not None:
             self._bases.append((plan.k, plan.base))
+            while len(self._bases) > 1 and self._bases[1][0] <= (self.unsent or 0):
+                self._bases.popleft()        # no command is prepared before the consumer's unsent frame
 
     def _new_walk(self) -> None:
         """The walk changed (a command took effect): a background job prepared before is prepared again,
