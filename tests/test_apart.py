@@ -21,26 +21,31 @@ from poda_hw.live.performer import Performer, SpeedCheck
 from poda_hw.locomotion.engine import Engine
 from tests.test_performer import commands_of
 
-RATE = 100.0
+RATE = 50.0
+PERIOD_S = 2.5          # as tests/test_performer.py walks dxl_quadruped's servos
 BLOCK = 16              # poda drive's LIVE_BLOCK_FRAMES
-PACE_S = 0.01           # the consumer takes a frame as the stream would
+#: the consumer takes a frame every 40 ms (a 50 Hz stream on a machine 2x slower): the lead a command
+#: is prepared for (frames at 50 Hz per second it takes) then holds on a loaded machine, and a retry's too
+PACE_S = 0.04
 
 
 @pytest.mark.slow
 def test_a_command_takes_effect_inside_the_frames_computed_ahead_and_the_frames_rerun(monkeypatch):
-    monkeypatch.setattr(apart, "AHEAD_S", 1.0)     # 100 frames ahead: a command's lead (~10) falls inside
+    monkeypatch.setattr(apart, "AHEAD_S", 4.0)     # 200 frames ahead: a command's lead (~10) falls inside
     rig = load_rig("dxl_quadruped")
     fig = rig.figure
     rec = Recorder(fig.joint_names, fig.leg_names, RATE)
-    p = Performer(Engine(fig, rate_hz=RATE, block_frames=BLOCK), Inbox(), SpeedCheck(Safety(rig, RATE)),
-                  recorder=rec, driven=rig.driven, background=True)
+    engine = Engine(fig, period=PERIOD_S, rate_hz=RATE, block_frames=BLOCK)
+    p = Performer(engine, Inbox(), SpeedCheck(Safety(rig, RATE)), recorder=rec, driven=rig.driven, background=True)
     q = []
     with apart.Apart(p) as frames:
         t0 = time.perf_counter()
-        for i, frame in zip(range(1000), frames):   # until 50 frames after the command's (a loaded machine
+        for i, frame in zip(range(400), frames):    # until 50 frames after the command's (a loaded machine
             assert frame.index == i                  # prepares it in seconds, tried again further ahead)
             q.append(frame.q.copy())
             if i == 30:
+                time.sleep(2.0)                      # the child fills its look-ahead meanwhile
+                t0 = time.perf_counter() - (i + 1) * PACE_S
                 frames.inbox.put(Command.make("speed", 0.02), "api")
             if commands_of(rec) and i >= commands_of(rec)[0][0] + 50:
                 break
@@ -49,7 +54,7 @@ def test_a_command_takes_effect_inside_the_frames_computed_ahead_and_the_frames_
     table = commands_of(rec)
     assert [c for _, _, c in table] == ['["speed", 0.02]'] and 31 <= table[0][0] < len(q)
     assert dropped > 0                              # the child's frames from the command's frame on, replaced
-    e = Engine(fig, rate_hz=RATE)                   # the re-run, in blocks of 64
+    e = Engine(fig, period=PERIOD_S, rate_hz=RATE)                   # the re-run, in blocks of 64
     rerun = []
     for k in range(len(q)):
         if k == table[0][0]:
