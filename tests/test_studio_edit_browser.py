@@ -182,8 +182,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
     assert seen["point_after"][1:] == pytest.approx(seen["point_before"][1:], abs=1e-9)
     assert seen["walked"] and "refused path" not in err, err
     assert seen["stood"] and seen["stepped"], err
-    assert "chain.front_left.step = [5 key positions]: valid; taken when the saved figure is loaded again" \
-        in seen["step_said"]
+    assert "sent chain.front_left.step = [5 key positions]: taken live" in seen["step_said"]
     assert code == 143, err
     assert path.with_name("quad.toml.bak").read_text() == before
     assert list(load_figure(path).gaits["walk"].phase) == [0.0, 0.45, 0.25, 0.75]

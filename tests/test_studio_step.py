@@ -105,7 +105,12 @@ def test_a_key_dragged_moves_the_leg_in_ik_and_writes_the_step_an_engine_walks(s
     np.testing.assert_allclose(step.ghost.batched_positions[-1], 0.5 * (pts[0, -3] + pts[0, -1]), atol=1e-9)
     dragged(step.handles[2], higher, phases=("end",))
     assert not step.dragging
-    assert "[chain] is not taken live" in lines[-1] and inbox.take() == []    # kept for Save
+    assert lines[-1].endswith(": taken live")                          # sent as the live figure command
+    sent = [item.command for item in inbox.take()]
+    assert [c.kind for c in sent] == ["figure"] and sent[0].args[0] == eds.document.text
+    walking = copy.deepcopy(studio.engine)
+    apply(walking, sent[0])                                            # the walking engine takes it
+    assert walking.plan.steps[0].height_m == pytest.approx(0.040, abs=1e-3)
     keys = eds.document.figure.chain("front_left").step_keys
     np.testing.assert_allclose(keys[2].foot_m, [0.0, 0.0, 0.040], atol=1e-9)
     assert eds.document.get(("chain", "front_left", "step"))[2] == {"foot_m": [0.0, 0.0, 0.04]}
@@ -133,7 +138,7 @@ def test_a_key_s_centre_and_gain_boxes_write_the_key_or_are_refused(studio):
     assert lines[-1].startswith("refused: ") and "chain[0].step[0].gains: every gain must be in [0, 1]" in lines[-1]
     assert gain.value == pytest.approx(0.2) and eds.document.figure.chain("front_left").step_keys[0].gains is None
     step.boxes[0].value = 10.0                                        # Centre abduct (deg)
-    assert "not taken live" in lines[-1]
+    assert lines[-1].endswith(": taken live")
     k = eds.document.figure.chain("front_left").step_keys[0]
     np.testing.assert_allclose(k.centers, np.radians([10.0, -35.0, 70.0]))
     assert eds.document.get(("chain", "front_left", "step"))[0]["centers"] == [10.0, -35.0, 70.0]
@@ -167,7 +172,7 @@ def test_keys_added_and_deleted_and_the_last_two_kept(studio):
     step.key.value = "3"
     step.add_key.value = True                                          # the click
     keys = eds.document.figure.chain("rear_left").step_keys
-    assert len(keys) == len(step.handles) == 6 and step.key.value == "4" and "not taken live" in lines[-1]
+    assert len(keys) == len(step.handles) == 6 and step.key.value == "4" and lines[-1].endswith(": taken live")
     np.testing.assert_allclose(keys[3].foot_m, 0.5 * (inherited[2] + inherited[3]))
     assert len(eds.document.figure.chain("front_left").step_keys) == 5          # its own, unchanged
     for n in (5, 4, 3, 2):

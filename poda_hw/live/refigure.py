@@ -2,17 +2,23 @@
 walking engine where the engine can take it smoothly.
 
     refigure(engine, text)      # PodaError (one line, why) and the engine as it was, or taken
+    not_live(old_text, text)    # what of an edit a walking engine cannot take: [] when all of it
 
 The text is loaded by the figure loader (`poda check`'s) under the engine's file name, so a refusal
-names that file, its line and key. What the engine takes live is the figure's `[gaits]` (a gait's
-phases, duty, period, …): the engine's figure becomes the new one (its sections and chains the
-objects the engine's tables are built on, shared), and when the gait being walked is
-one whose table changed, `Engine.command(gait=NAME)` walks into its new timing — each leg at its next
-mid-stance, the body's height cross-fading over FADE_PERIODS (eq. 12–13), the whole change walked
-through first, as any gait change. A change anywhere else (the sections, the chains and their
-reference positions, `[dynamics]`, the postures, …) would need a new walk plan, body model and IK
-tables mid-walk, which the engine has no smooth way into yet: it is refused, naming the tables, and
-taken when the figure is loaded again (the studio's Save, then a new run).
+names that file, its line and key. What the engine takes live:
+- the figure's `[gaits]` (a gait's phases, duty, period, …): when the gait being walked is one whose
+  table changed, `Engine.command(gait=NAME)` walks into its new timing — each leg at its next
+  mid-stance, the body's height cross-fading over FADE_PERIODS (eq. 12–13), the whole change walked
+  through first, as any gait change;
+- the legs' steps (a `[[chain]]`'s `step`: key leg positions, their centre angles and gains, and
+  the copies that inherit them): `locomotion.refit.restep` — each leg at its next lift-off, a
+  transfer in flight keeping the step it began with, checked and walked through as a gait change.
+The engine's figure becomes the new one (its sections and chains the objects the engine's tables are
+built on, shared: a chain's `step_keys` stay those of the start, the walked steps are
+`engine.plan.steps`). A change anywhere else (the sections, a chain's joints, its reference position,
+`[dynamics]`, the postures, …) would need a new body model or IK tables mid-walk, which the engine has
+no smooth way into yet: it is refused, naming what changed, and taken when the figure is loaded again
+(the studio's Save, then a new run).
 """
 
 from __future__ import annotations
@@ -22,13 +28,18 @@ import tomllib
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from ..config.schema import Source
 from ..errors import ConfigError, PodaError
 from ..figure.loader import figure_from_source
 from ..figure.model import Figure
+from ..locomotion.refit import restep
+from ..locomotion.step import KeyPosition, Step
 
-#: the top-level tables of a figure file a walking engine takes live
-LIVE_TABLES = frozenset({"gaits"})
+#: the top-level tables of a figure file a walking engine takes live, and the keys of a [[chain]]
+LIVE_TABLES = frozenset({"gaits", "chain"})
+LIVE_CHAIN_KEYS = frozenset({"step"})
 
 
 def changed_tables(old_text: str, new_text: str) -> list[str]:
@@ -36,6 +47,20 @@ def changed_tables(old_text: str, new_text: str) -> list[str]:
     aside), sorted."""
     old, new = tomllib.loads(old_text), tomllib.loads(new_text)
     return sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+
+
+def not_live(old_text: str, new_text: str) -> list[str]:
+    """What changed between two figure files' texts that a walking engine cannot take live (module
+    doc): `[TABLE]` for a table, `chain.NAME.KEY` for a chain's key, `[[chain]] added or removed`."""
+    old, new = tomllib.loads(old_text), tomllib.loads(new_text)
+    out = [f"[{k}]" for k in changed_tables(old_text, new_text) if k not in LIVE_TABLES]
+    a, b = old.get("chain", []), new.get("chain", [])
+    if [c.get("name") for c in a] != [c.get("name") for c in b]:
+        return out + ["[[chain]] added, removed or renamed"]
+    for c, d in zip(a, b):
+        out += [f"chain.{c.get('name')}.{k}" for k in sorted(c.keys() | d.keys())
+                if k not in LIVE_CHAIN_KEYS and c.get(k) != d.get(k)]
+    return out
 
 
 def loaded(text: str, name: str) -> Figure:
@@ -47,29 +72,57 @@ def loaded(text: str, name: str) -> Figure:
         raise PodaError(f"{e.problems[0]}{more}") from None
 
 
+def _same_keys(a: list[KeyPosition] | None, b: list[KeyPosition] | None) -> bool:
+    def same(x: np.ndarray | None, y: np.ndarray | None) -> bool:
+        return x is y if x is None or y is None else np.array_equal(x, y)
+    if a is None or b is None:
+        return a is b
+    return len(a) == len(b) and all(same(p.foot_m, q.foot_m) and same(p.centers, q.centers)
+                                    and same(p.gains, q.gains) for p, q in zip(a, b))
+
+
+def new_steps(engine: Any, old: Figure, fresh: Figure) -> tuple[Step, ...] | None:
+    """The steps the engine walks with `fresh`'s legs' keys (`old` the figure of the engine's text),
+    the walked one kept where a leg's keys are the same; None when none changed. PodaError for a leg
+    whose own step is removed (its default step is built at the start, from the first stroke)."""
+    steps, changed = list(engine.plan.steps), False
+    for i, (c, was, now) in enumerate(zip(engine.legs, old.legs, fresh.legs)):
+        if _same_keys(was.step_keys, now.step_keys):
+            continue
+        if now.step_keys is None:
+            raise PodaError(f"figure: chain {c.name}'s step removed; a walking engine keeps its step until the "
+                            f"figure is loaded again (its default step is built at the start): Save, then a new run")
+        steps[i], changed = Step(now.step_keys, c.center, c.gain), True
+    return tuple(steps) if changed else None
+
+
 def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None, watch_s: float = 0.0) -> bool:
     """Take the figure file `text` into `engine` (module doc) from the next frame, or raise PodaError
     and leave it as it was; whether the engine walked the change through under `watch` (as
     `commands.apply` says)."""
     old = engine.figure
     fresh = loaded(text, old.source)
-    changed = changed_tables(old.text, text)
-    fixed = [k for k in changed if k not in LIVE_TABLES]
+    fixed = not_live(old.text, text)
     if fixed:
-        raise PodaError(f"figure: {', '.join(f'[{k}]' for k in fixed)} changed; a walking engine takes only "
-                        f"[gaits] edits live (the rest when the figure is loaded again: Save, then a new run)")
+        raise PodaError(f"figure: {', '.join(fixed)} changed; a walking engine takes only [gaits] and the legs' "
+                        f"steps live (the rest when the figure is loaded again: Save, then a new run)")
+    steps = new_steps(engine, loaded(old.text, old.source), fresh) if "chain" in changed_tables(old.text, text) \
+        else None
     name = engine.gait.name
-    old_gaits = tomllib.loads(old.text).get("gaits", {})
-    new_gaits = tomllib.loads(text).get("gaits", {})
+    retimed = tomllib.loads(old.text).get("gaits", {}).get(name) != tomllib.loads(text).get("gaits", {}).get(name)
     new = copy.copy(old)               # the sections and chains shared: the engine's tables are built on them
     new.text, new.gaits, new.gait_walks = text, fresh.gaits, fresh.gait_walks
-    engine.figure = new
-    if old_gaits.get(name) == new_gaits.get(name):
-        return False
     walk = {"watch": watch, "watch_s": watch_s} if watch is not None else {}
+    saved = copy.deepcopy(engine) if steps is not None and retimed else None    # two changes: undone together
+    engine.figure = new
     try:
-        engine.command(gait=name, **walk)
+        if steps is not None:
+            restep(engine, steps, watch, watch_s)
+        if retimed:
+            engine.command(gait=name, **walk)
     except BaseException:
+        if saved is not None:
+            vars(engine).update(vars(saved))
         engine.figure = old
         raise
-    return bool(walk)
+    return bool(walk) and (retimed or steps is not None)

@@ -21,8 +21,9 @@ path files (`slalom`), and the control points of a path through them as handles 
 `points:x,y;...@s,v;...`, walked from where the body is); and `Save`.
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
-back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
-poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`, a reference position) stays in the
+back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`, a leg's
+step: poda_hw.live.refigure) is sent, "taken live"; one it cannot (`[dynamics]`, a reference position)
+stays in the
 document, saying so: it is taken when the saved figure is loaded again. When the engine refuses a
 figure command (its walk-through fails: `refused_line`), the document goes back to what it was
 before that edit.
@@ -43,7 +44,7 @@ from ..errors import PodaError
 from ..figure.loader import shipped
 from ..live.commands import Command
 from ..live.inbox import Inbox
-from ..live.refigure import LIVE_TABLES, changed_tables
+from ..live.refigure import not_live
 from ..locomotion.engine import Frame
 from ..locomotion.gait import named_gait
 from ..locomotion.path import parse_path
@@ -268,14 +269,14 @@ class Editors:
         if new.text == self.document.text:
             return True
         old, self.document = self.document, new
-        changed = changed_tables(old.text, new.text)
-        if set(changed) <= LIVE_TABLES:
+        fixed = not_live(old.text, new.text)
+        if not fixed:
             self._sent.append(old)
             self.inbox.put(Command.make("figure", new.text), SOURCE)
-            self.say(f"sent {what}")
+            self.say(f"sent {what}: taken live")
         else:
             self.say(f"{what}: valid; taken when the saved figure is loaded again "
-                     f"({', '.join(f'[{k}]' for k in changed)} is not taken live)")
+                     f"({', '.join(fixed)} is not taken live)")
         return True
 
     def refused_line(self, line: str) -> None:

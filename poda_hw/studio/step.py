@@ -17,8 +17,8 @@ written: every key's `foot_m` (m, from the reference foot position in the sectio
 centres and gains a key has of its own. A leg the file gives no step starts from the one the engine
 walks (`keys`: its default five, `step.default_keys`). A key the leg cannot reach (IK residual over
 REACH_TOL_M) or a value the loader refuses shows its one line (file, line, key), the handle or box
-goes back and nothing changes. A walking engine takes no new step live (`live.refigure`: only
-`[gaits]`): an accepted step is kept in the document, taken when the saved figure is loaded again.
+goes back and nothing changes. An accepted step is sent as the live `figure` command: a walking
+engine takes it live (`live.refigure`, `locomotion.refit`), each leg at its next lift-off.
 """
 
 from __future__ import annotations
@@ -100,8 +100,8 @@ class StepPanel:
         self._lock = threading.RLock()
         with server.gui.add_folder("Step") as self.folder:
             server.gui.add_markdown("Key leg positions of a leg's step: drag a key's handle (m, in the leg's "
-                                    "section); the leg follows in IK. Kept for Save, taken at the next run "
-                                    "(a walking engine takes no new step live).")
+                                    "section); the leg follows in IK. Let go, the walking figure takes the "
+                                    "step live, each leg at its next lift-off.")
             self.leg: Any = server.gui.add_dropdown("Step leg", options=legs, initial_value=legs[0])
             self.key: Any = server.gui.add_dropdown("Key", options=["1"], initial_value="1")
             self.add_key = server.gui.add_button("Add key")

@@ -1,0 +1,137 @@
+"""Figure edits a walking engine takes live (the live `figure` command, poda_hw/live/refigure.py; the
+change path, poda_hw/locomotion/refit.py): a leg's step — its key leg positions with their centre
+angles and gains — walked by each leg from its next lift-off (a transfer in flight keeps its step),
+the frames then those of a fresh engine on the edited figure; a refused edit leaves the frames
+exactly as they were; a performance with a `figure` command re-runs to its recorded frames."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from poda_hw.bridge.recording import Recorder, load
+from poda_hw.errors import PodaError
+from poda_hw.live.commands import Command, apply
+from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun, engine_args
+from poda_hw.live.refigure import loaded, not_live, refigure
+from poda_hw.live.script import Cue, Script, run_script
+from poda_hw.locomotion.engine import Engine
+from tests.conftest import shipped_figure
+
+RATE_HZ = 50.0
+#: front_left's own step (its copies inherit it): higher, shorter, and the abduction's centre and
+#: gain of its own at the apex
+STEP = ('step = [{foot_m = [-0.028, 0.0, 0.0]}, {foot_m = [-0.015, 0.0, 0.03]}, '
+        '{foot_m = [0.0, 0.004, 0.045], centers = [6.0, -35.0, 70.0], gains = [0.3, 0.1, 0.1]}, '
+        '{foot_m = [0.015, 0.0, 0.03]}, {foot_m = [0.028, 0.0, 0.0]}]\n')
+ANCHOR = "foot_radius_m = 0.012\n"
+
+
+def with_step(text: str, step: str = STEP) -> str:
+    """The figure text with `step` in front_left's [[chain]] (the first chain)."""
+    assert text.count(ANCHOR) == 1
+    return text.replace(ANCHOR, ANCHOR + step)
+
+
+@pytest.fixture(scope="module")
+def walking():
+    """servo_quadruped walking 2 s at 50 Hz (the edits are made on copies)."""
+    engine = Engine(shipped_figure("servo_quadruped"), rate_hz=RATE_HZ)
+    for _ in range(int(2 * RATE_HZ)):
+        engine.step()
+    return engine
+
+
+def frames(engine: Engine, n: int) -> dict[str, np.ndarray]:
+    fs = [engine.step() for _ in range(n)]
+    return {"q": np.array([f.q for f in fs]), "feet": np.array([f.feet_in_world for f in fs]),
+            "body": np.array([f.body_in_world for f in fs]), "contact": np.array([f.contact for f in fs])}
+
+
+def test_a_step_edit_is_walked_by_each_leg_from_its_next_lift_off(walking):
+    engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
+    k0, text = engine.index, with_step(walking.figure.text)
+    assert not_live(walking.figure.text, text) == []
+    assert refigure(engine, text) is False                # no walk-through shown (no watch)
+    assert engine.figure.text == text and engine.figure.chains is walking.figure.chains
+    n = int(3 * engine.gait.period_s * RATE_HZ)
+    new, old = frames(engine, n), frames(before, n)
+    np.testing.assert_array_equal(new["body"], old["body"])                 # the body model is the same
+    fig = engine.figure
+    lift = []
+    for i, leg in enumerate(fig.legs):
+        up = np.flatnonzero(old["contact"][:-1, i] & ~old["contact"][1:, i]) + 1   # its lift-offs after k0
+        j = int(up[0])
+        lift.append(j)
+        sl = fig.slices[leg.name]
+        # until its next lift-off a leg walks as before (a transfer in flight keeps its step) ...
+        np.testing.assert_array_equal(new["feet"][:j, i], old["feet"][:j, i])
+        np.testing.assert_array_equal(new["q"][:j, sl], old["q"][:j, sl])
+        # ... then its new step: higher (45 mm at the apex over the default's 28 mm)
+        swing = slice(j, j + int(engine.gait.transfer_s * RATE_HZ))
+        assert new["feet"][swing, i, 2].max() > old["feet"][swing, i, 2].max() + 0.01
+    # once every leg has re-stepped and landed, the frames are a fresh engine's on the edited figure
+    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
+    for _ in range(k0):
+        fresh.step()
+    ref = frames(fresh, n)
+    done = max(lift) + int(engine.gait.transfer_s * RATE_HZ) + 2
+    assert done < n - 10
+    for key in ("q", "feet", "body"):
+        np.testing.assert_allclose(new[key][done:], ref[key][done:], atol=1e-9, rtol=0)
+    copy.deepcopy(engine).step()
+
+
+def test_a_refused_edit_leaves_the_frames_exactly_as_they_were(walking):
+    text = walking.figure.text
+    high = with_step(text, STEP.replace("[0.0, 0.004, 0.045]", "[0.0, 0.004, 0.1]"))
+    bad_gait = with_step(text).replace("period_s = 2.5", "period_s = 0.01", 1)
+    moved = text.replace("[0.0, 0.030, -0.140]", "[0.005, 0.030, -0.140]", 1)
+
+    def boom(_frame):
+        raise PodaError("servo too fast")
+
+    cases = [(high, {}, r"leg front_left: the top of the step .* out of reach"),
+             (with_step(text), {"watch": boom}, "servo too fast"),          # the walk-through refused
+             (bad_gait, {}, r"gait period 0.01 s is under"),                 # the step taken, the gait not: both undone
+             (moved, {}, r"figure: chain.front_left.reference_from_hip_m changed; a walking engine takes only")]
+    assert "period_s = 0.01" in bad_gait
+    for edited, kw, why in cases:
+        engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
+        with pytest.raises(PodaError, match=why):
+            refigure(engine, edited, **kw)
+        assert engine.figure is walking.figure and engine.plan.steps == walking.plan.steps
+        a, b = frames(engine, 40), frames(before, 40)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_a_leg_s_own_step_removed_is_refused_and_a_second_edit_is_taken(walking):
+    engine = copy.deepcopy(walking)
+    stepped = with_step(walking.figure.text)
+    refigure(engine, stepped)
+    engine.step()
+    with pytest.raises(PodaError, match="chain front_left's step removed"):
+        refigure(engine, walking.figure.text)
+    lower = with_step(walking.figure.text, STEP.replace("0.045]", "0.035]"))
+    apply(engine, Command.make("figure", lower))
+    assert engine.plan.steps[0].height_m == pytest.approx(0.035, abs=1e-3)
+    assert max(engine.step().residual_m.max() for _ in range(int(2 * engine.gait.period_s * RATE_HZ))) < 1e-4
+
+
+def test_a_performance_with_a_step_edit_reruns_to_its_recorded_frames(tmp_path):
+    figure = shipped_figure("servo_quadruped")
+    args = engine_args(rate_hz=RATE_HZ)
+    rec = Recorder(figure.joint_names, figure.leg_names, RATE_HZ, figure.text,
+                   {"figure": str(figure.source), "engine": args})
+    cues = [Cue(30, Command.make("figure", with_step(figure.text)))]
+    for f in run_script(build_engine(figure, args), Script(cues), 220,
+                        lambda k, c: rec.add_command(k, "test", c.command.to_json())):
+        rec.add(f)
+    rec.save(tmp_path / "p.npz", overwrite=True)
+    rec.close()
+    saved = load(tmp_path / "p.npz")
+    _, dq = check_rerun(saved, Performance.of(saved, "p.npz"), "p.npz")
+    assert dq <= REPLAY_TOL
