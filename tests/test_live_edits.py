@@ -135,3 +135,56 @@ def test_a_performance_with_a_step_edit_reruns_to_its_recorded_frames(tmp_path):
     saved = load(tmp_path / "p.npz")
     _, dq = check_rerun(saved, Performance.of(saved, "p.npz"), "p.npz")
     assert dq <= REPLAY_TOL
+
+
+#: servo_quadruped's [dynamics] edited: a heavier body on weaker legs (the force cap of eq. 14 lower)
+DYNAMICS = "\n[dynamics]\nmass_kg = 1.6\nmax_force_n = 1.2\n"
+
+
+def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
+    engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
+    k0, text = engine.index, walking.figure.text + DYNAMICS
+    assert "[dynamics]" not in walking.figure.text and not_live(walking.figure.text, text) == []
+    refigure(engine, text)
+    assert engine.dynamics.max_force_n == 1.2 and engine.body.f_max.tolist() == [1.2] * 4
+    n = int(5 * engine.gait.period_s * RATE_HZ)
+    new, old = frames(engine, n), frames(before, n)
+    p, p0 = new["body"][:, :3, 3], old["body"][:, :3, 3]
+    np.testing.assert_array_equal(p[0], p0[0])                  # the state at the next frame kept ...
+    assert 2e-4 < np.abs(p - p0).max() < 5e-3                   # ... the motion after it the new model's
+    accel = np.abs(np.diff(p[:, :2], 2, axis=0)).max() * RATE_HZ ** 2
+    assert accel <= np.abs(np.diff(p0[:, :2], 2, axis=0)).max() * RATE_HZ ** 2   # no jolt: within the old's
+    # a fresh engine on the edited figure: the same walk, its body a constant few µm along the path
+    # apart — eq. 14–15 track the path's velocity at the body's own progress, so the progress the old
+    # forces made before the edit is kept
+    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
+    for _ in range(k0):
+        fresh.step()
+    ref = frames(fresh, n)
+    gap = np.linalg.norm(p - ref["body"][:, :3, 3], axis=1)[n // 2:]
+    assert gap.max() < 2e-5 and np.ptp(gap) < 1e-7
+    copy.deepcopy(engine).step()
+
+
+def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
+    text = walking.figure.text
+
+    def boom(_frame):
+        raise PodaError("servo too fast")
+
+    stopping = copy.deepcopy(walking)
+    stopping.stop()
+    stopping.step()
+    cases = [(walking, text + "\n[dynamics]\ngravity_mps2 = 3.7\n", {}, r"dynamics.gravity_mps2 changed"),
+             (walking, text + "\n[dynamics]\nvertical_force_n = 4.0\n", {}, r"dynamics.vertical_force_n changed"),
+             (walking, text + DYNAMICS, {"watch": boom}, "servo too fast"),
+             (walking, (text + DYNAMICS).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),
+             (stopping, text + DYNAMICS, {}, "not taken while the figure is stopping or starting")]
+    for source, edited, kw, why in cases:
+        engine, before = copy.deepcopy(source), copy.deepcopy(source)
+        with pytest.raises(PodaError, match=why):
+            refigure(engine, edited, **kw)
+        assert engine.figure is source.figure and engine.dynamics == source.dynamics
+        a, b = frames(engine, 40), frames(before, 40)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])

@@ -12,11 +12,17 @@ names that file, its line and key. What the engine takes live:
   through first, as any gait change;
 - the legs' steps (a `[[chain]]`'s `step`: key leg positions, their centre angles and gains, and
   the copies that inherit them): `locomotion.refit.restep` — each leg at its next lift-off, a
-  transfer in flight keeping the step it began with, checked and walked through as a gait change.
+  transfer in flight keeping the step it began with, checked and walked through as a gait change;
+- `[dynamics]`' mass and the legs' force limits (`mass_kg`, `max_force_n`, `max_force_of_weight`,
+  `surge_fraction`, `path_gain_per_s`): `locomotion.refit.redynamics` — the body model's horizontal
+  parameters (eq. 14–15) swapped at the next frame, its motion continuous, walked through likewise
+  (not `gravity_mps2` nor `vertical_force_n`, nor the mass when a vertical force is set: they move
+  the bounce under way or re-time the gait, eq. 12–13; nor on an engine whose dynamics were given
+  apart from its figure: `poda walk --mass ...`).
 The engine's figure becomes the new one (its sections and chains the objects the engine's tables are
 built on, shared: a chain's `step_keys` stay those of the start, the walked steps are
 `engine.plan.steps`). A change anywhere else (the sections, a chain's joints, its reference position,
-`[dynamics]`, the postures, …) would need a new body model or IK tables mid-walk, which the engine has
+gravity, the postures, …) would need a new body model or IK tables mid-walk, which the engine has
 no smooth way into yet: it is refused, naming what changed, and taken when the figure is loaded again
 (the studio's Save, then a new run).
 """
@@ -34,12 +40,14 @@ from ..config.schema import Source
 from ..errors import ConfigError, PodaError
 from ..figure.loader import figure_from_source
 from ..figure.model import Figure
-from ..locomotion.refit import restep
+from ..locomotion.refit import redynamics, restep
 from ..locomotion.step import KeyPosition, Step
 
 #: the top-level tables of a figure file a walking engine takes live, and the keys of a [[chain]]
-LIVE_TABLES = frozenset({"gaits", "chain"})
+LIVE_TABLES = frozenset({"gaits", "chain", "dynamics"})
 LIVE_CHAIN_KEYS = frozenset({"step"})
+#: the [dynamics] keys a walking engine does not take live (`locomotion.refit.redynamics` says why)
+FIXED_DYNAMICS_KEYS = frozenset({"gravity_mps2", "vertical_force_n"})
 
 
 def changed_tables(old_text: str, new_text: str) -> list[str]:
@@ -51,9 +59,13 @@ def changed_tables(old_text: str, new_text: str) -> list[str]:
 
 def not_live(old_text: str, new_text: str) -> list[str]:
     """What changed between two figure files' texts that a walking engine cannot take live (module
-    doc): `[TABLE]` for a table, `chain.NAME.KEY` for a chain's key, `[[chain]] added or removed`."""
+    doc): `[TABLE]` for a table, `chain.NAME.KEY` for a chain's key, `dynamics.KEY`, `[[chain]] added,
+    removed or renamed`."""
     old, new = tomllib.loads(old_text), tomllib.loads(new_text)
     out = [f"[{k}]" for k in changed_tables(old_text, new_text) if k not in LIVE_TABLES]
+    da, db = old.get("dynamics", {}), new.get("dynamics", {})
+    fixed = FIXED_DYNAMICS_KEYS | ({"mass_kg"} if "vertical_force_n" in db else set())
+    out += [f"dynamics.{k}" for k in sorted(fixed) if da.get(k) != db.get(k)]
     a, b = old.get("chain", []), new.get("chain", [])
     if [c.get("name") for c in a] != [c.get("name") for c in b]:
         return out + ["[[chain]] added, removed or renamed"]
@@ -104,20 +116,29 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
     fresh = loaded(text, old.source)
     fixed = not_live(old.text, text)
     if fixed:
-        raise PodaError(f"figure: {', '.join(fixed)} changed; a walking engine takes only [gaits] and the legs' "
-                        f"steps live (the rest when the figure is loaded again: Save, then a new run)")
+        raise PodaError(f"figure: {', '.join(fixed)} changed; a walking engine takes only [gaits], the legs' "
+                        f"steps and [dynamics]' mass and forces live (the rest when the figure is loaded again: "
+                        f"Save, then a new run)")
     steps = new_steps(engine, loaded(old.text, old.source), fresh) if "chain" in changed_tables(old.text, text) \
         else None
+    dynamics = fresh.dynamics if fresh.dynamics != old.dynamics else None
+    if dynamics is not None and engine.dynamics != old.dynamics:
+        raise PodaError("figure: [dynamics] changed, but this engine's dynamics were given apart from its figure "
+                        "(poda walk --mass, --gravity, ...): they stay as given")
     name = engine.gait.name
     retimed = tomllib.loads(old.text).get("gaits", {}).get(name) != tomllib.loads(text).get("gaits", {}).get(name)
     new = copy.copy(old)               # the sections and chains shared: the engine's tables are built on them
     new.text, new.gaits, new.gait_walks = text, fresh.gaits, fresh.gait_walks
+    new.dynamics = fresh.dynamics
     walk = {"watch": watch, "watch_s": watch_s} if watch is not None else {}
-    saved = copy.deepcopy(engine) if steps is not None and retimed else None    # two changes: undone together
+    changes = [steps is not None, dynamics is not None, retimed]
+    saved = copy.deepcopy(engine) if sum(changes) > 1 else None    # several changes: undone together
     engine.figure = new
     try:
         if steps is not None:
             restep(engine, steps, watch, watch_s)
+        if dynamics is not None:
+            redynamics(engine, dynamics, watch, watch_s)
         if retimed:
             engine.command(gait=name, **walk)
     except BaseException:
@@ -125,4 +146,4 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
             vars(engine).update(vars(saved))
         engine.figure = old
         raise
-    return bool(walk) and (retimed or steps is not None)
+    return bool(walk) and any(changes)

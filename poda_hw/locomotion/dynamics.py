@@ -62,24 +62,17 @@ class DynamicBody(BodyModel):
                  backend: str | None = None):
         self.path, self.schedule, self.dt, self.height = path, schedule, dt_s, height_m
         self.kernels = bk.kernels(backend)               # "numba", "numpy" or None (body_kernels.kernels)
-        self.dyn = dyn
         self.g = dyn.gravity_mps2
         self.legs_section = np.asarray(legs_section, dtype=np.int64)
         L = len(self.legs_section)
         S = len(section_mass)
         self.n_on = np.array([max(1, int(np.sum(self.legs_section == s))) for s in range(S)])
-        total = float(dyn.mass_kg if dyn.mass_kg is not None else np.sum(section_mass))
-        share = np.asarray(section_mass, float) / max(float(np.sum(section_mass)), 1e-12)
-        self.mass = total                                          # whole body (horizontal)
-        self.section_mass = total * share                          # per section (vertical)
+        self._section_kg = np.asarray(section_mass, float)       # the figure's sections' masses
+        self._horizontal(dyn)
         self.sections_in_root = sections_in_root
         off = sections_in_root[1][:3, 3] if len(sections_in_root) > 1 else np.zeros(3)
         self._rear = np.array([np.hypot(off[0], off[1]), 1.0 if off[0] < 0 else -1.0])   # for the pitch
-        weight_share = self.section_mass[self.legs_section] * self.g / self.n_on[self.legs_section]  # (L,) N
-        f_max = np.full(L, dyn.max_force_n) if dyn.max_force_n is not None else dyn.max_force_of_weight * weight_share
-        self.f_max = np.ascontiguousarray(f_max, dtype=float)
         self._vertical_tables()
-        self._prm = np.array([dt_s, self.mass, dyn.path_gain_per_s, dyn.surge_fraction], dtype=float)
         # horizontal: per frame the state before its step; _tstate the state at the store's top
         self._trans = FrameStore(0, p=(2,), v=(2,), s=(), h=())
         yaw0 = float(path.heading(0.0))
@@ -91,6 +84,32 @@ class DynamicBody(BodyModel):
         self._committed = np.full(L, -np.inf)                      # mid-stance time of each leg's last commit
         self._poses = FrameStore(0, T=(4, 4))
         self._before: dict[int, np.ndarray] = {}                   # poses of frames before 0
+
+    def _horizontal(self, dyn: Dynamics) -> None:
+        """The mass (whole body: horizontal; per section: vertical), the legs' force limits (N) and
+        the horizontal recursion's parameters (eq. 14–15) of `dyn` (its gravity this model's)."""
+        section_kg = self._section_kg
+        total = float(dyn.mass_kg if dyn.mass_kg is not None else np.sum(section_kg))
+        share = section_kg / max(float(np.sum(section_kg)), 1e-12)
+        self.dyn = dyn
+        self.mass = total                                          # whole body (horizontal)
+        self.section_mass = total * share                          # per section (vertical)
+        weight_share = self.section_mass[self.legs_section] * self.g / self.n_on[self.legs_section]  # (L,) N
+        L = len(self.legs_section)
+        f_max = np.full(L, dyn.max_force_n) if dyn.max_force_n is not None else dyn.max_force_of_weight * weight_share
+        self.f_max = np.ascontiguousarray(f_max, dtype=float)
+        self._prm = np.array([self.dt, self.mass, dyn.path_gain_per_s, dyn.surge_fraction], dtype=float)
+
+    def set_forces(self, k: int, dyn: Dynamics) -> None:
+        """From frame k on, `dyn`'s mass, the legs' force limits, surge and path gain (eq. 14–15): the
+        state at frame k is kept — the body's position, velocity, yaw and turn rate — and the
+        recursions computed again from there, so the motion is continuous and only its acceleration
+        answers to the new limits. The vertical model (eq. 12–13) is not changed: `dyn`'s gravity
+        must be this model's (a new gravity would move the bounce already under way)."""
+        if dyn.gravity_mps2 != self.g:
+            raise PodaError(f"dynamics: gravity {dyn.gravity_mps2:g} m/s² is not the walking body's {self.g:g}")
+        self.rewind(k)
+        self._horizontal(dyn)
 
     @classmethod
     def for_walk(cls, figure: Figure, dynamics: Dynamics, path: BodyPath, schedule: Schedule, dt_s: float,

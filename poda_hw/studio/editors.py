@@ -11,7 +11,8 @@ Folders and labels (stable): *Gait phases* — `Phase LEG (cycles)` per leg, the
 eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no table for gets one,
 `base = NAME`; a new gait walked, they show its phases, and the panels' `Period (s)` and `Duty` its
 timing, `timing()`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum
-force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default);
+force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default;
+the mass and maximum force taken live, gravity and the vertical force kept for Save);
 *Figure* — each leg's reference position a handle at its foot in the body's frame
 (`/editors/reference/LEG`, the frame following the body of `frame()`, dragged in its x-y plane: its
 `[[chain]] reference_from_hip_m`); *Path* — the presets `straight`, `circle`, `eight` and the shipped
