@@ -1,8 +1,10 @@
 """Figure edits a walking engine takes live (the live `figure` command, poda_hw/live/refigure.py; the
 change path, poda_hw/locomotion/refit.py): a leg's step — its key leg positions with their centre
 angles and gains — walked by each leg from its next lift-off (a transfer in flight keeps its step),
-the frames then those of a fresh engine on the edited figure; a refused edit leaves the frames
-exactly as they were; a performance with a `figure` command re-runs to its recorded frames."""
+the frames then those of a fresh engine on the edited figure; new [dynamics] mass and forces from the
+next frame, the motion continuous; new reference positions planning the footholds from each leg's
+next lift-off; a refused edit leaves the frames exactly as they were; a performance with `figure`
+commands re-runs to its recorded frames."""
 
 from __future__ import annotations
 
@@ -33,6 +35,16 @@ def with_step(text: str, step: str = STEP) -> str:
     """The figure text with `step` in front_left's [[chain]] (the first chain)."""
     assert text.count(ANCHOR) == 1
     return text.replace(ANCHOR, ANCHOR + step)
+
+
+#: servo_quadruped's [dynamics] edited: a heavier body on weaker legs (the force cap of eq. 14 lower)
+DYNAMICS = "\n[dynamics]\nmass_kg = 1.6\nmax_force_n = 1.2\n"
+
+
+def moved_reference(text: str, ref: str = "[0.008, 0.030, -0.140]") -> str:
+    """front_left's reference from its hip (its copies inherit it, mirrored) edited."""
+    assert text.count("[0.0, 0.030, -0.140]") == 1
+    return text.replace("[0.0, 0.030, -0.140]", ref)
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +100,7 @@ def test_a_refused_edit_leaves_the_frames_exactly_as_they_were(walking):
     text = walking.figure.text
     high = with_step(text, STEP.replace("[0.0, 0.004, 0.045]", "[0.0, 0.004, 0.1]"))
     bad_gait = with_step(text).replace("period_s = 2.5", "period_s = 0.01", 1)
-    moved = text.replace("[0.0, 0.030, -0.140]", "[0.005, 0.030, -0.140]", 1)
+    limited = text.replace("limits_deg = [0, 150]", "limits_deg = [0, 140]", 1)
 
     def boom(_frame):
         raise PodaError("servo too fast")
@@ -96,7 +108,7 @@ def test_a_refused_edit_leaves_the_frames_exactly_as_they_were(walking):
     cases = [(high, {}, r"leg front_left: the top of the step .* out of reach"),
              (with_step(text), {"watch": boom}, "servo too fast"),          # the walk-through refused
              (bad_gait, {}, r"gait period 0.01 s is under"),                 # the step taken, the gait not: both undone
-             (moved, {}, r"figure: chain.front_left.reference_from_hip_m changed; a walking engine takes only")]
+             (limited, {}, r"figure: chain.front_left.joints changed; a walking engine takes only")]
     assert "period_s = 0.01" in bad_gait
     for edited, kw, why in cases:
         engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
@@ -121,24 +133,25 @@ def test_a_leg_s_own_step_removed_is_refused_and_a_second_edit_is_taken(walking)
     assert max(engine.step().residual_m.max() for _ in range(int(2 * engine.gait.period_s * RATE_HZ))) < 1e-4
 
 
-def test_a_performance_with_a_step_edit_reruns_to_its_recorded_frames(tmp_path):
+def test_a_performance_with_figure_edits_reruns_to_its_recorded_frames(tmp_path):
     figure = shipped_figure("servo_quadruped")
     args = engine_args(rate_hz=RATE_HZ)
     rec = Recorder(figure.joint_names, figure.leg_names, RATE_HZ, figure.text,
                    {"figure": str(figure.source), "engine": args})
-    cues = [Cue(30, Command.make("figure", with_step(figure.text)))]
-    for f in run_script(build_engine(figure, args), Script(cues), 220,
-                        lambda k, c: rec.add_command(k, "test", c.command.to_json())):
+    stepped = with_step(figure.text)
+    cues = [Cue(30, Command.make("figure", stepped)), Cue(70, Command.make("figure", stepped + DYNAMICS)),
+            Cue(110, Command.make("figure", moved_reference(stepped + DYNAMICS)))]
+    engine = build_engine(figure, args)
+    for f in run_script(engine, Script(cues), 260, lambda k, c: rec.add_command(k, "test", c.command.to_json())):
         rec.add(f)
+    assert engine.plan.steps[0].height_m == pytest.approx(0.045, abs=1e-3) and engine.dynamics.max_force_n == 1.2
+    assert engine.legs[0].reference_in_parent[0] == pytest.approx(0.098)        # every edit taken
     rec.save(tmp_path / "p.npz", overwrite=True)
     rec.close()
     saved = load(tmp_path / "p.npz")
     _, dq = check_rerun(saved, Performance.of(saved, "p.npz"), "p.npz")
     assert dq <= REPLAY_TOL
 
-
-#: servo_quadruped's [dynamics] edited: a heavier body on weaker legs (the force cap of eq. 14 lower)
-DYNAMICS = "\n[dynamics]\nmass_kg = 1.6\nmax_force_n = 1.2\n"
 
 
 def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
@@ -185,6 +198,62 @@ def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking)
         with pytest.raises(PodaError, match=why):
             refigure(engine, edited, **kw)
         assert engine.figure is source.figure and engine.dynamics == source.dynamics
+        a, b = frames(engine, 40), frames(before, 40)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+
+def test_new_reference_positions_plan_the_footholds_from_each_leg_s_next_lift_off(walking):
+    engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
+    k0, text = engine.index, moved_reference(walking.figure.text)
+    assert not_live(walking.figure.text, text) == []
+    refigure(engine, text)
+    assert engine.legs[0].reference_in_parent[0] == pytest.approx(walking.legs[0].reference_in_parent[0] + 0.008)
+    assert walking.legs[0].reference_in_parent[0] == pytest.approx(0.09)        # the shared chain untouched
+    n = int(3 * engine.gait.period_s * RATE_HZ)
+    new, old = frames(engine, n), frames(before, n)
+    np.testing.assert_array_equal(new["body"], old["body"])
+    landed = []
+    for i in range(len(engine.legs)):
+        up = int(np.flatnonzero(old["contact"][:-1, i] & ~old["contact"][1:, i])[0]) + 1
+        down = up + int(np.flatnonzero(old["contact"][up:, i])[0])
+        landed.append(down)
+        np.testing.assert_array_equal(new["feet"][:up, i], old["feet"][:up, i])   # planted where it was (eq. 10)
+        # its next foothold 8 mm further forward in the body's frame (eq. 11: the reference carried)
+        R = old["body"][down, :3, :3]
+        ahead = R.T @ (new["feet"][down, i] - old["feet"][down, i])
+        np.testing.assert_allclose(ahead, [0.008, 0.0, 0.0], atol=1e-6)
+    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
+    for _ in range(k0):
+        fresh.step()
+    ref = frames(fresh, n)
+    done = max(landed) + 2
+    assert done < n - 10
+    for key in ("q", "feet", "body"):
+        np.testing.assert_allclose(new[key][done:], ref[key][done:], atol=1e-9, rtol=0)
+    copy.deepcopy(engine).step()
+
+
+def test_reference_positions_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
+    text = walking.figure.text
+
+    def boom(_frame):
+        raise PodaError("servo too fast")
+
+    pacing = copy.deepcopy(walking)
+    apply(pacing, Command.make("gait", "pace"))
+    assert any(g for _, g in pacing.sway.gains)                   # servo_quadruped sways in a pace
+    cases = [(walking, moved_reference(text, "[0.0, 0.030, -0.130]"), {},
+              r"chain.front_left.reference_from_hip_m's height changed"),
+             (walking, moved_reference(text), {"watch": boom}, "servo too fast"),
+             (walking, moved_reference(text).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),
+             (pacing, moved_reference(text), {}, "not taken while the body sways over its feet")]
+    for source, edited, kw, why in cases:
+        engine, before = copy.deepcopy(source), copy.deepcopy(source)
+        with pytest.raises(PodaError, match=why):
+            refigure(engine, edited, **kw)
+        assert engine.figure is source.figure and engine.legs == source.legs
         a, b = frames(engine, 40), frames(before, 40)
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])

@@ -222,7 +222,7 @@ def test_a_reference_handle_dragged_sets_the_leg_s_reference_from_its_hip(editor
     assert (x, y) == pytest.approx((0.09, 0.075))               # hip (0.09, 0.045) + (0, 0.030) from it
     released(handle, (x + 0.01, y))
     assert eds.document.get(("chain", "front_left", "reference_from_hip_m")) == pytest.approx([0.01, 0.03, -0.14])
-    assert "chain.front_left.reference_from_hip_m is not taken live" in lines[-1] and inbox.take() == []
+    assert lines[-1].endswith(": taken live") and [a.command.kind for a in inbox.take()] == ["figure"]
     released(handle, (x + 1.0, y))                               # out of reach: refused, the handle back
     assert "reference leg position is out of reach" in lines[-1]
     assert handle.position[0] == pytest.approx(x + 0.01)

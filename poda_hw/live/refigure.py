@@ -19,12 +19,17 @@ names that file, its line and key. What the engine takes live:
   (not `gravity_mps2` nor `vertical_force_n`, nor the mass when a vertical force is set: they move
   the bounce under way or re-time the gait, eq. 12–13; nor on an engine whose dynamics were given
   apart from its figure: `poda walk --mass ...`).
+- the legs' reference positions (`reference_from_hip_m`, x and y; the copies that inherit them):
+  `locomotion.refit.rereference` — every foothold planned from the next lift-off on is the new
+  reference carried to the world (eq. 11), each planted foot staying put until its leg lifts (eq. 10),
+  checked against the legs' reach from the new references and walked through (not a reference's
+  height, which sets the body's standing height; nor while the body sways or poses).
 The engine's figure becomes the new one (its sections and chains the objects the engine's tables are
-built on, shared: a chain's `step_keys` stay those of the start, the walked steps are
-`engine.plan.steps`). A change anywhere else (the sections, a chain's joints, its reference position,
-gravity, the postures, …) would need a new body model or IK tables mid-walk, which the engine has
-no smooth way into yet: it is refused, naming what changed, and taken when the figure is loaded again
-(the studio's Save, then a new run).
+built on, shared, but a moved leg's: a copy with its new reference; a chain's `step_keys` stay those
+of the start, the walked steps are `engine.plan.steps`). A change anywhere else (the sections, a
+chain's joints, a chain added, a reference's height, gravity, the postures, …) would need a new
+body model or IK tables mid-walk, which the engine has no smooth way into yet: it is refused, naming
+what changed, and taken when the figure is loaded again (the studio's Save, then a new run).
 """
 
 from __future__ import annotations
@@ -40,12 +45,12 @@ from ..config.schema import Source
 from ..errors import ConfigError, PodaError
 from ..figure.loader import figure_from_source
 from ..figure.model import Figure
-from ..locomotion.refit import redynamics, restep
+from ..locomotion.refit import redynamics, referenced, rereference, restep
 from ..locomotion.step import KeyPosition, Step
 
 #: the top-level tables of a figure file a walking engine takes live, and the keys of a [[chain]]
 LIVE_TABLES = frozenset({"gaits", "chain", "dynamics"})
-LIVE_CHAIN_KEYS = frozenset({"step"})
+LIVE_CHAIN_KEYS = frozenset({"step", "reference_from_hip_m"})
 #: the [dynamics] keys a walking engine does not take live (`locomotion.refit.redynamics` says why)
 FIXED_DYNAMICS_KEYS = frozenset({"gravity_mps2", "vertical_force_n"})
 
@@ -72,6 +77,9 @@ def not_live(old_text: str, new_text: str) -> list[str]:
     for c, d in zip(a, b):
         out += [f"chain.{c.get('name')}.{k}" for k in sorted(c.keys() | d.keys())
                 if k not in LIVE_CHAIN_KEYS and c.get(k) != d.get(k)]
+        ra, rb = c.get("reference_from_hip_m"), d.get("reference_from_hip_m")
+        if ra != rb and (ra is None or rb is None or ra[2] != rb[2]):
+            out.append(f"chain.{c.get('name')}.reference_from_hip_m's height")
     return out
 
 
@@ -125,13 +133,15 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
     if dynamics is not None and engine.dynamics != old.dynamics:
         raise PodaError("figure: [dynamics] changed, but this engine's dynamics were given apart from its figure "
                         "(poda walk --mass, --gravity, ...): they stay as given")
+    moved = any(not np.array_equal(np.asarray(c.reference_in_parent), np.asarray(d.reference_in_parent))
+                for c, d in zip(engine.legs, fresh.legs))
     name = engine.gait.name
     retimed = tomllib.loads(old.text).get("gaits", {}).get(name) != tomllib.loads(text).get("gaits", {}).get(name)
-    new = copy.copy(old)               # the sections and chains shared: the engine's tables are built on them
+    new = copy.copy(referenced(old, fresh) if moved else old)    # the chains shared but the legs moved
     new.text, new.gaits, new.gait_walks = text, fresh.gaits, fresh.gait_walks
     new.dynamics = fresh.dynamics
     walk = {"watch": watch, "watch_s": watch_s} if watch is not None else {}
-    changes = [steps is not None, dynamics is not None, retimed]
+    changes = [steps is not None, dynamics is not None, moved, retimed]
     saved = copy.deepcopy(engine) if sum(changes) > 1 else None    # several changes: undone together
     engine.figure = new
     try:
@@ -139,6 +149,8 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
             restep(engine, steps, watch, watch_s)
         if dynamics is not None:
             redynamics(engine, dynamics, watch, watch_s)
+        if moved:
+            rereference(engine, new, watch, watch_s)
         if retimed:
             engine.command(gait=name, **walk)
     except BaseException:

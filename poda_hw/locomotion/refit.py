@@ -4,6 +4,7 @@ dynamics (the body's mass and the legs' force limits, eq. 14–15).
 
     restep(engine, steps)          # PodaError (one line, why) and the engine as it was, or taken
     redynamics(engine, dynamics)   # likewise
+    rereference(engine, figure)    # likewise: the figure's legs' new reference positions
 
 Each leg walks its new step from its next lift-off: the engine's blocks computed ahead are undone
 from the next frame on (`Engine._rewind_block`), so every lift-off from then on adapts the new step
@@ -20,6 +21,17 @@ acceleration answers to the new force cap, eq. 14–15), walked through the same
 vertical leg force are not taken: the first moves the bounce under way (eq. 12) and the sway's time
 constant, the second re-times the gait (eq. 13), neither with a smooth way in yet; nor any dynamics
 while the engine is stopping or starting (its stance brakes with the forces it began with).
+
+New reference leg positions (the mid-stance feet, paper fig. 10): every foothold planned from the next
+lift-off on is the new reference carried to the world at the predicted body pose (eq. 11), each planted
+foot staying where it was placed (eq. 10) until its leg lifts; the steady plan is checked against the
+legs' reach from the new references (a `LegReach` on them, the IK solver shared), then walked through.
+The engine's figure becomes one whose changed legs are copies with their new reference (the other
+chains shared), and the tables that read the references follow it: the reach, the footholds' planner
+and its centre-of-mass offsets on a bend (`centred`), the sway's. Not taken: a reference's height
+(its z sets the body's standing height, which the body model walks at), a reference change while the
+body sways over its feet (the sway's error is taken about the references, eq. 9's support, and
+would jump) or while posing.
 """
 
 from __future__ import annotations
@@ -28,10 +40,14 @@ import copy
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from ..errors import PodaError
-from ..figure.model import Dynamics
+from ..figure.model import Dynamics, Figure
+from .centred import CentredFootholds
 from .dynamics import DynamicBody
 from .engine import _Change
+from .reach import LegReach
 from .stance import StanceBody
 from .step import Step
 
@@ -77,6 +93,51 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
         e.dynamics, e._forces = dyn, None             # (a stop's braking limit, eq. 14: from these)
         e.bend.rewind(e.index)
     _walked(engine, swap, watch, watch_s)
+
+
+def rereference(engine: Any, figure: Figure, watch: Callable[[Any], None] | None = None,
+                watch_s: float = 0.0) -> None:
+    """Plan the footholds from `figure`'s legs' reference positions (`figure` the engine's with only
+    those changed: `referenced`) from the next lift-off on (module doc), or raise PodaError and leave
+    `engine` as it was; `watch`, `watch_s` as in `restep`."""
+    for c, d in zip(engine.legs, figure.legs):
+        a, b = np.asarray(c.reference_in_parent), np.asarray(d.reference_in_parent)
+        if a[2] != b[2]:
+            raise PodaError(f"figure: leg {c.name}'s reference height changed ({a[2]:.4f} → {b[2]:.4f} m in its "
+                            f"section): it sets the body's standing height, which a walking engine keeps; "
+                            f"taken when the figure is loaded again (Save, then a new run)")
+    if any(g for _, g in engine.sway.gains):
+        raise PodaError(f"figure: reference positions not taken while the body sways over its feet (gait "
+                        f"{engine.gait.name}'s sway gain, the figure's [sway]): the sway is taken about them")
+    if engine._move is not None or engine._pending is not None:
+        raise PodaError("figure: reference positions not taken while posing; send them again once it walks or stands")
+    reach = LegReach(figure, engine._solver)
+    engine.plan.check(reach, *engine.checked_height_m)
+
+    def swap(e: Any) -> None:
+        e.figure, e.legs, e._reach = figure, figure.legs, reach
+        e.footholds.figure, e.footholds.legs = figure, figure.legs
+        e.footholds.centred = CentredFootholds(figure, e.bend)
+        e.sway.figure, e.sway.legs = figure, figure.legs
+    _walked(engine, swap, watch, watch_s)
+
+
+def referenced(old: Figure, fresh: Figure) -> Figure:
+    """`old` with its legs' reference positions `fresh`'s: each changed leg a copy of its chain with
+    the new reference, the other chains the same objects (the engine's tables are built on them),
+    the standing pose `fresh`'s (it solves each leg at its reference)."""
+    chains = []
+    for c, d in zip(old.chains, fresh.chains):
+        ref = d.reference_in_parent
+        if c.is_leg and ref is not None and not np.array_equal(np.asarray(c.reference_in_parent), ref):
+            c = copy.copy(c)
+            c.reference_in_parent = ref.copy()
+        chains.append(c)
+    new = copy.copy(old)
+    new.chains = chains
+    new.__post_init__()
+    new.reference_q = fresh.reference_q.copy()
+    return new
 
 
 def _walked(engine: Any, swap: Callable[[Any], None], watch: Callable[[Any], None] | None,

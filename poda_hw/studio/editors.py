@@ -23,9 +23,9 @@ path files (`slalom`), and the control points of a path through them as handles 
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
 back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`, a leg's
-step: poda_hw.live.refigure) is sent, "taken live"; one it cannot (`[dynamics]`, a reference position)
-stays in the
-document, saying so: it is taken when the saved figure is loaded again. When the engine refuses a
+step or reference position, `[dynamics]`' mass and forces: poda_hw.live.refigure `not_live`) is sent,
+"taken live"; one it cannot (gravity, the vertical force, a reference's height) stays in the document,
+saying so: it is taken when the saved figure is loaded again. When the engine refuses a
 figure command (its walk-through fails: `refused_line`), the document goes back to what it was
 before that edit.
 """
