@@ -62,6 +62,41 @@ def frames(engine: Engine, n: int) -> dict[str, np.ndarray]:
             "body": np.array([f.body_in_world for f in fs]), "contact": np.array([f.contact for f in fs])}
 
 
+def boom(_frame) -> None:
+    """A walk-through watcher that refuses (as the live frame source's servo-speed check does)."""
+    raise PodaError("servo too fast")
+
+
+def fresh_frames(text: str, k0: int, n: int) -> dict[str, np.ndarray]:
+    """Frames k0 … k0 + n − 1 of a fresh engine on the figure `text`."""
+    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
+    for _ in range(k0):
+        fresh.step()
+    return frames(fresh, n)
+
+
+def assert_fresh_from(new: dict[str, np.ndarray], text: str, k0: int, done: int) -> None:
+    """The frames `new` (from frame k0 on) from their `done`-th on are a fresh engine's on `text`."""
+    n = len(new["q"])
+    assert done < n - 10
+    ref = fresh_frames(text, k0, n)
+    for key in ("q", "feet", "body"):
+        np.testing.assert_allclose(new[key][done:], ref[key][done:], atol=1e-9, rtol=0)
+
+
+def assert_refused(source: Engine, edited: str, kw: dict, why: str) -> None:
+    """`edited` refused on a copy of `source` (PodaError matching `why`), which then walks exactly as
+    `source` would: its figure, steps, dynamics and legs the same, its next 40 frames array-equal."""
+    engine, before = copy.deepcopy(source), copy.deepcopy(source)
+    with pytest.raises(PodaError, match=why):
+        refigure(engine, edited, **kw)
+    assert engine.figure is source.figure and engine.plan.steps == source.plan.steps
+    assert engine.dynamics == source.dynamics and engine.legs == source.legs
+    a, b = frames(engine, 40), frames(before, 40)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+
+
 def test_a_step_edit_is_walked_by_each_leg_from_its_next_lift_off(walking):
     engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
     k0, text = engine.index, with_step(walking.figure.text)
@@ -85,14 +120,7 @@ def test_a_step_edit_is_walked_by_each_leg_from_its_next_lift_off(walking):
         swing = slice(j, j + int(engine.gait.transfer_s * RATE_HZ))
         assert new["feet"][swing, i, 2].max() > old["feet"][swing, i, 2].max() + 0.01
     # once every leg has re-stepped and landed, the frames are a fresh engine's on the edited figure
-    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
-    for _ in range(k0):
-        fresh.step()
-    ref = frames(fresh, n)
-    done = max(lift) + int(engine.gait.transfer_s * RATE_HZ) + 2
-    assert done < n - 10
-    for key in ("q", "feet", "body"):
-        np.testing.assert_allclose(new[key][done:], ref[key][done:], atol=1e-9, rtol=0)
+    assert_fresh_from(new, text, k0, max(lift) + int(engine.gait.transfer_s * RATE_HZ) + 2)
     copy.deepcopy(engine).step()
 
 
@@ -102,22 +130,13 @@ def test_a_refused_edit_leaves_the_frames_exactly_as_they_were(walking):
     bad_gait = with_step(text).replace("period_s = 2.5", "period_s = 0.01", 1)
     limited = text.replace("limits_deg = [0, 150]", "limits_deg = [0, 140]", 1)
 
-    def boom(_frame):
-        raise PodaError("servo too fast")
-
     cases = [(high, {}, r"leg front_left: the top of the step .* out of reach"),
              (with_step(text), {"watch": boom}, "servo too fast"),          # the walk-through refused
              (bad_gait, {}, r"gait period 0.01 s is under"),                 # the step taken, the gait not: both undone
              (limited, {}, r"figure: chain.front_left.joints changed; a walking engine takes only")]
     assert "period_s = 0.01" in bad_gait
     for edited, kw, why in cases:
-        engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
-        with pytest.raises(PodaError, match=why):
-            refigure(engine, edited, **kw)
-        assert engine.figure is walking.figure and engine.plan.steps == walking.plan.steps
-        a, b = frames(engine, 40), frames(before, 40)
-        for key in a:
-            np.testing.assert_array_equal(a[key], b[key])
+        assert_refused(walking, edited, kw, why)
 
 
 def test_a_leg_s_own_step_removed_is_refused_and_a_second_edit_is_taken(walking):
@@ -153,7 +172,6 @@ def test_a_performance_with_figure_edits_reruns_to_its_recorded_frames(tmp_path)
     assert dq <= REPLAY_TOL
 
 
-
 def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
     engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
     k0, text = engine.index, walking.figure.text + DYNAMICS
@@ -170,10 +188,7 @@ def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
     # a fresh engine on the edited figure: the same walk, its body a constant few µm along the path
     # apart — eq. 14–15 track the path's velocity at the body's own progress, so the progress the old
     # forces made before the edit is kept
-    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
-    for _ in range(k0):
-        fresh.step()
-    ref = frames(fresh, n)
+    ref = fresh_frames(text, k0, n)
     gap = np.linalg.norm(p - ref["body"][:, :3, 3], axis=1)[n // 2:]
     assert gap.max() < 2e-5 and np.ptp(gap) < 1e-7
     copy.deepcopy(engine).step()
@@ -181,9 +196,6 @@ def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
 
 def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
     text = walking.figure.text
-
-    def boom(_frame):
-        raise PodaError("servo too fast")
 
     stopping = copy.deepcopy(walking)
     stopping.stop()
@@ -194,14 +206,7 @@ def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking)
              (walking, (text + DYNAMICS).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),
              (stopping, text + DYNAMICS, {}, "not taken while the figure is stopping or starting")]
     for source, edited, kw, why in cases:
-        engine, before = copy.deepcopy(source), copy.deepcopy(source)
-        with pytest.raises(PodaError, match=why):
-            refigure(engine, edited, **kw)
-        assert engine.figure is source.figure and engine.dynamics == source.dynamics
-        a, b = frames(engine, 40), frames(before, 40)
-        for key in a:
-            np.testing.assert_array_equal(a[key], b[key])
-
+        assert_refused(source, edited, kw, why)
 
 
 def test_new_reference_positions_plan_the_footholds_from_each_leg_s_next_lift_off(walking):
@@ -224,22 +229,12 @@ def test_new_reference_positions_plan_the_footholds_from_each_leg_s_next_lift_of
         R = old["body"][down, :3, :3]
         ahead = R.T @ (new["feet"][down, i] - old["feet"][down, i])
         np.testing.assert_allclose(ahead, [0.008, 0.0, 0.0], atol=1e-6)
-    fresh = Engine(loaded(text, "quad.toml"), rate_hz=RATE_HZ)
-    for _ in range(k0):
-        fresh.step()
-    ref = frames(fresh, n)
-    done = max(landed) + 2
-    assert done < n - 10
-    for key in ("q", "feet", "body"):
-        np.testing.assert_allclose(new[key][done:], ref[key][done:], atol=1e-9, rtol=0)
+    assert_fresh_from(new, text, k0, max(landed) + 2)
     copy.deepcopy(engine).step()
 
 
 def test_reference_positions_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
     text = walking.figure.text
-
-    def boom(_frame):
-        raise PodaError("servo too fast")
 
     pacing = copy.deepcopy(walking)
     apply(pacing, Command.make("gait", "pace"))
@@ -250,10 +245,4 @@ def test_reference_positions_a_walking_engine_cannot_take_are_refused_as_they_we
              (walking, moved_reference(text).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),
              (pacing, moved_reference(text), {}, "not taken while the body sways over its feet")]
     for source, edited, kw, why in cases:
-        engine, before = copy.deepcopy(source), copy.deepcopy(source)
-        with pytest.raises(PodaError, match=why):
-            refigure(engine, edited, **kw)
-        assert engine.figure is source.figure and engine.legs == source.legs
-        a, b = frames(engine, 40), frames(before, 40)
-        for key in a:
-            np.testing.assert_array_equal(a[key], b[key])
+        assert_refused(source, edited, kw, why)
