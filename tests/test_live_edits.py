@@ -194,6 +194,20 @@ def test_new_dynamics_are_walked_from_the_next_frame_continuously(walking):
     copy.deepcopy(engine).step()
 
 
+def test_a_new_vertical_force_re_times_the_gait_walked_by_eq_13(walking):
+    engine = copy.deepcopy(walking)
+    g0 = engine.gait
+    refigure(engine, walking.figure.text + "\n[dynamics]\nvertical_force_n = 3.0\n")
+    g = engine.gait
+    m_s, share_g = 0.85, 9.81 / 4                    # the body section's mass, a leg's share of g (4 legs on it)
+    assert g.support_s == pytest.approx(g0.support_s)
+    assert g.transfer_s == pytest.approx((3.0 / m_s - share_g) / share_g * g.support_s)      # eq. 13
+    assert g.transfer_s != pytest.approx(g0.transfer_s, abs=1e-3)
+    fs = [engine.step() for _ in range(int((engine.changed_until_s - engine.index * engine.dt + g.period_s) * RATE_HZ))]
+    assert max(f.residual_m.max() for f in fs) < 1e-4
+    copy.deepcopy(engine).step()
+
+
 def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
     text = walking.figure.text
 
@@ -201,7 +215,7 @@ def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking)
     stopping.stop()
     stopping.step()
     cases = [(walking, text + "\n[dynamics]\ngravity_mps2 = 3.7\n", {}, r"dynamics.gravity_mps2 changed"),
-             (walking, text + "\n[dynamics]\nvertical_force_n = 4.0\n", {}, r"dynamics.vertical_force_n changed"),
+             (walking, text + "\n[dynamics]\nvertical_force_n = 1.0\n", {}, r"vertical-force 1 N cannot lift the body"),
              (walking, text + DYNAMICS, {"watch": boom}, "servo too fast"),
              (walking, (text + DYNAMICS).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),
              (stopping, text + DYNAMICS, {}, "not taken while the figure is stopping or starting")]

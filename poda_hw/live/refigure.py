@@ -13,11 +13,11 @@ names that file, its line and key. What the engine takes live:
 - the legs' steps (a `[[chain]]`'s `step`: key leg positions, their centre angles and gains, and
   the copies that inherit them): `locomotion.refit.restep` — each leg at its next lift-off, a
   transfer in flight keeping the step it began with, checked and walked through as a gait change;
-- `[dynamics]`' mass and the legs' force limits (`mass_kg`, `max_force_n`, `max_force_of_weight`,
+- `[dynamics]` but gravity (`mass_kg`, `max_force_n`, `vertical_force_n`, `max_force_of_weight`,
   `surge_fraction`, `path_gain_per_s`): `locomotion.refit.redynamics` — the body model's horizontal
-  parameters (eq. 14–15) swapped at the next frame, its motion continuous, walked through likewise
-  (not `gravity_mps2` nor `vertical_force_n`, nor the mass when a vertical force is set: they move
-  the bounce under way or re-time the gait, eq. 12–13; nor on an engine whose dynamics were given
+  parameters (eq. 14–15) swapped at the next frame, its motion continuous, walked through likewise;
+  a new vertical force re-times the gait walked (eq. 13's transfer) by the engine's gait change (not
+  `gravity_mps2`: it moves the bounce under way, eq. 12; nor on an engine whose dynamics were given
   apart from its figure: `poda walk --mass ...`).
 - the legs' reference positions (`reference_from_hip_m`, x and y; the copies that inherit them):
   `locomotion.refit.rereference` — every foothold planned from the next lift-off on is the new
@@ -52,7 +52,7 @@ from ..locomotion.step import KeyPosition, Step
 LIVE_TABLES = frozenset({"gaits", "chain", "dynamics"})
 LIVE_CHAIN_KEYS = frozenset({"step", "reference_from_hip_m"})
 #: the [dynamics] keys a walking engine does not take live (`locomotion.refit.redynamics` says why)
-FIXED_DYNAMICS_KEYS = frozenset({"gravity_mps2", "vertical_force_n"})
+FIXED_DYNAMICS_KEYS = frozenset({"gravity_mps2"})
 
 
 def changed_tables(old_text: str, new_text: str) -> list[str]:
@@ -69,8 +69,7 @@ def not_live(old_text: str, new_text: str) -> list[str]:
     old, new = tomllib.loads(old_text), tomllib.loads(new_text)
     out = [f"[{k}]" for k in changed_tables(old_text, new_text) if k not in LIVE_TABLES]
     da, db = old.get("dynamics", {}), new.get("dynamics", {})
-    fixed = FIXED_DYNAMICS_KEYS | ({"mass_kg"} if "vertical_force_n" in db else set())
-    out += [f"dynamics.{k}" for k in sorted(fixed) if da.get(k) != db.get(k)]
+    out += [f"dynamics.{k}" for k in sorted(FIXED_DYNAMICS_KEYS) if da.get(k) != db.get(k)]
     a, b = old.get("chain", []), new.get("chain", [])
     if [c.get("name") for c in a] != [c.get("name") for c in b]:
         return out + ["[[chain]] added, removed or renamed"]
@@ -125,8 +124,8 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
     fixed = not_live(old.text, text)
     if fixed:
         raise PodaError(f"figure: {', '.join(fixed)} changed; a walking engine takes only [gaits], the legs' "
-                        f"steps and [dynamics]' mass and forces live (the rest when the figure is loaded again: "
-                        f"Save, then a new run)")
+                        f"steps and reference positions and [dynamics] but gravity live (the rest when the figure "
+                        f"is loaded again: Save, then a new run)")
     steps = new_steps(engine, loaded(old.text, old.source), fresh) if "chain" in changed_tables(old.text, text) \
         else None
     dynamics = fresh.dynamics if fresh.dynamics != old.dynamics else None

@@ -17,10 +17,13 @@ leg's next transfer and landing; the walk-through's frames are kept as the engin
 
 New dynamics swap the body model's horizontal parameters at the next frame (`DynamicBody.set_forces`:
 its position, velocity, yaw and turn rate there kept, so the motion is continuous and only its
-acceleration answers to the new force cap, eq. 14–15), walked through the same way. Gravity and the
-vertical leg force are not taken: the first moves the bounce under way (eq. 12) and the sway's time
-constant, the second re-times the gait (eq. 13), neither with a smooth way in yet; nor any dynamics
-while the engine is stopping or starting (its stance brakes with the forces it began with).
+acceleration answers to the new force cap, eq. 14–15), walked through the same way. A new vertical
+leg force (or mass, with one set) fixes a new transfer (eq. 13): the gait walked is then re-timed by
+the engine's own gait change (`Engine.command(gait=...)`: each leg at its next mid-stance, the bounce
+cross-fading), both undone together when it is refused.
+Gravity is not taken: it moves the bounce under way (eq. 12) and the sway's time constant, with no
+smooth way in yet; nor any dynamics while the engine is stopping or starting (its stance brakes
+with the forces it began with).
 
 New reference leg positions (the mid-stance feet, paper fig. 10): every foothold planned from the next
 lift-off on is the new reference carried to the world at the predicted body pose (eq. 11), each planted
@@ -73,14 +76,12 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
     """Walk with the dynamics `dyn` from the next frame on (module doc), or raise PodaError and leave
     `engine` as it was; `watch`, `watch_s` as in `restep`."""
     old = engine.dynamics
-    for key, what in (("gravity_mps2", "moves the bounce under way (eq. 12)"),
-                      ("vertical_force_n", "re-times the gait (eq. 13)")):
-        if getattr(dyn, key) != getattr(old, key):
-            raise PodaError(f"dynamics: a new {key} {what}, which a walking engine has no smooth way into yet; "
-                            f"taken when the figure is loaded again (Save, then a new run)")
-    if dyn.mass_kg != old.mass_kg and dyn.vertical_force_n is not None:
-        raise PodaError("dynamics: a new mass_kg with a vertical_force_n re-times the gait (eq. 13), which a "
-                        "walking engine has no smooth way into yet; taken when the figure is loaded again")
+    if dyn.gravity_mps2 != old.gravity_mps2:
+        raise PodaError("dynamics: a new gravity_mps2 moves the bounce under way (eq. 12) and the sway's time "
+                        "constant, which a walking engine has no smooth way into yet; taken when the figure is "
+                        "loaded again (Save, then a new run)")
+    retimed = engine._body_kind is DynamicBody and (dyn.vertical_force_n != old.vertical_force_n or (
+        dyn.mass_kg != old.mass_kg and dyn.vertical_force_n is not None))
     b = engine.body
     if isinstance(b, StanceBody) and not (engine.settled and b.k1 is None):
         raise PodaError("dynamics: not taken while the figure is stopping or starting (its stance brakes with "
@@ -92,7 +93,15 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
             model.set_forces(e.index, dyn)
         e.dynamics, e._forces = dyn, None             # (a stop's braking limit, eq. 14: from these)
         e.bend.rewind(e.index)
+    saved = copy.deepcopy(engine) if retimed else None
     _walked(engine, swap, watch, watch_s)
+    if saved is None:
+        return
+    try:                 # eq. 13's transfer from the new vertical force: the gait walked re-timed
+        engine.command(gait=engine.gait.name, watch=watch, watch_s=watch_s)
+    except BaseException:
+        vars(engine).update(vars(saved))
+        raise
 
 
 def rereference(engine: Any, figure: Figure, watch: Callable[[Any], None] | None = None,
