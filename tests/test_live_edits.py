@@ -19,7 +19,7 @@ from poda_hw.live.commands import Command, apply
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun, engine_args
 from poda_hw.live.refigure import loaded, not_live, refigure
 from poda_hw.live.script import Cue, Script, run_script
-from poda_hw.locomotion.engine import Engine
+from poda_hw.locomotion.engine import FADE_PERIODS, Engine
 from tests.conftest import shipped_figure
 
 RATE_HZ = 50.0
@@ -208,13 +208,33 @@ def test_a_new_vertical_force_re_times_the_gait_walked_by_eq_13(walking):
     copy.deepcopy(engine).step()
 
 
+def test_a_new_gravity_cross_fades_the_bounce_to_the_same_rhythm_s(walking):
+    engine, before = copy.deepcopy(walking), copy.deepcopy(walking)
+    k0, text = engine.index, walking.figure.text + "\n[dynamics]\ngravity_mps2 = 3.7\n"
+    refigure(engine, text)
+    P = engine.gait.period_s
+    n = int((FADE_PERIODS + 2) * P * RATE_HZ)
+    new, old = frames(engine, n), frames(before, n)
+    z, z0 = new["body"][:, 2, 3], old["body"][:, 2, 3]
+    assert z[0] == z0[0]
+    assert np.abs(np.diff(z, 2)).max() <= 1.5 * np.abs(np.diff(z0, 2)).max()        # no jolt in the fade
+    faded = int(FADE_PERIODS * P * RATE_HZ) + 1
+    bounce = lambda h: np.ptp(h[faded:] - h[faded:].mean())  # noqa: E731
+    assert bounce(z) == pytest.approx(bounce(z0) * 3.7 / 9.81, rel=0.05)        # eq. 12: ∝ g
+    ref = fresh_frames(text, k0, n)
+    np.testing.assert_allclose(z[faded:], ref["body"][faded:, 2, 3], atol=1e-9)  # then a fresh engine's bounce
+    copy.deepcopy(engine).step()
+
+
 def test_dynamics_a_walking_engine_cannot_take_are_refused_as_they_were(walking):
     text = walking.figure.text
 
     stopping = copy.deepcopy(walking)
     stopping.stop()
     stopping.step()
-    cases = [(walking, text + "\n[dynamics]\ngravity_mps2 = 3.7\n", {}, r"dynamics.gravity_mps2 changed"),
+    pacing = copy.deepcopy(walking)
+    apply(pacing, Command.make("gait", "pace"))
+    cases = [(pacing, text + "\n[dynamics]\ngravity_mps2 = 3.7\n", {}, r"a new gravity is taken only while walking"),
              (walking, text + "\n[dynamics]\nvertical_force_n = 1.0\n", {}, r"vertical-force 1 N cannot lift the body"),
              (walking, text + DYNAMICS, {"watch": boom}, "servo too fast"),
              (walking, (text + DYNAMICS).replace("period_s = 2.5", "period_s = 0.01", 1), {}, "under 4 frames"),

@@ -114,8 +114,8 @@ def test_a_walking_engine_takes_a_gait_edit_live_and_refuses_the_rest_unchanged(
     engine = copy.deepcopy(walking)
     phased = doc.edit(("gaits", "walk", "phase"), inline(SWAPPED))
     for text, why in [
-        (doc.edit(("dynamics", "gravity_mps2"), 5.0).text,
-         r"figure: dynamics.gravity_mps2 changed; a walking engine takes only"),
+        (doc.edit(("chain", "front_left", "foot_radius_m"), 0.02).text,
+         r"figure: chain.front_left.foot_radius_m changed; a walking engine takes only"),
         (doc.edit(("gaits", "walk", "period_s"), 0.01).text, r"gait period 0.01 s is under 4 frames"),
         ("[figure]\nname = 3\n", r"quad.toml:2: figure.name: must be a string"),
     ]:
@@ -185,8 +185,8 @@ def test_the_editors_refuse_a_value_put_it_back_and_send_an_accepted_one(editors
     assert eds.dynamics["mass_kg"].value == pytest.approx(0.85)
     eds.dynamics["mass_kg"].value = 1.5                           # valid and live: sent
     assert lines[-1].endswith(": taken live") and [a.command.kind for a in inbox.take()] == ["figure"]
-    eds.dynamics["gravity_mps2"].value = 5.0                      # valid, not live: kept to save
-    assert "dynamics.gravity_mps2 is not taken live" in lines[-1] and inbox.take() == []
+    eds.dynamics["gravity_mps2"].value = 5.0                      # and gravity
+    assert lines[-1].endswith(": taken live") and [a.command.kind for a in inbox.take()] == ["figure"]
     eds.refused_line("refused figure (5 lines) (studio) before frame 9: the walk-through failed")
     assert eds.document.figure.gaits["walk"].phase[3] == pytest.approx(0.75)   # back before the last sent
     assert [h.value for h in eds.phase.values()] == pytest.approx([0.0, 0.5, 0.25, 0.75])   # and shown

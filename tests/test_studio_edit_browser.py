@@ -149,7 +149,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 for _ in range(3):
                     drag_x(page, studio, key, root, 40, KEY_HANDLE_M)
                     seen["stepped"] = until(lambda: studio.editors.document.figure.chain("front_left").step_keys
-                                            is not None, 20)
+                                            is not None and "front_left.step" in studio.panels.message.content, 20)
                     if seen["stepped"]:
                         break
                 seen["step_said"] = studio.panels.message.content

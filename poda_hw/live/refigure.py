@@ -13,12 +13,12 @@ names that file, its line and key. What the engine takes live:
 - the legs' steps (a `[[chain]]`'s `step`: key leg positions, their centre angles and gains, and
   the copies that inherit them): `locomotion.refit.restep` — each leg at its next lift-off, a
   transfer in flight keeping the step it began with, checked and walked through as a gait change;
-- `[dynamics]` but gravity (`mass_kg`, `max_force_n`, `vertical_force_n`, `max_force_of_weight`,
-  `surge_fraction`, `path_gain_per_s`): `locomotion.refit.redynamics` — the body model's horizontal
-  parameters (eq. 14–15) swapped at the next frame, its motion continuous, walked through likewise;
-  a new vertical force re-times the gait walked (eq. 13's transfer) by the engine's gait change (not
-  `gravity_mps2`: it moves the bounce under way, eq. 12; nor on an engine whose dynamics were given
-  apart from its figure: `poda walk --mass ...`).
+- `[dynamics]` (`mass_kg`, `gravity_mps2`, `vertical_force_n`, `max_force_n`, …):
+  `locomotion.refit.redynamics` — the body model's horizontal parameters (eq. 14–15) swapped at the
+  next frame, its motion continuous; a new gravity's bounce cross-faded in (eq. 12–13); a new
+  vertical force re-timing the gait walked (eq. 13's transfer) by the engine's gait change; each
+  walked through likewise (not on an engine whose dynamics were given apart from its figure: `poda
+  walk --mass ...`).
 - the legs' reference positions (`reference_from_hip_m`, x and y; the copies that inherit them):
   `locomotion.refit.rereference` — every foothold planned from the next lift-off on is the new
   reference carried to the world (eq. 11), each planted foot staying put until its leg lifts (eq. 10),
@@ -27,7 +27,7 @@ names that file, its line and key. What the engine takes live:
 The engine's figure becomes the new one (its sections and chains the objects the engine's tables are
 built on, shared, but a moved leg's: a copy with its new reference; a chain's `step_keys` stay those
 of the start, the walked steps are `engine.plan.steps`). A change anywhere else (the sections, a
-chain's joints, a chain added, a reference's height, gravity, the postures, …) would need a new
+chain's joints, a chain added, a reference's height, the postures, …) would need a new
 body model or IK tables mid-walk, which the engine has no smooth way into yet: it is refused, naming
 what changed, and taken when the figure is loaded again (the studio's Save, then a new run).
 """
@@ -51,8 +51,6 @@ from ..locomotion.step import KeyPosition, Step
 #: the top-level tables of a figure file a walking engine takes live, and the keys of a [[chain]]
 LIVE_TABLES = frozenset({"gaits", "chain", "dynamics"})
 LIVE_CHAIN_KEYS = frozenset({"step", "reference_from_hip_m"})
-#: the [dynamics] keys a walking engine does not take live (`locomotion.refit.redynamics` says why)
-FIXED_DYNAMICS_KEYS = frozenset({"gravity_mps2"})
 
 
 def changed_tables(old_text: str, new_text: str) -> list[str]:
@@ -68,8 +66,6 @@ def not_live(old_text: str, new_text: str) -> list[str]:
     removed or renamed`."""
     old, new = tomllib.loads(old_text), tomllib.loads(new_text)
     out = [f"[{k}]" for k in changed_tables(old_text, new_text) if k not in LIVE_TABLES]
-    da, db = old.get("dynamics", {}), new.get("dynamics", {})
-    out += [f"dynamics.{k}" for k in sorted(FIXED_DYNAMICS_KEYS) if da.get(k) != db.get(k)]
     a, b = old.get("chain", []), new.get("chain", [])
     if [c.get("name") for c in a] != [c.get("name") for c in b]:
         return out + ["[[chain]] added, removed or renamed"]
@@ -124,7 +120,7 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
     fixed = not_live(old.text, text)
     if fixed:
         raise PodaError(f"figure: {', '.join(fixed)} changed; a walking engine takes only [gaits], the legs' "
-                        f"steps and reference positions and [dynamics] but gravity live (the rest when the figure "
+                        f"steps and reference positions and [dynamics] live (the rest when the figure "
                         f"is loaded again: Save, then a new run)")
     steps = new_steps(engine, loaded(old.text, old.source), fresh) if "chain" in changed_tables(old.text, text) \
         else None

@@ -149,18 +149,20 @@ class DynamicBody(BodyModel):
         # body moves about its standing height (a fixed offset: no jump when the gait changes)
         g0 = self.schedule.gait0
         self._mean = self._cycle_means(g0)
-        # vertical regimes: (t0, t1, regular schedule, means, or None, None: level); a gait change
-        # cross-fades to the next
-        self._regimes: list[tuple[float, float, Schedule | None, np.ndarray | None]] = [
-            (-np.inf, -np.inf, Schedule(g0, backend=self.kernels.name), self._mean)]
+        # vertical regimes: (t0, t1, regular schedule, means, or None, None: level, each leg's share of
+        # gravity); a gait change (or a new gravity) cross-fades to the next
+        self._regimes: list[tuple[float, float, Schedule | None, np.ndarray | None, np.ndarray]] = [
+            (-np.inf, -np.inf, Schedule(g0, backend=self.kernels.name), self._mean, self.share_g)]
 
-    def _cycle_means(self, g: Gait) -> np.ndarray:
-        """(L,) each leg's mean contribution over a regular cycle of gait g (trapezoid, 2001 samples)."""
-        L = len(self.share_g)
+    def _cycle_means(self, g: Gait, share_g: np.ndarray | None = None) -> np.ndarray:
+        """(L,) each leg's mean contribution over a regular cycle of gait g (trapezoid, 2001 samples),
+        under each leg's share of gravity `share_g` (L,) (None: this model's)."""
+        share_g = self.share_g if share_g is None else share_g
+        L = len(share_g)
         tau = np.linspace(0.0, g.period_s, 2001)
         cyc = np.tile([0.0, 0.5 * g.support_s, 0.5 * g.support_s + g.transfer_s, g.period_s], (L, 1, 1))
         z = np.empty((len(tau), L))                  # each leg on its own "section"
-        self.kernels.vertical(cyc, np.ones(L, np.int64), tau, self.share_g, np.zeros(L), np.arange(L), z)
+        self.kernels.vertical(cyc, np.ones(L, np.int64), tau, share_g, np.zeros(L), np.arange(L), z)
         return np.asarray(np.trapezoid(z, tau, axis=0) / g.period_s)
 
     def shift_vertical(self, gait: Gait | None, anchor: float, t0: float, t1: float) -> None:
@@ -170,9 +172,26 @@ class DynamicBody(BodyModel):
         (their contributions would not cancel, and a regular rhythm's bounce would not match their
         steps), and fades the new gait's in once they are in step."""
         if gait is None:
-            self._regimes.append((t0, t1, None, None))
+            self._regimes.append((t0, t1, None, None, self.share_g))
         else:
-            self._regimes.append((t0, t1, Schedule(gait, anchor, self.kernels.name), self._cycle_means(gait)))
+            self._regimes.append((t0, t1, Schedule(gait, anchor, self.kernels.name), self._cycle_means(gait),
+                                  self.share_g))
+
+    def set_gravity(self, k: int, dyn: Dynamics, t0: float, t1: float) -> None:
+        """A new gravity (`dyn`'s, with its other parameters: `set_forces`) from frame k: over [t0, t1] s
+        the body's height cross-fades (smoothstep) from the bounce under way to the same rhythm's under
+        the new gravity — each leg's ballistic contribution scales with its share g/N_s (eq. 12–13) —
+        as a gait change's does. The rhythm must be a steady one (no cross-fade under way at t0)."""
+        last = self._regimes[-1]
+        sched = last[2]
+        if sched is None or last[1] > t0:
+            raise PodaError("dynamics: a new gravity is not taken while the bounce cross-fades (a gait change "
+                            "under way); send it again once it is over")
+        self.g = dyn.gravity_mps2
+        self.share_g = np.ascontiguousarray(self.g / self.n_on[self.legs_section], dtype=float)
+        self._regimes.append((t0, t1, sched, self._cycle_means(sched.gait0), self.share_g))
+        self.rewind(k)
+        self._horizontal(dyn)
 
     def section_heights(self, t_s: np.ndarray | float) -> np.ndarray:
         """(S,) each section's height offset from standing (m) at time t, or (n, S) for times t (n,):
@@ -182,23 +201,25 @@ class DynamicBody(BodyModel):
         (smoothstep) across gait changes."""
         t = np.asarray(t_s, dtype=float)
         flat = np.ascontiguousarray(t.reshape(-1))
-        (_, _, sched0, mean0), *later = self._regimes
-        out = self._superposition(sched0, mean0, flat)
-        for t0, t1, sched, mean in later:
-            z = self._superposition(sched, mean, flat)
+        (_, _, sched0, mean0, share0), *later = self._regimes
+        out = self._superposition(sched0, mean0, share0, flat)
+        for t0, t1, sched, mean, share_g in later:
+            z = self._superposition(sched, mean, share_g, flat)
             x = (flat - t0) / (t1 - t0)
             w = (x * x * (3.0 - 2.0 * x))[:, None]
             fade = ((flat > t0) & (flat < t1))[:, None]
             out = np.where((flat >= t1)[:, None], z, np.where(fade, (1.0 - w) * out + w * z, out))
         return out[0] if t.ndim == 0 else out.reshape(t.shape + (out.shape[-1],))
 
-    def _superposition(self, sched: Schedule | None, mean: np.ndarray | None, times: np.ndarray) -> np.ndarray:
-        """(n, S) the sections' heights at times (n,) of the regular rhythm `sched` (None: level, zeros)."""
+    def _superposition(self, sched: Schedule | None, mean: np.ndarray | None, share_g: np.ndarray,
+                       times: np.ndarray) -> np.ndarray:
+        """(n, S) the sections' heights at times (n,) of the regular rhythm `sched` (None: level, zeros),
+        each leg's share of gravity `share_g` (L,)."""
         if sched is None or mean is None:
             return np.zeros((len(times), len(self.section_mass)))
         out = np.empty((len(times), len(self.section_mass)))
         cyc, cnt = sched.cycles_window(float(times.min()), float(times.max()))
-        self.kernels.vertical(cyc, cnt, times, self.share_g, mean, self.legs_section, out)
+        self.kernels.vertical(cyc, cnt, times, share_g, mean, self.legs_section, out)
         return out
 
     # -- horizontal (eq. 14–15) ---------------------------------------------------------------
@@ -315,7 +336,7 @@ class DynamicBody(BodyModel):
         for j in [j for j in self._before if j < k]:
             del self._before[j]
         self.schedule.forget_before(k * self.dt - 1.0)
-        for _, _, sched, _ in self._regimes:
+        for _, _, sched, _, _ in self._regimes:
             if sched is not None:
                 sched.forget_before(k * self.dt - 1.0)
         while len(self._regimes) > 1 and self._regimes[1][1] < k * self.dt - 1.0:

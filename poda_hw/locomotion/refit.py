@@ -21,9 +21,11 @@ acceleration answers to the new force cap, eq. 14–15), walked through the same
 leg force (or mass, with one set) fixes a new transfer (eq. 13): the gait walked is then re-timed by
 the engine's own gait change (`Engine.command(gait=...)`: each leg at its next mid-stance, the bounce
 cross-fading), both undone together when it is refused.
-Gravity is not taken: it moves the bounce under way (eq. 12) and the sway's time constant, with no
-smooth way in yet; nor any dynamics while the engine is stopping or starting (its stance brakes
-with the forces it began with).
+A new gravity scales each leg's ballistic contribution to the bounce (its share g/N_s, eq. 12–13):
+the body's height cross-fades to the same rhythm's under it over FADE_PERIODS periods
+(`DynamicBody.set_gravity`, as a gait change's cross-fade), the plan checked against the new
+bounce; only while walking steadily without sway (the sway's time constant is √(h/g)). No dynamics
+are taken while the engine is stopping or starting (its stance brakes with the forces it began with).
 
 New reference leg positions (the mid-stance feet, paper fig. 10): every foothold planned from the next
 lift-off on is the new reference carried to the world at the predicted body pose (eq. 11), each planted
@@ -40,6 +42,7 @@ would jump) or while posing.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -49,7 +52,7 @@ from ..errors import PodaError
 from ..figure.model import Dynamics, Figure
 from .centred import CentredFootholds
 from .dynamics import DynamicBody
-from .engine import _Change
+from .engine import FADE_PERIODS, _Change
 from .reach import LegReach
 from .stance import StanceBody
 from .step import Step
@@ -76,25 +79,32 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
     """Walk with the dynamics `dyn` from the next frame on (module doc), or raise PodaError and leave
     `engine` as it was; `watch`, `watch_s` as in `restep`."""
     old = engine.dynamics
-    if dyn.gravity_mps2 != old.gravity_mps2:
-        raise PodaError("dynamics: a new gravity_mps2 moves the bounce under way (eq. 12) and the sway's time "
-                        "constant, which a walking engine has no smooth way into yet; taken when the figure is "
-                        "loaded again (Save, then a new run)")
+    gravity = dyn.gravity_mps2 != old.gravity_mps2
     retimed = engine._body_kind is DynamicBody and (dyn.vertical_force_n != old.vertical_force_n or (
-        dyn.mass_kg != old.mass_kg and dyn.vertical_force_n is not None))
+        dyn.vertical_force_n is not None and (dyn.mass_kg != old.mass_kg or gravity)))
     b = engine.body
     if isinstance(b, StanceBody) and not (engine.settled and b.k1 is None):
         raise PodaError("dynamics: not taken while the figure is stopping or starting (its stance brakes with "
                         "the forces it began with); send it again once it walks or stands")
+    if gravity and (isinstance(b, StanceBody) or any(g for _, g in engine.sway.gains)):
+        raise PodaError("dynamics: a new gravity is taken only while walking without sway (the bounce "
+                        "cross-fades under way, eq. 12; the sway's time constant is √(h/g))")
+    t0 = engine.index * engine.dt
+    t1 = t0 + FADE_PERIODS * engine.gait.period_s
 
     def swap(e: Any) -> None:
         model = e.body.walking if isinstance(e.body, StanceBody) else e.body
-        if isinstance(model, DynamicBody):
+        if isinstance(model, DynamicBody) and gravity:
+            model.set_gravity(e.index, dyn, t0, t1)
+            e._checked = e._heights(model, t0, t1, e.gait.period_s)    # the new bounce, checked below
+        elif isinstance(model, DynamicBody):
             model.set_forces(e.index, dyn)
+        if gravity:
+            e.sway.time_constant_s *= math.sqrt(old.gravity_mps2 / dyn.gravity_mps2)
         e.dynamics, e._forces = dyn, None             # (a stop's braking limit, eq. 14: from these)
         e.bend.rewind(e.index)
     saved = copy.deepcopy(engine) if retimed else None
-    _walked(engine, swap, watch, watch_s)
+    _walked(engine, swap, watch, watch_s, checked=gravity)
     if saved is None:
         return
     try:                 # eq. 13's transfer from the new vertical force: the gait walked re-timed
@@ -150,15 +160,18 @@ def referenced(old: Figure, fresh: Figure) -> Figure:
 
 
 def _walked(engine: Any, swap: Callable[[Any], None], watch: Callable[[Any], None] | None,
-            watch_s: float) -> None:
+            watch_s: float, checked: bool = False) -> None:
     """`swap(e)` made on a copy of `engine` from its next frame (its blocks ahead undone), walked
     through (`Engine._probe`: UnreachableError, the engine untouched), then on the engine: the
-    walk-through's frames kept as its next ones where they can be (`Engine._adopt`)."""
-    lo, hi = engine.checked_height_m
-    change = _Change(engine.plan, engine._steer, False, False, lo, hi, engine.index * engine.dt)
+    walk-through's frames kept as its next ones where they can be (`Engine._adopt`). `checked`: the
+    swap sets new heights to check (`checked_height_m`), the plan checked against them first."""
     trial = copy.deepcopy(engine, engine._copy_memo())
     trial._rewind_block()
     swap(trial)
+    lo, hi = trial.checked_height_m
+    if checked:
+        trial.plan.check(trial._reach, lo, hi)
+    change = _Change(engine.plan, engine._steer, False, False, lo, hi, engine.index * engine.dt)
     kept = engine._probe(trial, change, watch, watch_s)
     if kept is not None:
         engine._adopt(*kept)

@@ -12,7 +12,7 @@ eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no
 `base = NAME`; a new gait walked, they show its phases, and the panels' `Period (s)` and `Duty` its
 timing, `timing()`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum
 force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default;
-the mass and forces taken live, gravity kept for Save);
+each taken live);
 *Figure* — each leg's reference position a handle at its foot in the body's frame
 (`/editors/reference/LEG`, the frame following the body of `frame()`, dragged in its x-y plane: its
 `[[chain]] reference_from_hip_m`); *Path* — the presets `straight`, `circle`, `eight` and the shipped
@@ -23,8 +23,8 @@ path files (`slalom`), and the control points of a path through them as handles 
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
 back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`, a leg's
-step or reference position, `[dynamics]` but gravity: poda_hw.live.refigure `not_live`) is sent,
-"taken live"; one it cannot (gravity, a reference's height) stays in the document,
+step or reference position, `[dynamics]`: poda_hw.live.refigure `not_live`) is sent, "taken
+live"; one it cannot (a reference's height, a joint) stays in the document,
 saying so: it is taken when the saved figure is loaded again. When the engine refuses a
 figure command (its walk-through fails: `refused_line`), the document goes back to what it was
 before that edit.
