@@ -16,7 +16,9 @@ import pytest
 from poda_hw.bridge.recording import Recorder, load
 from poda_hw.errors import PodaError
 from poda_hw.live.commands import Command, apply
+from poda_hw.live.inbox import Inbox
 from poda_hw.live.performance import REPLAY_TOL, Performance, build_engine, check_rerun, engine_args
+from poda_hw.live.performer import Performer
 from poda_hw.live.refigure import loaded, not_live, refigure
 from poda_hw.live.script import Cue, Script, run_script
 from poda_hw.locomotion.engine import FADE_PERIODS, Engine
@@ -280,3 +282,27 @@ def test_reference_positions_a_walking_engine_cannot_take_are_refused_as_they_we
              (pacing, moved_reference(text), {}, "not taken while the body sways over its feet")]
     for source, edited, kw, why in cases:
         assert_refused(source, edited, kw, why)
+
+
+def test_an_edit_of_several_changes_shows_its_watcher_one_walk_through(walking):
+    """The frame source's checks ride on the last change's walk-through (the frames the engine will
+    send, every change made), not on each: a step, a reference and the dynamics edited at once show
+    the watcher frames k, k + 1, … once, in order, and the engine hands out those very frames."""
+    engine = copy.deepcopy(walking)
+    seen: list = []
+    text = moved_reference(with_step(walking.figure.text)) + DYNAMICS
+    assert refigure(engine, text, watch=seen.append, watch_s=1.0) is True
+    k = walking.index
+    assert [f.index for f in seen] == list(range(k, k + len(seen))) and len(seen) >= RATE_HZ
+    for f in seen[:40]:
+        g = engine.step()
+        np.testing.assert_array_equal(g.q, f.q)
+    # the performer (no rig: nothing of its own to refuse) takes it and records nothing refused
+    lines: list[str] = []
+    inbox = Inbox()
+    performer = Performer(copy.deepcopy(walking), inbox, frames=60, say=lines.append)
+    frames_out = iter(performer)
+    next(frames_out)
+    inbox.put(Command.make("figure", text), "studio")
+    list(frames_out)
+    assert performer.applied == 1 and lines == []

@@ -136,21 +136,25 @@ def refigure(engine: Any, text: str, watch: Callable[[Any], None] | None = None,
     new.text, new.gaits, new.gait_walks = text, fresh.gaits, fresh.gait_walks
     new.dynamics = fresh.dynamics
     walk = {"watch": watch, "watch_s": watch_s} if watch is not None else {}
-    changes = [steps is not None, dynamics is not None, moved, retimed]
-    saved = copy.deepcopy(engine) if sum(changes) > 1 else None    # several changes: undone together
+    # each change walked through in turn; `watch` rides on the last one's, whose frames are the
+    # engine's next ones with every change made (the frame source's checks see them once, in order)
+    made: list[Callable[..., object]] = []
+    if steps is not None:
+        made.append(lambda **w: restep(engine, steps, **w))
+    if dynamics is not None:
+        made.append(lambda **w: redynamics(engine, dynamics, **w))
+    if moved:
+        made.append(lambda **w: rereference(engine, new, **w))
+    if retimed:
+        made.append(lambda **w: engine.command(gait=name, **w))
+    saved = copy.deepcopy(engine) if len(made) > 1 else None    # several changes: undone together
     engine.figure = new
     try:
-        if steps is not None:
-            restep(engine, steps, watch, watch_s)
-        if dynamics is not None:
-            redynamics(engine, dynamics, watch, watch_s)
-        if moved:
-            rereference(engine, new, watch, watch_s)
-        if retimed:
-            engine.command(gait=name, **walk)
+        for i, change in enumerate(made):
+            change(**(walk if i == len(made) - 1 else {}))
     except BaseException:
         if saved is not None:
             vars(engine).update(vars(saved))
         engine.figure = old
         raise
-    return bool(walk) and any(changes)
+    return bool(walk) and bool(made)

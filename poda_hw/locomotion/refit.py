@@ -103,10 +103,11 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
             e.sway.time_constant_s *= math.sqrt(old.gravity_mps2 / dyn.gravity_mps2)
         e.dynamics, e._forces = dyn, None             # (a stop's braking limit, eq. 14: from these)
         e.bend.rewind(e.index)
-    saved = copy.deepcopy(engine) if retimed else None
-    _walked(engine, swap, watch, watch_s, checked=gravity)
-    if saved is None:
+    if not retimed:
+        _walked(engine, swap, watch, watch_s, checked=gravity)
         return
+    saved = copy.deepcopy(engine)
+    _walked(engine, swap, None, 0.0, checked=gravity)      # `watch` rides on the re-timing's walk-through
     try:                 # eq. 13's transfer from the new vertical force: the gait walked re-timed
         engine.command(gait=engine.gait.name, watch=watch, watch_s=watch_s)
     except BaseException:
