@@ -266,7 +266,9 @@ def test_new_reference_positions_plan_the_footholds_from_each_leg_s_next_lift_of
         ahead = R.T @ (new["feet"][down, i] - old["feet"][down, i])
         np.testing.assert_allclose(ahead, [0.008, 0.0, 0.0], atol=1e-6)
     assert_fresh_from(new, text, k0, max(landed) + 2)
-    copy.deepcopy(engine).step()
+    c = copy.deepcopy(engine)              # a snapshot shares the new figure (no stale one copied)
+    assert c.figure is engine.figure and c.bend.figure is engine.figure and c.aim.figure is engine.figure
+    c.step()
 
 
 def test_reference_positions_a_walking_engine_cannot_take_are_refused_as_they_were(walking):

@@ -139,6 +139,7 @@ def rereference(engine: Any, figure: Figure, watch: Callable[[Any], None] | None
         e.footholds.figure, e.footholds.legs = figure, figure.legs
         e.footholds.centred = CentredFootholds(figure, e.bend)
         e.sway.figure, e.sway.legs = figure, figure.legs
+        e.bend.figure = e.aim.figure = figure        # (their chains are not legs: the same objects)
     _walked(engine, swap, watch, watch_s)
 
 
