@@ -11,7 +11,8 @@ Folders and labels (stable): *Gait phases* — `Phase LEG (cycles)` per leg, the
 eq. 9 of the gait being walked (its `[gaits.NAME] phase`; a gait the file has no table for gets one,
 `base = NAME`; a new gait walked, they show its phases, and the panels' `Period (s)` and `Duty` its
 timing, `timing()`); *Dynamics* — `Mass (kg)`, `Gravity (m/s²)`, `Vertical force (N)`, `Maximum
-force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default);
+force (N)` (the `[dynamics]` keys of docs/config.md; 0 for the force keys: unset, their default;
+each taken live);
 *Figure* — each leg's reference position a handle at its foot in the body's frame
 (`/editors/reference/LEG`, the frame following the body of `frame()`, dragged in its x-y plane: its
 `[[chain]] reference_from_hip_m`); *Path* — the presets `straight`, `circle`, `eight` and the shipped
@@ -21,9 +22,10 @@ path files (`slalom`), and the control points of a path through them as handles 
 `points:x,y;...@s,v;...`, walked from where the body is); and `Save`.
 
 A value the loader refuses shows its one line (file, line, key) in the message line, the control goes
-back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`,
-poda_hw.live.refigure) is sent; one it cannot (`[dynamics]`, a reference position) stays in the
-document, saying so: it is taken when the saved figure is loaded again. When the engine refuses a
+back and nothing changes. An accepted edit the walking engine can take live (`[gaits]`, a leg's
+step or reference position, `[dynamics]`: poda_hw.live.refigure `not_live`) is sent, "taken
+live"; one it cannot (a reference's height, a joint) stays in the document,
+saying so: it is taken when the saved figure is loaded again. When the engine refuses a
 figure command (its walk-through fails: `refused_line`), the document goes back to what it was
 before that edit.
 """
@@ -43,7 +45,7 @@ from ..errors import PodaError
 from ..figure.loader import shipped
 from ..live.commands import Command
 from ..live.inbox import Inbox
-from ..live.refigure import LIVE_TABLES, changed_tables
+from ..live.refigure import not_live
 from ..locomotion.engine import Frame
 from ..locomotion.gait import named_gait
 from ..locomotion.path import parse_path
@@ -268,14 +270,14 @@ class Editors:
         if new.text == self.document.text:
             return True
         old, self.document = self.document, new
-        changed = changed_tables(old.text, new.text)
-        if set(changed) <= LIVE_TABLES:
+        fixed = not_live(old.text, new.text)
+        if not fixed:
             self._sent.append(old)
             self.inbox.put(Command.make("figure", new.text), SOURCE)
-            self.say(f"sent {what}")
+            self.say(f"sent {what}: taken live")
         else:
             self.say(f"{what}: valid; taken when the saved figure is loaded again "
-                     f"({', '.join(f'[{k}]' for k in changed)} is not taken live)")
+                     f"({', '.join(fixed)} is not taken live)")
         return True
 
     def refused_line(self, line: str) -> None:
