@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import statistics
 import subprocess
 import sys
@@ -237,7 +238,7 @@ def ladder(rig, limit_hz: float, q_frames, seconds: float, pty: bool | None, pri
     the highest rate sustained."""
     steps, best = [], 0.0
     for frac in FRACTIONS:
-        r = stream_at(rig, float(round(frac * limit_hz)), q_frames, seconds, pty, priority)
+        r = stream_at(rig, float(math.ceil(frac * limit_hz)), q_frames, seconds, pty, priority)  # not below frac
         steps.append(r)
         log(f"  [{label}] stream at {r['rate_hz']:.0f} Hz: {'sustained' if r['sustained'] else 'NOT sustained'} "
             f"(skipped {r['skipped']}, faults {r['faults']}, p99 late {r['p99_late_ms']:.2f} ms)")
