@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cold_start, engine_fps, osc_latency, previews, setup
+from . import cold_start, engine_fps, osc_latency, previews, setup, studio
 
-SECTIONS = ("engine", "setup", "cold", "live", "ik", "stream", "memory", "previews")
+SECTIONS = ("engine", "setup", "cold", "live", "ik", "stream", "memory", "previews", "studio")
 
 
 def _ik_table(r) -> list[str]:
@@ -179,7 +179,8 @@ TABLES = {"engine": ("Engine frames per CPU second", engine_fps.table),
           "cold": ("Cold start", cold_start.table),
           "live": ("Live latency (OSC → servo goals)", osc_latency.table),
           "ik": ("Leg IK step", _ik_table), "stream": ("Stream rate", _stream_table),
-          "memory": ("Memory", _memory_table), "previews": ("Physics previews per second", previews.table)}
+          "memory": ("Memory", _memory_table), "previews": ("Physics previews per second", previews.table),
+          "studio": ("The studio in the headless browser (issue 19)", studio.table)}
 
 
 def markdown(results: dict) -> str:
@@ -252,6 +253,9 @@ def main(argv=None) -> int:
     if "previews" in only:
         print("physics previews per second (poda tune's):", flush=True)
         results["previews"] = previews.run(repeats=1 if args.quick else 3, count=2 if args.quick else 4)
+    if "studio" in only:
+        print("the studio in the headless browser:", flush=True)
+        results["studio"] = studio.run(changes=3 if args.quick else 5, window_s=3.0 if args.quick else 5.0)
     results["elapsed_s"] = time.perf_counter() - t0
     results.update(kept)
     results["kept"] = sorted(kept)

@@ -1,10 +1,13 @@
 """The studio's benchmark (issue 19), in the headless browser (Debian's Chromium driven by Playwright,
 software WebGL: SwiftShader): `poda studio FIGURE --rate 50` without a rig, the page open.
 
-- display: the page's animation frames per second (requestAnimationFrame over `window_s`, what
-  SwiftShader draws; an empty page's first, the browser's own ceiling on this machine) and the
-  view's updates per second (a frame drawn by the studio's display thread);
-  the page shows min(both) new frames a second — the target ≥ 30 with the PODA animal;
+- display: the page's animation frames per second (requestAnimationFrame over `window_s`; an empty
+  page's first, the browser's own ceiling on this machine), the frames the page's WebGL renderer drew
+  (three.js `renderer.info.render.frame`: viser renders on demand, when a message changed the
+  scene) and the browser's CPU time per frame drawn (its processes' user + system time, all of
+  them: the page, SwiftShader's GPU process), and the view's updates per second (a frame drawn by
+  the studio's display thread); the page shows min(drawn, updates) new frames a second — the
+  target ≥ 30 with the PODA animal; `dpr` sets the page's pixel ratio (viser's `fixedDpr`);
 - change → first new frame on screen: a key pressed in the page (ArrowUp: a `speed` command) →
   the command taken by the performer (the recording's commands table: the frame k it took effect
   before) → the view drawing frame k (server clock) → that drawing on screen: the server-to-page
@@ -31,20 +34,56 @@ from pathlib import Path
 
 import numpy as np
 
-from poda_hw.bridge import recording
-from poda_hw.cli import main as poda
-from poda_hw.studio import server
-
 CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+#: the tests' browser, its page composited in software: SwiftShader's GL compositing cost the page
+#: ~25 ms a frame even with nothing drawn (an empty page 43 frames/s, 60 without; docs/studio.md)
+ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-gpu-compositing"]
 FPS_TARGET = 30.0
 CHANGE_TARGET_S = 0.1
 _RAF_RATE = ("s => new Promise(done => { let n = 0; const t0 = performance.now();"
              " function f() { n++; if (performance.now() - t0 < s * 1000) requestAnimationFrame(f);"
              " else done(n / ((performance.now() - t0) / 1000)); } requestAnimationFrame(f); })")
+#: [animation frames/s, frames the renderer drew per s] over s seconds
+_DRAWN_RATE = ("s => new Promise(done => { const info = window.__viserTestpoints.rendererInfo.render;"
+               " const f0 = info.frame; let n = 0; const t0 = performance.now(); function f() { n++;"
+               " if (performance.now() - t0 < s * 1000) requestAnimationFrame(f); else { const dt ="
+               " (performance.now() - t0) / 1000; done([n / dt, (info.frame - f0) / dt]); } }"
+               " requestAnimationFrame(f); })")
 
 
-def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float) -> None:
+def _cpu_s(pids: list[int]) -> float:
+    """The user + system CPU time (s) of the processes `pids` (those gone count nothing)."""
+    total = 0
+    for pid in pids:
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += int(fields[11]) + int(fields[12])
+    return total / os.sysconf("SC_CLK_TCK")
+
+
+def _descendants(root: int) -> list[int]:
+    """The processes under `root` (the browser Playwright started, its renderer and GPU processes)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            children.setdefault(parent, []).append(int(entry.name))
+    out, todo = [], list(children.get(root, []))
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo += children.get(pid, [])
+    return out
+
+
+def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float,
+            dpr: float | None) -> None:
     """The page's side (a thread: the CLI keeps the main thread for its signals)."""
     from playwright.sync_api import sync_playwright
     t_end = time.monotonic() + 300
@@ -56,12 +95,15 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 640})
             seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
-            page.goto(studio.url)
+            page.goto(studio.url + ("" if dpr is None else ("&" if "?" in studio.url else "?") + f"fixedDpr={dpr}"))
             page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
-            page.wait_for_timeout(2000)
-            n0, t0 = studio.view.frames_drawn, time.perf_counter()
-            seen["page_fps"] = page.evaluate(_RAF_RATE, window_s)
-            seen["view_fps"] = (studio.view.frames_drawn - n0) / (time.perf_counter() - t0)
+            page.wait_for_timeout(4000)                       # its shaders compiled
+            pids = _descendants(os.getpid())
+            n0, t0, c0 = studio.view.frames_drawn, time.perf_counter(), _cpu_s(pids)
+            seen["page_fps"], seen["drawn_fps"] = page.evaluate(_DRAWN_RATE, window_s)
+            elapsed_s = time.perf_counter() - t0
+            seen["view_fps"] = (studio.view.frames_drawn - n0) / elapsed_s
+            seen["cpu_ms_per_drawn"] = (_cpu_s(pids) - c0) / max(seen["drawn_fps"] * elapsed_s, 1) * 1e3
             page.mouse.click(300, 320)                         # the focus on the view, out of any field
             rows = []
             for i in range(changes):
@@ -93,8 +135,11 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
             browser.close()
 
 
-def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0) -> dict:
+def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None) -> dict:
     """The measures (see the module doc), medians over `changes` key presses."""
+    from poda_hw.bridge import recording  # here: `python -m bench` imports this module for its table
+    from poda_hw.cli import main as poda
+    from poda_hw.studio import server
     studios: list = []
     commands: deque = deque()                # (time.time() the parent heard it, frame k)
     drawn: deque = deque(maxlen=5000)        # (time.time(), frame index) of each frame the view drew
@@ -118,7 +163,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0)
 
     seen: dict = {}
     server.Studio, recording.Recorder.add_command = Watched, heard
-    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s), daemon=True)
+    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr),
+                              daemon=True)
     thread.start()
     try:
         with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(io.StringIO()), \
@@ -129,26 +175,30 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0)
         server.Studio, recording.Recorder.add_command = cls, add
     thread.join(30)
     rows = seen.get("rows", [])
-    page_fps, view_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0)
+    page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
     blank_fps = seen.get("blank_fps", 0.0)
     med = {key: float(np.median([r[key] for r in rows])) if rows else float("nan")
            for key in ("taken_s", "drawn_s", "delivery_s")}
-    on_screen_s = med["drawn_s"] + med["delivery_s"] + 1.0 / max(page_fps, 1e-9)
+    on_screen_s = med["drawn_s"] + med["delivery_s"] + 1.0 / max(drawn_fps, 1e-9)
     load = os.getloadavg()
-    return dict(figure=figure, exit=code, blank_fps=blank_fps, page_fps=page_fps, view_fps=view_fps,
-                display_fps=min(page_fps, view_fps),
-                fps_met=min(page_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
+    return dict(figure=figure, exit=code, dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
+                cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
+                display_fps=min(drawn_fps, view_fps),
+                fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
                 on_screen_s=on_screen_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
                 load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
 
 
 def table(r: dict) -> list[str]:
-    return [f"{r['figure']} at 50 frames/s, no rig, headless Chromium (SwiftShader), load average "
-            f"{r['load_average'][0]:.1f} on this machine; medians of {r['changes']} key presses.", "",
-            "| empty page frames/s | page frames/s | view frames/s | shown frames/s (≥ 30) "
-            "| press → command taken ms | → its frame drawn ms | server → page ms | → on screen ms (≤ 100) |",
-            "|---:|---:|---:|---:|---:|---:|---:|---:|",
-            f"| {r['blank_fps']:.1f} | {r['page_fps']:.1f} | {r['view_fps']:.1f} | {r['display_fps']:.1f} "
+    return [f"{r['figure']} at 50 frames/s, no rig, headless Chromium (SwiftShader), pixel ratio "
+            f"{r.get('dpr') or 1}, load average {r['load_average'][0]:.1f} on this machine; medians of "
+            f"{r['changes']} key presses.", "",
+            "| empty page frames/s | page frames/s | drawn frames/s | browser CPU ms a drawn frame | view frames/s "
+            "| shown frames/s (≥ 30) | press → command taken ms | → its frame drawn ms | server → page ms "
+            "| → on screen ms (≤ 100) |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            f"| {r['blank_fps']:.1f} | {r['page_fps']:.1f} | {r.get('drawn_fps', float('nan')):.1f} "
+            f"| {r.get('cpu_ms_per_drawn', float('nan')):.0f} | {r['view_fps']:.1f} | {r['display_fps']:.1f} "
             f"{'met' if r['fps_met'] else 'MISSED'} | {r['taken_s'] * 1e3:.0f} | {r['drawn_s'] * 1e3:.0f} "
             f"| {r['delivery_s'] * 1e3:.0f} | {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} |"]
 
@@ -158,9 +208,10 @@ def main(argv=None) -> int:
     ap.add_argument("--figure", default="poda_quadruped")
     ap.add_argument("--changes", type=int, default=5)
     ap.add_argument("--window", type=float, default=5.0, help="seconds the page's frame rate is counted over")
+    ap.add_argument("--dpr", type=float, default=None, help="the page's pixel ratio (default: the browser's, 1)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = ap.parse_args(argv)
-    r = run(args.figure, args.changes, args.window)
+    r = run(args.figure, args.changes, args.window, args.dpr)
     print("\n".join(table(r)))
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}

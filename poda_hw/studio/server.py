@@ -34,10 +34,10 @@ from .panels import Panels
 from .token import gated
 from .view import View
 
-#: the display rate (frames/s drawn), the gait diagram's (images/s) and how often the status line is
-#: refreshed (s)
+#: the display rate (frames/s drawn), the gait diagram's (images/s: each costs SwiftShader's page
+#: about a frame's drawing, docs/studio.md) and how often the status line is refreshed (s)
 DISPLAY_HZ = 45.0
-DIAGRAM_HZ = 15.0
+DIAGRAM_HZ = 10.0
 STATUS_EVERY_S = 0.25
 
 
