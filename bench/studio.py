@@ -216,7 +216,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
     results["studio"] = r
-    out.write_text(json.dumps(results, indent=1, ensure_ascii=False) + "\n")
+    out.write_text(json.dumps(results, indent=1, default=float) + "\n")   # as python -m bench writes it
     return 0
 
 
