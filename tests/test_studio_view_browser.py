@@ -31,6 +31,12 @@ pytestmark = [pytest.mark.studio, pytest.mark.slow,
                                         "(apt-get install chromium); playwright's own browser is not used")]
 
 
+def last(got: list[tuple], kind: str, default: float) -> float:
+    """The value of the last `kind` command in `got` (default: none came)."""
+    values = [c[1] for c in got if c[0] == kind]
+    return values[-1] if values else default
+
+
 @pytest.fixture(scope="module")
 def browser():
     with sync_playwright() as pw:
@@ -84,7 +90,11 @@ def test_without_the_token_the_page_is_refused_and_with_it_the_pad_and_the_keys_
         page.mouse.down()
         page.mouse.move(box["x"] + box["width"] / 4, box["y"] + box["height"] / 2, steps=5)   # half up, left
         page.mouse.up()
-        got = sent(inbox, 2, 60.0)
+        got: list[tuple] = []                 # the drag's values every 100 ms, then the release's (a page
+        t_end = time.monotonic() + 60.0       # that draws fast sends the ones on the way too)
+        while time.monotonic() < t_end and not (abs(last(got, "speed", -1.0) - s.panels.speed.max / 2) < 0.01
+                                                and 35 <= last(got, "turn", 0.0) <= 55):
+            got += sent(inbox, 1, 1.0)
         field = page.evaluate("Array.from(document.querySelectorAll('input')).map(i => i.value).join('|')")
         speeds = [c[1] for c in got if c[0] == "speed"]
         turns = [c[1] for c in got if c[0] == "turn"]
