@@ -113,7 +113,7 @@ class View:
     def _grid(self, scale_m: float) -> viser.PointCloudHandle:
         """The ground grid: a dot at every crossing of lines `scale_m` / 2 apart, GRID_DOTS each way
         (one point cloud, sent once). Under SwiftShader viser's infinite grid (a shader over every pixel
-        of the ground) cost the page 110 ms a frame, thin boxes as lines as much; the dots 12 ms."""
+        of the ground) cost the page 110 ms a frame, thin boxes as lines as much; the dots 12–35 ms."""
         ticks = (np.arange(GRID_DOTS) - GRID_DOTS // 2) * 0.5 * scale_m
         x, y = np.meshgrid(ticks, ticks)
         return self.server.scene.add_point_cloud(
