@@ -16,7 +16,10 @@ scored against the physics table's bar, searched by `poda_hw.sim.search`.
   (`tempo.walks`); and the caller's `check` (`poda tune --rig`: the rig's servos' speeds, by the very
   pre-flight `poda walk --rig` runs). A refused candidate costs no preview.
 - **The preview**: the candidate walks `distance_m` of commanded distance (the table's 2 m), in
-  physics, with the rig's servos as actuators when a rig is given, ending early once it is down.
+  physics, with the rig's servos as actuators when a rig is given, ending early once it is down;
+  closed loop (the engine steered from the measured pose, `steering.PoseSteering`: the physics
+  table's default, what a user previewing a path asks) unless `Walk.closed_loop` is False (the
+  engine's frames as planned, `poda tune --open-loop`).
 - **The bar** (`meets_bar`, bench/physics_table.py's): distance along the path ≥ 90 % of the commanded
   distance, heading error ≤ 10° against both the engine's body heading and the path's tangent, min
   uprightness > 0.8, no fall. **The score** (`score`, higher is better, 1 the best): the distance
@@ -128,9 +131,10 @@ def space_around(start: dict[str, float], own_steps: bool) -> Space:
 class Walk:
     """What every candidate of a tuning shares: the figure file, the gait, the path, the commanded
     distance (m), the rig file (None: the figure's own actuators), the start's speed (m/s; None:
-    `tune` sets it; candidates under MIN_SPEED_OF_START of it are refused), and
+    `tune` sets it; candidates under MIN_SPEED_OF_START of it are refused),
     `check(engine) -> refusal or None`, run on each built candidate before it is simulated (a
-    picklable callable: the candidates run in other processes)."""
+    picklable callable: the candidates run in other processes), and whether the previews are
+    `closed_loop` (the physics table's default) or open loop."""
 
     figure: str
     gait: str
@@ -139,6 +143,7 @@ class Walk:
     rig: str | None = None
     start_speed_mps: float | None = None
     check: Callable[[Engine], str | None] | None = None
+    closed_loop: bool = True
 
 
 @dataclass
@@ -274,7 +279,8 @@ def evaluate(walk: Walk, settings: dict[str, float]) -> Outcome:
     if why:
         return Outcome(settings, refused=why)
     rig = rig_of(walk.rig) if walk.rig else None
-    rep = physics_preview(engine, walk.distance_m / engine.gait.speed_mps, rig=rig, stop_when_fallen=True)
+    rep = physics_preview(engine, walk.distance_m / engine.gait.speed_mps, rig=rig, stop_when_fallen=True,
+                          closed_loop=walk.closed_loop)
     return Outcome(settings, report=rep.as_dict(), of_start_speed=of_start)
 
 

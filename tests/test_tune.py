@@ -196,8 +196,9 @@ def test_candidates_out_of_reach_too_slow_or_too_fast_for_the_servos_are_refused
 # -- in physics ------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_tune_fixes_the_library_trot_of_the_servo_quadruped(tmp_path, capsys):
-    """From duty 0.5 at 1 s (80 % of 1 m: the support exchange drags the feet, docs/mujoco.md "Why"),
-    six previews on two processes find settings that meet the bar; written, they walk so."""
+    """From duty 0.5 at 1 s (86 % of 1 m closed loop, 80 % open: the support exchange drags the feet,
+    docs/mujoco.md "Why"), six closed-loop previews on two processes find settings that meet the bar;
+    written, they walk so."""
     from poda_hw.sim.preview import physics_preview
     from poda_hw.sim.tune import meets_bar
     p = library_trot(tmp_path)
@@ -206,14 +207,24 @@ def test_tune_fixes_the_library_trot_of_the_servo_quadruped(tmp_path, capsys):
     out = got.out
     assert got.err == ""                            # no progress bar on a pipe
     start = next(line for line in out.splitlines() if "(start)" in line)
-    assert start.split("|")[9].strip() == "80" and start.rstrip().endswith("| no |")
+    assert start.split("|")[9].strip() == "86" and start.rstrip().endswith("| no |")
+    assert "closed loop" in out.splitlines()[0]
     assert "wrote [gaits.trot]" in out
     fig = load_figure(p)
     trot = tomllib.loads(p.read_text())["gaits"]["trot"]
     engine = Engine(fig, gait="trot")
     assert engine.gait.duty == pytest.approx(trot["duty"]) and engine.gait.period_s == pytest.approx(trot["period_s"])
-    rep = physics_preview(engine, 1.0 / engine.gait.speed_mps, stop_when_fallen=True)
+    rep = physics_preview(engine, 1.0 / engine.gait.speed_mps, stop_when_fallen=True, closed_loop=True)
     assert meets_bar(rep.as_dict()), rep.lines()
+
+
+def test_previews_are_closed_loop_unless_asked_open():
+    from poda_hw.sim.tune import Walk, evaluate
+    settings = {"period_s": 0.95, "duty": 0.6, "stroke_m": 0.056, "step_height_m": 0.028, "step_lift": 0.2,
+                "step_land": 0.2}
+    for closed, loop in ((True, "closed"), (False, "open")):
+        o = evaluate(Walk(str(SQ), "trot", "straight:3", distance_m=0.1, closed_loop=closed), settings)
+        assert o.report is not None and o.report["loop"] == loop
 
 
 @pytest.mark.slow

@@ -4,7 +4,8 @@ as the figure's `[gaits.G]` table.
 
 Every candidate passes the engine's checks (reach; with --rig its servos' speeds, by the pre-flight
 `poda walk --rig` runs) before it is simulated, as `poda preview --physics` would, for --distance of
-commanded distance. The bar is the physics table's (docs/mujoco.md): ≥ 90 % of the commanded
+commanded distance, closed loop (the engine steered from the measured pose, as the physics table
+runs) unless --open-loop. The bar is the physics table's (docs/mujoco.md): ≥ 90 % of the commanded
 distance, heading error ≤ 10°, no fall. The search (a seeded Latin hypercube, then an evolution
 strategy around the best) spends at most --budget previews, --jobs at a time, and gives the same
 answer for the same --seed. The winner, when it meets the bar, is written into the figure file (the
@@ -47,6 +48,9 @@ def register(sub) -> None:
                    help="the path walked (default straight:3; circle:R, eight:R, a path FILE.toml)")
     p.add_argument("--distance", type=real(0.05, 100.0, unit="m"), default=2.0, metavar="M",
                    help="commanded distance of each preview (m, default 2: the physics table's)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="preview the engine's frames as planned (default: closed loop, steered from the "
+                        "measured pose, as the physics table)")
     p.add_argument("--budget", type=integer(1, MAX_BUDGET), default=40, metavar="N",
                    help="physics previews to spend (default 40)")
     p.add_argument("--jobs", type=integer(1, MAX_JOBS), default=2, metavar="J",
@@ -100,7 +104,7 @@ def run(args) -> int:
     if rig is not None:
         figure_for_rig(args.figure, rig)
     walk = Walk(figure=str(figure.source), gait=args.gait, path=args.path, distance_m=args.distance,
-                rig=str(rig.path) if rig else None,
+                rig=str(rig.path) if rig else None, closed_loop=not args.open_loop,
                 check=partial(servo_refusal, str(rig.path), args.distance) if rig else None)
     progress = _Bar(Progress(args.budget, f"tune {figure.name} {args.gait}", log=False), args.budget)
     try:
@@ -115,7 +119,8 @@ def run(args) -> int:
     ranked = sorted(simulated, key=lambda o: (o.passes, o.merit), reverse=True)
     start = outcomes[0]
     shown = ranked[:args.top] + ([start] if start.report is not None and start not in ranked[:args.top] else [])
-    print(f"{figure.name}, gait {args.gait}, {args.path}, {args.distance:g} m: {len(simulated)} previews "
+    loop = "open" if args.open_loop else "closed"
+    print(f"{figure.name}, gait {args.gait}, {args.path}, {args.distance:g} m, {loop} loop: {len(simulated)} previews "
           f"(seed {args.seed}); bar: ≥ {BAR_DISTANCE_OF_COMMANDED:.0%} of the distance, heading ≤ "
           f"{BAR_HEADING_DEG:g}°, no fall")
     if start.report is None:
@@ -136,7 +141,7 @@ def run(args) -> int:
     base = args.gait if args.gait in NAMES and args.gait not in figure.gaits else None
     r = best.report
     comment = (f"poda tune: {100 * distance_ratio(r):.0f} % of {args.distance:g} m on "
-               f"{args.path}, heading error {heading_deg(r):.1f} deg "
+               f"{args.path} ({loop} loop), heading error {heading_deg(r):.1f} deg "
                f"(seed {args.seed}, {len(simulated)} previews" + (f", rig {rig.path.stem})" if rig else ")"))
     written = write_gait(source, target, args.gait, best.settings, base, comment)
     print(f"wrote [gaits.{args.gait}] (#{best.index}) to {written}" + (" (the old file kept as .bak)"
