@@ -9,7 +9,10 @@ spine) carries its child section at its end; that section's own chains hang belo
 
 Geometry: each section a box of its size and mass (uniform-box inertia); each link a capsule from
 joint origin i−1 to joint origin i carrying the link's mass (a small sphere where the two coincide);
-each foot a sphere of the leg's foot radius at the chain's end, with a site named after the leg. Only
+each foot a sphere of the leg's foot radius at the chain's end, with a site named after the leg — or,
+for a leg with a sole (`sole_m`), a box of the sole's length and width, `foot_radius_m` thick, its top
+at the end point, level and along the section's x at the standing pose (as the engine holds it,
+poda_hw.locomotion.soles). Only
 the ground collides with the figure (no self-collision). Each joint has a position actuator of the
 same name, with servo-like gain, torque limit, damping and armature, per joint (sim/actuators.py).
 """
@@ -148,13 +151,27 @@ class _Builder:
             else:
                 self.emit(d + 1, f'<geom type="sphere" size="{_f(radius)}" mass="{_f(mass)}" class="link"/>')
         d = depth + 1 + c.n
-        if c.name in self.legs:
+        if c.name in self.legs and c.sole_m is not None:
+            self.emit(d, self.sole(c))
+        elif c.name in self.legs:
             self.emit(d, f'<geom name="{c.name}" type="sphere" size="{_f(c.foot_radius_m)}" class="foot"/>')
             self.emit(d, f'<site name="{c.name}" size="{_f(0.5 * c.foot_radius_m)}"/>')
         if c.child is not None:
             self.section(c.child, d, _pose_attrs(c.child_in_end))
         for i in range(c.n, -1, -1):
             self.emit(depth + i, "</body>")
+
+    def sole(self, c: Chain) -> str:
+        """The box geom of leg c's sole (its length, width, foot_radius_m thick) in its end frame: level
+        and along its section's x at the figure's standing pose, its bottom foot_radius_m below the end
+        point, where the engine plants that point."""
+        f = self.fig
+        end = c.forward(f.q_of(f.reference_q, c.name))
+        R = (f.section_poses(f.reference_q)[c.parent][:3, :3] @ end[:3, :3]).T     # the sole's axes in the end frame
+        r = c.foot_radius_m
+        size = [0.5 * c.sole_m[0], 0.5 * c.sole_m[1], 0.5 * r]
+        return (f'<geom name="{c.name}" type="box" size="{_v(size)}" pos="{_v(R @ [0.0, 0.0, -0.5 * r])}" '
+                f'quat="{_v(mat2quat(R))}" class="foot"/>')
 
     def camera_offset(self) -> np.ndarray:
         L = figure_scale_m(self.fig)

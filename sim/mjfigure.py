@@ -47,20 +47,23 @@ class MjFigure:
         return self.data.site_xpos[self.layout.feet_site].copy()
 
     def foot_contacts(self) -> np.ndarray:
-        """(n_legs,) bool: the foot sphere touches the ground."""
+        """(n_legs,) bool: the foot (sphere or sole) touches the ground."""
         d, lay = self.data, self.layout
         g = d.contact.geom[: d.ncon]
         other = np.where(g[:, 0] == lay.floor, g[:, 1], np.where(g[:, 1] == lay.floor, g[:, 0], -1))
         return np.isin(lay.feet_geom, other)
 
     def contact_point_velocity(self) -> np.ndarray:
-        """(n_legs, 2) horizontal velocity (m/s) of each foot sphere's lowest material point: zero while
-        it rolls without slipping. From the bodies' com-based spatial velocities `cvel`."""
+        """(n_legs, 2) horizontal velocity (m/s) of each foot sphere's lowest material point (zero while
+        it rolls without slipping), or of the middle of each sole's bottom face. From the bodies'
+        com-based spatial velocities `cvel`."""
         m, d, lay = self.model, self.data, self.layout
         b = lay.feet_body
         w, v = d.cvel[b, :3], d.cvel[b, 3:]
-        point = d.geom_xpos[lay.feet_geom].copy()
-        point[:, 2] -= m.geom_size[lay.feet_geom, 0]
+        g = lay.feet_geom
+        box = m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+        up = np.where(box[:, None], d.geom_xmat[g].reshape(-1, 3, 3)[:, :, 2], [0.0, 0.0, 1.0])
+        point = d.geom_xpos[g] - up * np.where(box, m.geom_size[g, 2], m.geom_size[g, 0])[:, None]
         r = point - d.subtree_com[m.body_rootid[b]]
         vel = v + np.stack([w[:, 1] * r[:, 2] - w[:, 2] * r[:, 1], w[:, 2] * r[:, 0] - w[:, 0] * r[:, 2],
                             w[:, 0] * r[:, 1] - w[:, 1] * r[:, 0]], axis=1)

@@ -219,6 +219,7 @@ class _ChainSpec:
     reference_in_parent: np.ndarray | None
     foot_radius_m: float | None
     link_radius_m: float | None
+    sole_m: np.ndarray | None
     step_keys: list[KeyPosition] | None
     steps_ok: bool
 
@@ -233,6 +234,7 @@ class _ChainSpec:
         chain.link_mass_kg = np.array(j.mass_kg, dtype=float)
         chain.foot_radius_m = self.foot_radius_m
         chain.link_radius_m = self.link_radius_m
+        chain.sole_m = self.sole_m
         chain.step_keys = self.step_keys
         return chain
 
@@ -320,6 +322,7 @@ def _chain(t: Table, name: str | None, section_names: list[str], proto: _ChainSp
                         hi=bounds.MAX_LENGTH_M)
     link_radius = t.num("link_radius_m", proto.link_radius_m if proto is not None else None, lo=0.0,
                         hi=bounds.MAX_LENGTH_M)
+    sole = _sole(t, kind, proto, foot_radius)
     step_keys, steps_ok = _step_keys(t, joints, proto.step_keys if proto is not None else None, mirrored)
     t.done()
     if joints is None or not ok_place or name is None or kind is None:
@@ -327,7 +330,24 @@ def _chain(t: Table, name: str | None, section_names: list[str], proto: _ChainSp
     if kind == "leg" and ref is None:
         return None
     return _ChainSpec(name, t.path, kind == "leg", parent, child, base, child_in_end, joints, ref,
-                      foot_radius, link_radius, step_keys, steps_ok)
+                      foot_radius, link_radius, sole, step_keys, steps_ok)
+
+
+def _sole(t: Table, kind: str | None, proto: _ChainSpec | None, foot_radius_m: float | None) -> np.ndarray | None:
+    """A leg's flat sole `sole_m = [length, width]` (m, each > 0; a copy: the prototype's), None for a
+    point foot. The sole is level and its length along the section's x at the standing pose, its
+    bottom `foot_radius_m` below the foot's end point (poda_hw.limb.sole, sim/mjcf.py)."""
+    inherited = None if proto is None or proto.sole_m is None else proto.sole_m.tolist()
+    if kind != "leg":
+        if "sole_m" in t:
+            t.problem("sole_m", "only a leg (kind = \"leg\") has a sole")
+        t.used.add("sole_m")
+        return None
+    given = t.vec("sole_m", 2, inherited, 1e-3, bounds.MAX_LENGTH_M)
+    if given is not None and foot_radius_m == 0.0:
+        t.problem("sole_m", "a sole needs foot_radius_m > 0 (the end point's height above the sole's bottom)")
+        return None
+    return None if given is None else np.array(given, dtype=float)
 
 
 def _step_keys(t: Table, joints: _Joints | None, inherited: list[KeyPosition] | None,

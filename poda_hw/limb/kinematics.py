@@ -76,6 +76,7 @@ class Chain:
         self.link_mass_kg = np.zeros(self.n)     # for previews: mass carried by each link
         self.foot_radius_m = 0.01
         self.link_radius_m: float | None = None  # the links' capsule radius (None: the foot's)
+        self.sole_m: np.ndarray | None = None    # a leg's flat sole (2,) length, width (None: a point foot)
         self.step_keys: list | None = None       # key leg positions of the step (None: default)
         self.child = child
         self.child_in_end = np.eye(4) if child_in_end is None else np.array(child_in_end, dtype=float)

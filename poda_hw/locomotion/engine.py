@@ -47,6 +47,7 @@ from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .posture import Move, Pose, Poser, body_offset
 from .reach import LegReach
 from .schedule import Schedule
+from .soles import Soles
 from .stance import StanceBody, braking_limit
 from .steer import Steer
 from .step import Step, default_keys
@@ -244,6 +245,8 @@ class Engine:
         #: the body's sway over the supporting feet (poda_hw.locomotion.sway), its gain the gait's
         self.sway = Sway(figure, self.schedule, self.bend, self.dt, self.height_m, figure.sway.of(self.gait.name),
                          self.dynamics.gravity_mps2)
+        #: the legs with flat soles, held level (poda_hw.locomotion.soles)
+        self.soles = Soles(figure)
         self.q = figure.reference_q.copy()
         #: the chains that are not legs pointing at a look-at target (`look_at`)
         self.aim = Aim(figure, self.joint_speed_rad_s, self.dt)
@@ -383,6 +386,8 @@ class Engine:
         self._solver.track_block(self.q, targets, centers, gains, steps=IK_STEPS_PER_FRAME, tol_m=IK_TOL_M,
                                  fade_of_reach=DAMPING_FADE_OF_REACH, q_out=q, residual_out=residual,
                                  locked_out=locked, feet_out=feet_s)
+        if self.soles.active:
+            self.soles.hold(k0, q, targets, segments, T_shown, self._heading)  # flat feet level, eq. 6's null space
         connector = self.bend.track(self.q, offsets, q)
         if self.aim.active:
             for j in range(n):
@@ -402,6 +407,11 @@ class Engine:
         feet = np.einsum("nlij,nlj->nli", T_shown[..., :3, :3], feet_s) + T_shown[..., :3, 3]
         _read_only(body, q, feet, support, residual, *connector.values())
         return _Block(k0, body, q, feet, support, residual, connector, events, changes)
+
+    def _heading(self, k: int) -> float:
+        """The body's heading (rad) at frame k (its pose computed ahead, as the footholds use it)."""
+        R = self.body.pose(k)
+        return math.atan2(R[1, 0], R[0, 0])
 
     def _forget_before(self, k: int) -> None:
         """Drop what the body, the schedule and the bend keep for frames before k."""
