@@ -64,9 +64,9 @@ def test_the_position_task_comes_first_when_the_orientation_cannot_be_met():
 
 def test_sole_m_is_validated_naming_the_line_and_key_and_copied_by_a_mirror(tmp_path, biped):
     text = BIPED.read_text()
-    assert [c.sole_m.tolist() for c in biped.legs] == [[0.09, 0.06], [0.09, 0.06]]
-    for bad, why in [(text.replace("sole_m = [0.09, 0.06]", "sole_m = [0.09]"), "must have 2 numbers"),
-                     (text.replace("sole_m = [0.09, 0.06]", "sole_m = [0.09, 0]"), "every number must be in"),
+    assert [c.sole_m.tolist() for c in biped.legs] == [[0.12, 0.06], [0.12, 0.06]]
+    for bad, why in [(text.replace("sole_m = [0.12, 0.06]", "sole_m = [0.12]"), "must have 2 numbers"),
+                     (text.replace("sole_m = [0.12, 0.06]", "sole_m = [0.12, 0]"), "every number must be in"),
                      (text.replace("foot_radius_m = 0.02 ", "foot_radius_m = 0.0 "), "a sole needs foot_radius_m > 0"),
                      (text.replace('mirror = "left"', 'mirror = "left"\nkind = "chain"\nsole_m = [0.1, 0.1]'),
                       "only a leg")]:
@@ -105,7 +105,7 @@ def test_figures_without_soles_are_untouched():
 def test_the_sole_is_a_box_whose_bottom_lies_on_the_ground_where_the_engine_plants_the_foot(circle_frames, biped):
     from poda_hw.sim.mjcf import figure_mjcf
     from poda_hw.sim.mjfigure import MjFigure
-    assert figure_mjcf(biped).count('type="box" size="0.045 0.03 0.01"') == 2
+    assert figure_mjcf(biped).count('type="box" size="0.06 0.03 0.01"') == 2
     _, frames = circle_frames
     mjf = MjFigure(biped)
     m, d = mjf.model, mjf.data

@@ -44,8 +44,11 @@ class Watch:
 
 def _reference_error(eng, f):
     """Largest horizontal distance (m) of a foot from its reference under the body of frame f (moved
-    with the centre of mass on a bend, poda_hw.locomotion.centred, as eq. 11's footholds are)."""
-    T = f.body_in_world
+    with the centre of mass on a bend, poda_hw.locomotion.centred, as eq. 11's footholds are), the
+    body's sway taken out (poda_hw.locomotion.sway: it moves the body, never the feet — the biped's
+    walk sways its centre of mass over the feet's centroid when it stands)."""
+    T = f.body_in_world.copy()
+    T[:3, 3] -= T[:3, :2] @ eng.sway.offsets(f.index, 1)[0]
     shift = T[:2, :2] @ eng.footholds.centred.offset(f.index)
     errs = []
     for i, c in enumerate(eng.legs):

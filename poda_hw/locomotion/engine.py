@@ -843,7 +843,9 @@ class Engine:
         """A controlled stop from the next frame (poda_hw.locomotion.stance): the body brakes under
         the legs' force limit (eq. 14–15), its bounce fades to the standing height, every leg finishes
         its step onto its reference position under the stopped body (eq. 11 with the body at rest)
-        and then stays in support. Nothing to do when already stopping or stopped."""
+        and then stays in support; a swaying body (`[sway]`) sways no more: its sway fades out, and
+        it settles once the sway's kernel no longer sees a step. Nothing to do when already stopping
+        or stopped."""
         if self.stopping:
             return
         k = self.index
@@ -857,9 +859,11 @@ class Engine:
         assert isinstance(walking, (KinematicBody, DynamicBody))
         self._rewind_block()
         stance = StanceBody(source, walking, k, self.dt, self._braking, self._period_s())
-        stance.t_settled = max(stance.t_rest, float(self.schedule.hold(k * self.dt, stance.t_rest).max()))
+        stance.t_settled = (max(stance.t_rest, float(self.schedule.hold(k * self.dt, stance.t_rest).max()))
+                            + self.sway.settle_s())                  # the sway's kernel sees the last step
         self._set_body(stance)
         self.bend.rewind(k)
+        self.sway.set_gain(k, 0.0)                   # standing: the sway fades out (back in at `start`)
 
     def start(self) -> None:
         """Walk off again after a stop, with the gait, speed and path it had (or those commanded
@@ -882,6 +886,7 @@ class Engine:
         b.resume(k1, self._period_s() / duty, lambda k: np.array(
             [self.schedule.cycle_at(i, k * self.dt).t_mid for i in range(len(self.legs))]))
         self.bend.rewind(self.index)
+        self.sway.set_gain(k1, self.figure.sway.of(self.gait.name))
 
     def stop_time_bound_s(self) -> float:
         """A bound on the time (s) from a stop now until settled: braking from the speed v at the
@@ -896,7 +901,7 @@ class Engine:
         v = max(self.gait.speed_mps, v_now)
         a = float(np.mean(self._braking(k, max(int(math.ceil(P / self.dt)), 1))))
         brake = v / a + P if a > 0 else math.inf
-        return max(brake, P) + 2 * P + 2 * self.dt
+        return max(brake, P) + 2 * P + 2 * self.dt + self.sway.settle_s()
 
     # -- postures (poda_hw.locomotion.posture) -----------------------------------------------
     def _standing(self) -> tuple[Poser, Pose]:

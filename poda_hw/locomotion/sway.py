@@ -116,6 +116,11 @@ class Sway:
         w = np.exp(-np.abs(np.arange(-J, J + 1)) * self.dt / T)
         return w / w.sum()
 
+    def settle_s(self) -> float:
+        """How long (s) the sway goes on moving the body after the supports stop changing (the
+        kernel's half width: it looks that far ahead and behind); 0 when the sway is off."""
+        return (len(self.kernel()) - 1) // 2 * self.dt if any(g for _, g in self.gains) else 0.0
+
     def set_gain(self, k: int, gain: float) -> None:
         """The gain G for a change at frame k (a live gait change: that gait's): G · e from frame
         k + J on, J the kernel's half width, so the sway already shown (frames before k, which looked
