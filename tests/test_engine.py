@@ -63,7 +63,11 @@ def test_planted_feet_residual_and_timing(fig_name, gait, path):
 @pytest.mark.parametrize("fig_name", FIGURES)
 @pytest.mark.slow
 def test_mid_stance_foot_sits_at_the_reference_position(fig_name):
-    fig = figure(fig_name)
+    import copy
+
+    from poda_hw.figure.model import SwaySpec
+    fig = copy.copy(figure(fig_name))
+    fig.sway = SwaySpec()          # the sway moves the body, never the feet (eq. 11: under the unswayed body)
     eng = Engine(fig, gait=fitting(fig_name)[0], path="straight", kinematic=True)
     g = eng.gait
     a = record(eng, 2 * g.period_s + 0.1)
