@@ -117,3 +117,20 @@ def test_the_sole_is_a_box_whose_bottom_lies_on_the_ground_where_the_engine_plan
             corners = [d.geom_xpos[g] + R @ (np.array([sx, sy, -1.0]) * m.geom_size[g])
                        for sx in (-1, 1) for sy in (-1, 1)]
             assert np.array(corners)[:, 2] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_the_biped_walks_on_its_soles_in_physics_and_falls_on_points(biped, tmp_path):
+    """1 m straight, closed loop (the physics table's row, shortened): the bar met on the soles; the
+    same figure with sphere feet falls within a second or two."""
+    from poda_hw.sim.preview import physics_preview
+    from poda_hw.sim.tune import meets_bar
+    e = Engine(biped)
+    rep = physics_preview(e, 1.0 / e.gait.speed_mps, stop_when_fallen=True, closed_loop=True)
+    assert meets_bar(rep.as_dict()), rep.lines()
+    p = tmp_path / "points.toml"
+    p.write_text(BIPED.read_text().replace("sole_m = [0.12, 0.06]", ""))
+    e = Engine(load_figure(p))
+    rep = physics_preview(e, 1.0 / e.gait.speed_mps, stop_when_fallen=True, closed_loop=True)
+    assert rep.fell and rep.seconds < 3.0, rep.lines()
