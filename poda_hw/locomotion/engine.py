@@ -47,6 +47,7 @@ from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .posture import Move, Pose, Poser, body_offset
 from .reach import LegReach
 from .schedule import Schedule
+from .soles import Soles
 from .stance import StanceBody, braking_limit
 from .steer import Steer
 from .step import Step, default_keys
@@ -247,6 +248,8 @@ class Engine:
         #: the body's sway over the supporting feet (poda_hw.locomotion.sway), its gain the gait's
         self.sway = Sway(figure, self.schedule, self.bend, self.dt, self.height_m, figure.sway.of(self.gait.name),
                          self.dynamics.gravity_mps2)
+        #: the legs with flat soles, held level (poda_hw.locomotion.soles)
+        self.soles = Soles(figure)
         self.q = figure.reference_q.copy()
         #: the chains that are not legs pointing at a look-at target (`look_at`)
         self.aim = Aim(figure, self.joint_speed_rad_s, self.dt)
@@ -386,6 +389,8 @@ class Engine:
         self._solver.track_block(self.q, targets, centers, gains, steps=IK_STEPS_PER_FRAME, tol_m=IK_TOL_M,
                                  fade_of_reach=DAMPING_FADE_OF_REACH, q_out=q, residual_out=residual,
                                  locked_out=locked, feet_out=feet_s)
+        if self.soles.active:
+            self.soles.hold(k0, q, targets, segments, T_shown, self._heading)  # flat feet level, eq. 6's null space
         connector = self.bend.track(self.q, offsets, q)
         if self.aim.active:
             for j in range(n):
@@ -405,6 +410,11 @@ class Engine:
         feet = np.einsum("nlij,nlj->nli", T_shown[..., :3, :3], feet_s) + T_shown[..., :3, 3]
         _read_only(body, q, feet, support, residual, *connector.values())
         return _Block(k0, body, q, feet, support, residual, connector, events, changes)
+
+    def _heading(self, k: int) -> float:
+        """The body's heading (rad) at frame k (its pose computed ahead, as the footholds use it)."""
+        R = self.body.pose(k)
+        return math.atan2(R[1, 0], R[0, 0])
 
     def _forget_before(self, k: int) -> None:
         """Drop what the body, the schedule and the bend keep for frames before k."""
@@ -836,7 +846,9 @@ class Engine:
         """A controlled stop from the next frame (poda_hw.locomotion.stance): the body brakes under
         the legs' force limit (eq. 14–15), its bounce fades to the standing height, every leg finishes
         its step onto its reference position under the stopped body (eq. 11 with the body at rest)
-        and then stays in support. Nothing to do when already stopping or stopped."""
+        and then stays in support; a swaying body (`[sway]`) sways no more: its sway fades out, and
+        it settles once the sway's kernel no longer sees a step. Nothing to do when already stopping
+        or stopped."""
         if self.stopping:
             return
         k = self.index
@@ -850,9 +862,11 @@ class Engine:
         assert isinstance(walking, (KinematicBody, DynamicBody))
         self._rewind_block()
         stance = StanceBody(source, walking, k, self.dt, self._braking, self._period_s())
-        stance.t_settled = max(stance.t_rest, float(self.schedule.hold(k * self.dt, stance.t_rest).max()))
+        stance.t_settled = (max(stance.t_rest, float(self.schedule.hold(k * self.dt, stance.t_rest).max()))
+                            + self.sway.settle_s())                  # the sway's kernel sees the last step
         self._set_body(stance)
         self.bend.rewind(k)
+        self.sway.set_gain(k, 0.0)                   # standing: the sway fades out (back in at `start`)
 
     def start(self) -> None:
         """Walk off again after a stop, with the gait, speed and path it had (or those commanded
@@ -875,6 +889,7 @@ class Engine:
         b.resume(k1, self._period_s() / duty, lambda k: np.array(
             [self.schedule.cycle_at(i, k * self.dt).t_mid for i in range(len(self.legs))]))
         self.bend.rewind(self.index)
+        self.sway.set_gain(k1, self.figure.sway.of(self.gait.name))
 
     def stop_time_bound_s(self) -> float:
         """A bound on the time (s) from a stop now until settled: braking from the speed v at the
@@ -889,7 +904,7 @@ class Engine:
         v = max(self.gait.speed_mps, v_now)
         a = float(np.mean(self._braking(k, max(int(math.ceil(P / self.dt)), 1))))
         brake = v / a + P if a > 0 else math.inf
-        return max(brake, P) + 2 * P + 2 * self.dt
+        return max(brake, P) + 2 * P + 2 * self.dt + self.sway.settle_s()
 
     # -- postures (poda_hw.locomotion.posture) -----------------------------------------------
     def _standing(self) -> tuple[Poser, Pose]:
