@@ -132,9 +132,10 @@ def merged(old: list[dict], new: list[dict]) -> list[dict]:
     """The rows of `old` in their order with those of `new` in place of the rows of the same figure,
     gait, path and loop; a new row of another loop goes just before its twin, any other at the end."""
     fresh = {_key(r): r for r in new}
+    had = {_key(r) for r in old}
     out: list[dict] = []
     for r in old:
-        for k in [k for k in fresh if k[:3] == _key(r)[:3] and k != _key(r)]:
+        for k in [k for k in fresh if k[:3] == _key(r)[:3] and k != _key(r) and k not in had]:
             out.append(fresh.pop(k))
         out.append(fresh.pop(_key(r), r))
     return out + list(fresh.values())

@@ -151,10 +151,9 @@ class _Builder:
             else:
                 self.emit(d + 1, f'<geom type="sphere" size="{_f(radius)}" mass="{_f(mass)}" class="link"/>')
         d = depth + 1 + c.n
-        if c.name in self.legs and c.sole_m is not None:
-            self.emit(d, self.sole(c))
-        elif c.name in self.legs:
-            self.emit(d, f'<geom name="{c.name}" type="sphere" size="{_f(c.foot_radius_m)}" class="foot"/>')
+        if c.name in self.legs:     # the foot: a sole's box or a sphere, and its site at the end point (FK's foot)
+            self.emit(d, self.sole(c) if c.sole_m is not None else
+                      f'<geom name="{c.name}" type="sphere" size="{_f(c.foot_radius_m)}" class="foot"/>')
             self.emit(d, f'<site name="{c.name}" size="{_f(0.5 * c.foot_radius_m)}"/>')
         if c.child is not None:
             self.section(c.child, d, _pose_attrs(c.child_in_end))

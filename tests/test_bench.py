@@ -97,3 +97,14 @@ def test_endless_bench_short_mode_samples_a_walk_stopped_by_sigint(tmp_path):
     r = endless.run(seconds=25.0, warmup_s=15.0, every_s=0.5, record=True, log=lambda *_: None, rig=str(rig))
     assert r["exit_code"] == 130 and int(r["frames"]) > 0 and r["recording_bytes"] > 0
     assert r["rss_last_bytes"] >= r["rss_at_warmup_bytes"] - r["growth_bytes"] - 1
+
+
+def test_the_physics_tables_merge_replaces_a_row_in_place_and_adds_a_new_loop_beside_its_twin():
+    from bench.physics_table import merged
+
+    def row(path: str, loop: str, v: int) -> dict:
+        return {"figure": "f", "gait": "g", "path": path, "loop": loop, "v": v}
+    old = [row("a", "open", 1), row("a", "closed", 2), row("b", "open", 3)]
+    out = merged(old, [row("a", "closed", 20), row("b", "closed", 30), row("c", "open", 40)])
+    assert [(r["path"], r["loop"], r["v"]) for r in out] == [
+        ("a", "open", 1), ("a", "closed", 20), ("b", "closed", 30), ("b", "open", 3), ("c", "open", 40)]
