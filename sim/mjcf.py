@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import PodaError
 from ..figure.model import Figure
 from ..limb.kinematics import Chain
 from .actuators import Actuator, actuators_for
@@ -266,6 +267,10 @@ class Layout:
                                   dtype=np.int64)
         self.feet_geom = np.array([mujoco.mj_name2id(model, obj.mjOBJ_GEOM, n) for n in figure.leg_names],
                                   dtype=np.int64)
+        missing = [n for n, s, g in zip(figure.leg_names, self.feet_site, self.feet_geom) if s < 0 or g < 0]
+        if missing or min(jid, default=0) < 0 or (self.actuators < 0).any():   # −1 would index the last one
+            raise PodaError(f"the MuJoCo model of {figure.name} lacks a joint, actuator or foot of the figure "
+                            f"(legs {missing}): not a model figure_mjcf made of it")
         self.feet_body = model.geom_bodyid[self.feet_geom].astype(np.int64)
         self.root_body = mujoco.mj_name2id(model, obj.mjOBJ_BODY, figure.root.name)
         self.floor = mujoco.mj_name2id(model, obj.mjOBJ_GEOM, "floor")

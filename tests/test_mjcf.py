@@ -156,3 +156,12 @@ def test_export_writes_loadable_mjcf(tmp_path):
     assert root.tag == "mujoco" and root.get("model") == "hexapod"
     m = mujoco.MjModel.from_xml_path(str(out))
     assert m.nsite >= 6 and m.nu == 18
+
+
+def test_a_model_without_a_foot_site_is_refused_not_read_at_the_last_site():
+    """A foot without its site was mj_name2id's −1, which indexes the model's last site (the biped's
+    soles had none: its derived actuators' levers came from another site)."""
+    fig = load_figure("servo_quadruped")
+    xml = figure_mjcf(fig).replace(f'<site name="{fig.leg_names[0]}"', '<site name="elsewhere"')
+    with pytest.raises(PodaError, match=r"lacks a joint, actuator or foot of the figure \(legs \['front_left'\]\)"):
+        Layout(mujoco.MjModel.from_xml_string(xml), fig)
