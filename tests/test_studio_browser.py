@@ -168,7 +168,10 @@ def test_a_period_typed_in_the_page_changes_the_frames(run):
     since = run.frames[-1][0]
     g = _timing(run)
     expected_s = g.duty * g.period_s
-    assert until(lambda: len(_support_s(list(run.frames), 0, since)) >= 2, 60)
+    # the third support from here: a new period reaches each leg at its next mid-stance and the shift
+    # stretches the supports on the way (the engine's state, read above, runs a block and the apart
+    # child's look-ahead ahead of the frames seen: the second was still in the shift in a full run)
+    assert until(lambda: len(_support_s(list(run.frames), 0, since)) >= 3, 60)
     support = _support_s(list(run.frames), 0, since)
     assert abs(support[-1] - expected_s) <= 2.5 / RATE_HZ, (support, expected_s)   # to a frame or two
 
