@@ -96,7 +96,10 @@ def test_endless_bench_short_mode_samples_a_walk_stopped_by_sigint(tmp_path):
     rig.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 0"))
     r = endless.run(seconds=25.0, warmup_s=15.0, every_s=0.5, record=True, log=lambda *_: None, rig=str(rig))
     assert r["exit_code"] == 130 and int(r["frames"]) > 0 and r["recording_bytes"] > 0
-    assert r["rss_last_bytes"] >= r["rss_at_warmup_bytes"] - r["growth_bytes"] - 1
+    # the figures are the samples' (RSS may fall as well as rise: no sign is asserted on a short run)
+    assert r["rss_at_warmup_bytes"] > 10 * 2**20 and r["rss_last_bytes"] > 10 * 2**20
+    assert r["growth_bytes"] == r["rss_last_bytes"] - r["rss_at_warmup_bytes"]
+    assert abs(r["growth_bytes"]) < 256 * 2**20 and r["flat"] == (abs(r["growth_bytes"]) < endless.FLAT_BYTES)
 
 
 def test_the_physics_tables_merge_replaces_a_row_in_place_and_adds_a_new_loop_beside_its_twin():
