@@ -1,5 +1,6 @@
 """Small dense symmetric linear algebra for the compiled IK (k × k, k ≤ 6, in preallocated workspaces):
-the Cholesky factor and solve of the damped Gram matrix of eq. 6, and its smallest eigenvalue."""
+the Cholesky factor and solve of the damped Gram matrix of eq. 6, its smallest eigenvalue, and a
+symmetric matrix's eigenvectors (the sole task's pseudoinverses, `sole_kernels`)."""
 
 from __future__ import annotations
 
@@ -48,12 +49,15 @@ def chol_solve(L, k, b, x):
         x[r] = s / L[r, r] if L[r, r] > 0.0 else 0.0
 
 
-@jit
-def min_eig(G, k, W):
-    """Smallest eigenvalue of the symmetric G (k, k) by cyclic Jacobi rotations in the scratch W (k, k)."""
-    for r in range(k):
-        for c in range(k):
-            W[r, c] = G[r, c]
+@jit(inline=True)
+def jacobi(W, k, V, vectors):
+    """Diagonalise the symmetric W (k, k) in place by cyclic Jacobi rotations (W ← Pᵀ W P, up to
+    JACOBI_SWEEPS sweeps, until the off-diagonal part is negligible): its diagonal then holds the
+    eigenvalues; when `vectors`, V (k, k) is set to the eigenvectors (columns, V W Vᵀ the input)."""
+    if vectors:
+        for r in range(k):
+            for c in range(k):
+                V[r, c] = 1.0 if r == c else 0.0
     for _ in range(JACOBI_SWEEPS):
         off = 0.0
         diag = 0.0
@@ -81,6 +85,20 @@ def min_eig(G, k, W):
                     W[c, m] = sn * wr + cs * wc
                 W[r, c] = 0.0
                 W[c, r] = 0.0
+                if vectors:
+                    for m in range(k):      # V ← V P
+                        vr, vc = V[m, r], V[m, c]
+                        V[m, r] = cs * vr - sn * vc
+                        V[m, c] = sn * vr + cs * vc
+
+
+@jit
+def min_eig(G, k, W):
+    """Smallest eigenvalue of the symmetric G (k, k) by `jacobi` in the scratch W (k, k)."""
+    for r in range(k):
+        for c in range(k):
+            W[r, c] = G[r, c]
+    jacobi(W, k, W, False)
     e = W[0, 0]
     for r in range(1, k):
         e = min(e, W[r, r])

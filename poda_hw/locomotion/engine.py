@@ -249,7 +249,7 @@ class Engine:
         self.sway = Sway(figure, self.schedule, self.bend, self.dt, self.height_m, figure.sway.of(self.gait.name),
                          self.dynamics.gravity_mps2)
         #: the legs with flat soles, held level (poda_hw.locomotion.soles)
-        self.soles = Soles(figure)
+        self.soles = Soles(figure, self._solver)
         self.q = figure.reference_q.copy()
         #: the chains that are not legs pointing at a look-at target (`look_at`)
         self.aim = Aim(figure, self.joint_speed_rad_s, self.dt)

@@ -13,7 +13,8 @@ the sole's heading ψ — level in the world whatever the body's own roll, pitch
 
 The orientation, seen from the leg's section as the frame shows it, is solved by
 `poda_hw.limb.sole.hold_sole` in the null space of the foot's position task (eq. 6's (I − J⁺J) term),
-from the angles the foot solver found. Each frame's headings are kept (`headings`, by frame) so the
+from the angles the foot solver found — compiled, every sole leg and frame of a block in one call
+(`poda_hw.compiled.sole_kernels`). Each frame's headings are kept (`headings`, by frame) so the
 next block, or a block recomputed after a live command, starts from the last frame shown. Legs
 without a sole, and so every figure without one, are not touched.
 """
@@ -25,14 +26,18 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..compiled.leg_kernels import LegSolver
+from ..compiled.sole_kernels import SoleSolver
 from ..figure.model import Figure
-from ..limb.sole import hold_sole
 from .footholds import Segments, Swinging
 
 
-def _turn_z(psi: float) -> np.ndarray:
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _turn_z(psi: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations about the vertical by psi (n,) rad."""
+    c, s = np.cos(psi), np.sin(psi)
+    out = np.zeros((len(psi), 3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1], out[:, 2, 2] = c, -s, s, c, 1.0
+    return out
 
 
 def _wrap(a: float) -> float:
@@ -43,9 +48,10 @@ class Soles:
     """The sole legs of `figure`: `legs` [(leg index, chain, its slice of the joint vector, its end
     frame's rotation (3, 3) in the root at the standing pose)]; `active` when there is one;
     `headings` {frame: (n_legs,) each sole's heading (rad) in the world}; `max_error_rad` the largest
-    orientation error left so far."""
+    orientation error left so far. `solver` is the engine's `LegSolver`: the task runs on its back end
+    and tables (`compiled.sole_kernels.SoleSolver`)."""
 
-    def __init__(self, figure: Figure):
+    def __init__(self, figure: Figure, solver: LegSolver):
         poses = figure.section_poses(figure.reference_q)
         self.legs = []
         for i, c in enumerate(figure.legs):
@@ -56,28 +62,35 @@ class Soles:
         self.active = bool(self.legs)
         self.headings: dict[int, np.ndarray] = {}
         self.max_error_rad = 0.0
+        self._task = SoleSolver(solver, [i for i, *_ in self.legs])
 
     def hold(self, k0: int, q: np.ndarray, targets: np.ndarray, segments: Segments, T_shown: np.ndarray,
              body_heading: Callable[[int], float]) -> None:
         """Hold the soles of frames k0 … k0 + n − 1 in q (n, n_joints), in place: targets (n, n_legs,
         3) the feet in their sections (the foot solver's), `segments` the legs' states over the block
-        (`FootholdPlanner.advance`), T_shown (n, n_legs, 4, 4) each leg's section in the world as
-        shown, body_heading(k) the body's heading (rad) at frame k."""
+        (`FootholdPlanner.advance`: each leg's (first frame, state) in frame order), T_shown (n, n_legs,
+        4, 4) each leg's section in the world as shown, body_heading(k) the body's heading (rad) at frame
+        k. One call of the compiled task for every sole leg and frame."""
         n = len(q)
         before = self.headings.get(k0 - 1)
         psi = np.full(len(targets[0]), body_heading(k0)) if before is None else before.copy()
         for k in [k for k in self.headings if k < k0 - 1]:
             del self.headings[k]
         rows = np.tile(psi, (n, 1))
-        for i, chain, sl, standing in self.legs:
-            for j in range(n):
-                state = next(s for j_s, s in reversed(segments[i]) if j_s <= j)
+        want = np.empty((n, len(self.legs), 3, 3))
+        for s, (i, _, _, standing) in enumerate(self.legs):
+            segs = segments[i]
+            for a, (j_s, state) in enumerate(segs):
+                j_e = segs[a + 1][0] if a + 1 < len(segs) else n
                 if isinstance(state, Swinging):
-                    left = max(state.k_touch - (k0 + j), 0) + 1
-                    psi[i] += _wrap(body_heading(state.k_touch) - psi[i]) / left
-                rows[j, i] = psi[i]
-            want = T_shown[:, i, :3, :3].swapaxes(1, 2) @ np.stack([_turn_z(p) for p in rows[:, i]]) @ standing
-            q[:, sl], err = hold_sole(chain, q[:, sl], targets[:, i], want)
-            self.max_error_rad = max(self.max_error_rad, float(err.max()))
+                    touch = body_heading(state.k_touch)
+                    for j in range(max(j_s, 0), j_e):
+                        psi[i] += _wrap(touch - psi[i]) / (max(state.k_touch - (k0 + j), 0) + 1)
+                        rows[j, i] = psi[i]
+                else:
+                    rows[max(j_s, 0):j_e, i] = psi[i]
+            want[:, s] = T_shown[:, i, :3, :3].swapaxes(1, 2) @ _turn_z(rows[:, i]) @ standing
+        err = self._task.hold(q, targets, want)
+        self.max_error_rad = max(self.max_error_rad, float(err.max()))
         for j in range(n):
             self.headings[k0 + j] = rows[j]
