@@ -134,3 +134,36 @@ def test_the_biped_walks_on_its_soles_in_physics_and_falls_on_points(biped, tmp_
     e = Engine(load_figure(p))
     rep = physics_preview(e, 1.0 / e.gait.speed_mps, stop_when_fallen=True, closed_loop=True)
     assert rep.fell and rep.seconds < 3.0, rep.lines()
+
+
+def test_the_stop_and_the_postures_hold_the_stance_soles_level(biped):
+    """Through a controlled stop on a circle, a move to `sit` (the body pitched up and lowered) and to
+    `rest` and back to walking, every planted sole stays level (≤ 1°; it is held to 1e-6 rad)."""
+    e = Engine(biped, path="circle:1.0")
+    standing = [leg[3] for leg in e.soles.legs]
+    worst = {}
+
+    def walk(label, n):
+        tilt = 0.0
+        for _ in range(n):
+            f = e.step()
+            for i, c in enumerate(biped.legs):
+                if f.contact[i]:
+                    R = _rot(f.body_in_world) @ _rot(c.forward(biped.q_of(f.q, c.name))) @ standing[i].T
+                    tilt = max(tilt, math.degrees(math.acos(min(1.0, R[2, 2]))))
+        worst[label] = tilt
+        return f
+
+    walk("walk", 64)
+    e.stop()
+    walk("stop", 250)
+    assert e.settled
+    e.posture("sit")
+    body = walk("sit", 100).body_in_world
+    assert e.posed and abs(math.degrees(math.asin(body[2, 0]))) > 5          # pitched: the soles did turn
+    e.posture("rest")
+    walk("rest", 100)
+    e.start()
+    walk("walk off", 150)
+    assert max(worst.values()) <= 1.0, worst
+    assert max(worst.values()) < 1e-4, worst

@@ -913,7 +913,7 @@ class Engine:
             return self._poser, self._pose_last
         q = self.q if self.settled else self.figure.reference_q
         poser = Poser(self.figure, np.zeros((len(self.legs), 3)))
-        poser = Poser(self.figure, poser.feet(np.zeros(3), q))
+        poser = Poser(self.figure, poser.feet(np.zeros(3), q), q, self.soles.task)
         return poser, Pose(np.zeros(3), q.copy(), np.ones(len(self.legs), dtype=bool))
 
     def _begin_move(self, posture, seconds: float | None) -> None:
@@ -922,7 +922,7 @@ class Engine:
         k = self.index
         if self._poser is None or self._pose_last is None:
             rest = self.sway.apply(self.body.pose(k - 1)[None], self.sway.offsets(k - 1, 1))[0]
-            self._poser = Poser(self.figure, self._feet_in_rest(rest))
+            self._poser = Poser(self.figure, self._feet_in_rest(rest), self.q, self.soles.task)
             self._stand_q = self.q.copy()
             self._pose_last = Pose(np.zeros(3), self.q.copy(), np.ones(len(self.legs), dtype=bool))
             self._rest_pose = rest.copy()

@@ -4,7 +4,9 @@ between them.
 A posture is the body's pose relative to where it stands — a height offset, pitch and roll about
 the root section's origin — and joint angles by name. A leg with none of its joints given keeps its
 foot planted where it stands: its joints come from the IK of eq. 6 (pseudoinverse with its centre
-angles) for that foot under the moved body, frame by frame. Every other joint goes from where it is
+angles) for that foot under the moved body, frame by frame — a leg with a sole by the sole task
+instead, its foot there and its sole as it stood (level, in the position task's null space:
+`limb.sole`). Every other joint goes from where it is
 to the posture's angle (or stays, when the posture does not name it).
 
 A move runs along one geometric path — the body offset and the free joints interpolated in a
@@ -21,9 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled.sole_kernels import SoleSolver
 from ..errors import PodaError
 from ..figure.model import Figure, Posture
 from ..limb.ik import solve_ik
+from ..limb.sole import hold_sole
 
 #: points along a move's path where its joint speeds (and the feet's heights) are checked
 MOVE_SAMPLES = 64
@@ -39,6 +43,9 @@ JUMP_CHECKS = 4
 #: points where the loader checks a posture's move from standing: its ends (the engine checks the
 #: whole move, jumps too, at MOVE_SAMPLES when it is asked for)
 LOAD_SAMPLES = 2
+#: the sole task's iterations at most (it stops once met): a move's samples, and the loader's check
+#: from standing straight to the posture, are further apart than a walk's frames
+POSE_SOLE_ITERATIONS = 30
 #: a planted foot farther than this from its place is out of reach (m)
 REACH_TOL_M = 1e-4
 #: a foot may go this far below the ground (m)
@@ -69,12 +76,22 @@ class Pose:
 
 class Poser:
     """The posture solver of `figure` standing with its planted feet at `feet_root` (n_legs, 3) in the
-    frame of the body at rest (its root section standing)."""
+    frame of the body at rest (its root section standing), at joints q_stand (default the standing
+    pose). A planted leg with a sole (`sole_m`) also keeps its sole as it stands at q_stand (level, its
+    heading) — `soles_root` {leg: (3, 3)} in the same frame —, solved in the null space of its foot's
+    position (`limb.sole`, docs/locomotion.md *Soles*) by `soles` (the engine's compiled task, a
+    `SoleSolver` of the figure's sole legs) or, without it, by NumPy's `hold_sole`."""
 
-    def __init__(self, figure: Figure, feet_root: np.ndarray):
+    def __init__(self, figure: Figure, feet_root: np.ndarray, q_stand: np.ndarray | None = None,
+                 soles: SoleSolver | None = None):
         self.figure, self.legs = figure, figure.legs
         self.feet_root = np.asarray(feet_root, dtype=float)
         self.radius = np.array([c.foot_radius_m for c in self.legs])
+        q0 = figure.reference_q if q_stand is None else np.asarray(q_stand, dtype=float)
+        sections = figure.section_poses(q0)
+        self.soles_root = {i: sections[c.parent][:3, :3] @ c.forward(figure.q_of(q0, c.name))[:3, :3]
+                           for i, c in enumerate(self.legs) if c.sole_m is not None}
+        self._soles = soles
 
     def target(self, posture: Posture, start: Pose) -> Pose:
         """The pose `posture` names, reached from `start`: its joints set, the rest as at start."""
@@ -93,14 +110,47 @@ class Poser:
         B = body_offset(*offset)
         sections = fig.section_poses(q)
         residual = np.zeros(len(self.legs))
+        targets = np.zeros((len(self.legs), 3))
+        want = {}
         for i, c in enumerate(self.legs):
             if not planted[i]:
                 continue
             sl = fig.slices[c.name]
             S = B @ sections[c.parent]
-            target = S[:3, :3].T @ (self.feet_root[i] - S[:3, 3])
-            q[sl], residual[i] = solve_ik(c, target, q_from[sl], tol=1e-8, max_iter=50, restarts=0)
+            targets[i] = S[:3, :3].T @ (self.feet_root[i] - S[:3, 3])
+            if i in self.soles_root:           # the foot and its sole at once, from where it was
+                q[sl] = q_from[sl]
+                want[i] = S[:3, :3].T @ self.soles_root[i]
+            else:
+                q[sl], residual[i] = solve_ik(c, targets[i], q_from[sl], tol=1e-8, max_iter=50, restarts=0)
+        if want:
+            self._hold_soles(q, targets, want)
+            for i in want:
+                c = self.legs[i]
+                residual[i] = float(np.linalg.norm(targets[i] - c.position(q[fig.slices[c.name]])))
         return q, residual
+
+    def _hold_soles(self, q: np.ndarray, targets: np.ndarray, want: dict[int, np.ndarray]) -> None:
+        """Hold the soles of the legs in `want` {leg: (3, 3) its end frame's orientation in its section}
+        at their feet's targets (n_legs, 3), in q (n_joints,) in place."""
+        fig = self.figure
+        if self._soles is None:
+            for i, R in want.items():
+                sl = fig.slices[self.legs[i].name]
+                q[sl] = hold_sole(self.legs[i], q[sl][None], targets[i][None], R[None], POSE_SOLE_ITERATIONS)[0][0]
+            return
+        legs = [int(i) for i in self._soles.legs]
+        R_all = np.empty((1, len(legs), 3, 3))
+        t_all = targets[None].copy()
+        for s, i in enumerate(legs):
+            if i in want:
+                R_all[0, s] = want[i]
+            else:                              # a sole leg not planted: held where it is (nothing to do)
+                F = self.legs[i].forward(q[fig.slices[self.legs[i].name]])
+                R_all[0, s], t_all[0, i] = F[:3, :3], F[:3, 3]
+        q2 = q[None].copy()
+        self._soles.hold(q2, t_all, R_all, POSE_SOLE_ITERATIONS)
+        q[:] = q2[0]
 
     def feet(self, offset: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(n_legs, 3) the feet in the frame of the body at rest at a body offset and joints q."""

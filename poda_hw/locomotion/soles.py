@@ -48,8 +48,8 @@ class Soles:
     """The sole legs of `figure`: `legs` [(leg index, chain, its slice of the joint vector, its end
     frame's rotation (3, 3) in the root at the standing pose)]; `active` when there is one;
     `headings` {frame: (n_legs,) each sole's heading (rad) in the world}; `max_error_rad` the largest
-    orientation error left so far. `solver` is the engine's `LegSolver`: the task runs on its back end
-    and tables (`compiled.sole_kernels.SoleSolver`)."""
+    orientation error left so far; `task` the compiled sole task (`compiled.sole_kernels.SoleSolver`) on
+    the back end and tables of `solver`, the engine's `LegSolver` (the postures' `Poser` uses it too)."""
 
     def __init__(self, figure: Figure, solver: LegSolver):
         poses = figure.section_poses(figure.reference_q)
@@ -62,7 +62,7 @@ class Soles:
         self.active = bool(self.legs)
         self.headings: dict[int, np.ndarray] = {}
         self.max_error_rad = 0.0
-        self._task = SoleSolver(solver, [i for i, *_ in self.legs])
+        self.task = SoleSolver(solver, [i for i, *_ in self.legs])
 
     def hold(self, k0: int, q: np.ndarray, targets: np.ndarray, segments: Segments, T_shown: np.ndarray,
              body_heading: Callable[[int], float]) -> None:
@@ -90,7 +90,7 @@ class Soles:
                 else:
                     rows[max(j_s, 0):j_e, i] = psi[i]
             want[:, s] = T_shown[:, i, :3, :3].swapaxes(1, 2) @ _turn_z(rows[:, i]) @ standing
-        err = self._task.hold(q, targets, want)
+        err = self.task.hold(q, targets, want)
         self.max_error_rad = max(self.max_error_rad, float(err.max()))
         for j in range(n):
             self.headings[k0 + j] = rows[j]
