@@ -226,7 +226,7 @@ def physics_preview(engine: Engine, seconds: float, options: ModelOptions | None
     frame the figure is down (the report then covers the frames until then).
 
     `closed_loop`: the engine is steered from the measured root pose (`steering.PoseSteering`: its
-    path re-anchored every half period, on the schedule of a copy of the engine walking open loop),
+    path re-anchored once a gait period, on the schedule of a copy of the engine walking open loop),
     as a puppet with a pose estimate would be; the report's commanded poses are then that copy's (what
     was asked for), on the path it started with."""
     mjf = mjf or MjFigure(engine.figure, options, frame_dt_s=engine.dt, rig=rig)

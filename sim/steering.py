@@ -12,7 +12,7 @@ placed against the engine's: E, a turn by θ about the engine's body and a shift
 engine's world onto the real one. The path as the engine must see it is E⁻¹ of the path in the world
 (a rigid move of its control points: the same curve, the same arclength), and the body's progress on
 it is the engine's body projected onto it (it moves with the real figure: ahead when the figure is
-ahead). Every `every_s` (half a gait period) that path and progress go to the engine as a live command
+ahead). Every `every_s` (a gait period) that path and progress go to the engine as a live command
 (`Engine.command(path=..., path_progress_m=...)`, checked and walked through like any path change);
 the engine's own cross-track term (eq. 14–15, `Dynamics.path_gain_per_s`) and yaw dynamics steer its
 body, and so the legs, back onto the path. Nothing else changes: the feet planted stay where they are,
@@ -43,6 +43,11 @@ CATCH_UP_OF_SPEED = 0.1
 #: the progress on the moved path is searched this far (m) either side of the engine's own
 SEARCH_M = 0.3
 SEARCH_STEP_M = 0.0005
+#: re-anchor every this many gait periods: each command then reaches the engine at the same phase of
+#: the gait (the same legs in mid-stance). At half a period the biped's re-anchors alternated between
+#: its left and right stance and its circle ended 22.6° off heading (open loop 1.4°); every period,
+#: 5.1° (docs/mujoco.md "Closed loop: the re-anchors' cadence")
+EVERY_OF_PERIOD = 1.0
 
 
 def moved_path(path: BodyPath, theta_rad: float, pivot_xy: np.ndarray, shift_xy: np.ndarray) -> BodyPath:
@@ -82,7 +87,7 @@ class PoseSteering:
         self.schedule = schedule
         self.path = engine.path
         period = engine.gait.period_s
-        self.every = max(1, int(round((every_s if every_s is not None else period / 2) * engine.rate_hz)))
+        self.every = max(1, int(round((every_s if every_s is not None else EVERY_OF_PERIOD * period) * engine.rate_hz)))
         window = max(1, int(round((window_s if window_s is not None else period) * engine.rate_hz)))
         self._offsets: deque[tuple[float, float, float]] = deque(maxlen=window)
         self._seen = 0

@@ -46,7 +46,7 @@ def walk(engine: Engine, closed: bool, misplaced: np.ndarray = D, schedule=None)
 def test_closed_loop_brings_a_misplaced_figure_onto_the_path_smoothly(engine):
     open_p, open_q, _ = walk(engine, closed=False)
     closed_p, closed_q, steer = walk(engine, closed=True)
-    assert steer is not None and steer.commands >= 10 and steer.refused == 0
+    assert steer is not None and steer.commands >= 4 and steer.refused == 0
     last = int(engine.gait.period_s * engine.rate_hz)           # the last gait period
     yaw = lambda P: np.degrees(np.arctan2(P[:, 1, 0], P[:, 0, 0]))  # noqa: E731
     # open loop: still 50 mm left of the straight path (y = 0), 5° off; closed: on it
@@ -75,6 +75,24 @@ def test_on_schedule_a_figure_behind_catches_up_gradually(engine):
     # gradually: at most CATCH_UP_OF_SPEED (10 %) of the speed faster, so still late after a second
     one_s = int(engine.rate_hz)
     assert plan[one_s] - kept[one_s, 0, 3] > 0.03 - 0.15 * engine.gait.speed_mps * 1.0 - 0.005
+
+
+def test_reanchors_reach_the_engine_once_a_gait_period_at_the_same_phase(engine):
+    eng = copy.deepcopy(engine)
+    at: list[int] = []
+    command = eng.command
+
+    def logged(**kwargs):
+        at.append(eng.index)
+        command(**kwargs)
+    eng.command = logged
+    steer = PoseSteering(eng)
+    for f in eng.run(4.0):
+        steer.observe(f, D @ f.body_in_world)
+    period = int(round(eng.gait.period_s * eng.rate_hz))
+    assert steer.commands == len(at) >= 3 and steer.refused == 0
+    assert set(np.diff(at).tolist()) == {period}                 # a period apart: the same phase each time
+    assert at[0] == period                                       # once the first window is seen
 
 
 def test_a_reanchor_to_where_the_body_already_is_changes_no_frame(engine):

@@ -30,7 +30,7 @@ def register(sub) -> None:
     add_walk_flags(p)
     p.add_argument("--physics", action="store_true", help="simulate: actuators track the angles, body free")
     p.add_argument("--closed-loop", action="store_true",
-                   help="physics: steer the engine from the measured pose (the path re-anchored every half period)")
+                   help="physics: steer the engine from the measured pose (the path re-anchored once a gait period)")
     p.add_argument("--out", metavar="FILE", type=file_name, help="video to write: .mp4 or .gif (default: none)")
     p.add_argument("--summary", metavar="FILE.json", type=file_name, help="write the report as JSON")
     p.add_argument("--servo", default=None, help="servo profile of every actuator (XL430-W250, STS3215, AX-12A, "
