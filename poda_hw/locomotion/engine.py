@@ -76,6 +76,11 @@ STEER_MARGIN_M = 0.05
 #: a joint's speed limit when neither the caller nor the rig says (rad/s): about half a hobby servo's
 #: no-load speed (an XL430-W250 turns 5.97 rad/s at 11.1 V)
 DEFAULT_JOINT_SPEED_RAD_S = 3.0
+#: a command's walk-through on a fixed path is computed in blocks of up to this many frames (a block's
+#: fixed cost, ~1 ms in Python, spread over more frames; the frames do not depend on the block size).
+#: Not for a steered path (its window regrows before a block) nor flat soles (`Soles.hold` differs
+#: by ~1e-8 rad with where its blocks start)
+PROBE_BLOCK_FRAMES = 1024
 #: the most recent events kept in `Engine.events` (`Engine.event_counts` counts them all)
 MAX_EVENTS = 10_000
 
@@ -595,7 +600,8 @@ class Engine:
         cycle on the new one (or the cross-fade of a new gait): refuse it (UnreachableError) when a
         foot leaves the legs' reach (IK residual above UNREACHABLE_M) or goes below the ground on the
         way — the feet planted for the old walk are carried by the new one, which the steady plan's
-        check does not see. The frames are checked a block at a time, as `step` would hand them out.
+        check does not see. The frames are checked a block at a time, as `step` would hand them out; on a
+        fixed path without flat soles the blocks are as long as the walk-through (up to PROBE_BLOCK_FRAMES).
 
         What of the walk-through this engine can keep (not posing, no aimed chain moving): the engine
         at the end of its blocks and the blocks — the trial itself, or, when the steered path is
@@ -623,7 +629,9 @@ class Engine:
                     if blocks:
                         kept = (copy.deepcopy(trial, trial._copy_memo()), blocks)
                 trial._steer_ahead(k1)                 # (nothing forgotten: a later command may rewind)
-                b = trial._block = trial._compute_block(k1, trial.block_frames)
+                n = trial.block_frames if trial._steer is not None or trial.soles.active else \
+                    min(max(trial.block_frames, end - k1), PROBE_BLOCK_FRAMES)
+                b = trial._block = trial._compute_block(k1, n)
                 if keeping:
                     blocks.append(b)
             j0 = k1 - b.k0
