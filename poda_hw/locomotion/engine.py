@@ -37,6 +37,7 @@ from ..figure.model import Dynamics, Figure
 from .aim import Aim
 from .bend import ConnectorBend
 from .body import CHUNK, BodyModel, KinematicBody
+from .centred import CentredFootholds
 from .dynamics import DynamicBody
 from .footholds import FootholdPlanner, LegChange
 from .gait import Gait, named_gait
@@ -573,6 +574,84 @@ class Engine:
         memo[id(self.events)] = deque(maxlen=MAX_EVENTS)
         memo[id(self.event_counts)] = Counter()
         return memo
+
+    @property
+    def posing(self) -> bool:
+        """Moving to, holding or coming back from a posture, or about to (`posture`)."""
+        return self._move is not None or self._pending is not None
+
+    def refit(self, *, steps: tuple[Step, ...] | None = None, dynamics: Dynamics | None = None,
+              figure: Figure | None = None, watch: Callable[[Frame], None] | None = None,
+              watch_s: float = 0.0) -> None:
+        """Refit the walk to an edited figure from the next frame (one of: `steps`, one per leg, walked
+        from each leg's next lift-off; `dynamics`, the body model's parameters swapped at the next
+        frame; `figure`, the engine's with its legs' reference positions moved, every foothold from
+        the next lift-off on planned from them — what may be refitted when: `locomotion.refit`): the
+        steady plan checked against the heights in force, the swap made on a copy from the next frame
+        (the blocks ahead undone) and walked through (`_probe`), the walk-through's frames kept
+        (`_adopt`); or PodaError (one line, why) and the engine as it was. `watch`, `watch_s` as in
+        `command`. A new dynamics' vertical force re-times nothing here (`refit.redynamics` commands
+        the gait again)."""
+        if (steps is None) + (dynamics is None) + (figure is None) != 2:
+            raise PodaError("refit: give one of steps, dynamics, figure")
+        checked = False
+        swap: Callable[[Engine], None]
+        if steps is not None:
+            plan = self.plan.with_(steps=tuple(steps))
+            plan.check(self._reach, *self._checked)
+
+            def swap_steps(e: Engine) -> None:           # the planner adapts them at each lift-off
+                e.plan = plan
+                e.footholds.steps = plan.steps
+            swap = swap_steps
+        elif dynamics is not None:
+            swap, checked = self._dynamics_swap(dynamics)
+        else:
+            assert figure is not None
+            reach = LegReach(figure, self._solver)
+            self.plan.check(reach, *self._checked)
+
+            def swap_figure(e: Engine) -> None:
+                e.figure, e.legs, e._reach = figure, figure.legs, reach
+                e.footholds.figure, e.footholds.legs = figure, figure.legs
+                e.footholds.centred = CentredFootholds(figure, e.bend)
+                e.sway.figure, e.sway.legs = figure, figure.legs
+                e.bend.figure = e.aim.figure = figure    # (their chains are not legs: the same objects)
+            swap = swap_figure
+        trial = copy.deepcopy(self, self._copy_memo())
+        trial._rewind_block()
+        swap(trial)
+        lo, hi = trial._checked
+        if checked:
+            trial.plan.check(trial._reach, lo, hi)
+        kept = self._probe(trial, _Change(self.plan, self._steer, False, False, lo, hi, self.index * self.dt),
+                           watch, watch_s)
+        if kept is not None:
+            self._adopt(*kept)
+        else:
+            self._rewind_block()
+            swap(self)
+
+    def _dynamics_swap(self, dyn: Dynamics) -> tuple[Callable[[Engine], None], bool]:
+        """`refit(dynamics=dyn)`'s swap on an engine at this frame, and whether it sets new heights to
+        check (a new gravity: the bounce cross-fades over FADE_PERIODS periods, eq. 12–13)."""
+        old = self.dynamics
+        gravity = dyn.gravity_mps2 != old.gravity_mps2
+        t0 = self.index * self.dt
+        t1 = t0 + FADE_PERIODS * self.gait.period_s
+
+        def swap(e: Engine) -> None:
+            model = e.body.walking if isinstance(e.body, StanceBody) else e.body
+            if isinstance(model, DynamicBody) and gravity:
+                model.set_gravity(e.index, dyn, t0, t1)
+                e._checked = e._heights(model, t0, t1, e.gait.period_s)
+            elif isinstance(model, DynamicBody):
+                model.set_forces(e.index, dyn)
+            if gravity:
+                e.sway.time_constant_s *= math.sqrt(old.gravity_mps2 / dyn.gravity_mps2)
+            e.dynamics, e._forces = dyn, None         # (a stop's braking limit, eq. 14: from these)
+            e.bend.rewind(e.index)
+        return swap, gravity
 
     def _take(self, c: _Change, shifted: bool = False) -> None:
         """Swap in the change `c` from the current frame on (checked: `command`); `shifted`: its gait

@@ -6,14 +6,15 @@ dynamics (the body's mass and the legs' force limits, eq. 14–15).
     redynamics(engine, dynamics)   # likewise
     rereference(engine, figure)    # likewise: the figure's legs' new reference positions
 
+Here: what may be refitted when, and why not; the refit itself is the engine's (`Engine.refit`).
 Each leg walks its new step from its next lift-off: the engine's blocks computed ahead are undone
-from the next frame on (`Engine._rewind_block`), so every lift-off from then on adapts the new step
+from the next frame on, so every lift-off from then on adapts the new step
 (`Step.adapt`, eq. 11's foothold unchanged), while a transfer in flight keeps the step it began with
 (its `Transfer` holds it). The change is checked as a gait change is: the plan's steady check
 (`WalkPlan.check`: the top of each step in reach under the body's bounce, the feet's speed), then the
-engine's walk-through on a copy (`Engine._probe`: reach, IK residual, ground) over 2.5 periods, every
-leg's next transfer and landing; the walk-through's frames are kept as the engine's next ones
-(`Engine._adopt`), as a command's are.
+engine's walk-through on a copy (reach, IK residual, ground) over 2.5 periods, every
+leg's next transfer and landing; the walk-through's frames are kept as the engine's next ones, as a
+command's are.
 
 New dynamics swap the body model's horizontal parameters at the next frame (`DynamicBody.set_forces`:
 its position, velocity, yaw and turn rate there kept, so the motion is continuous and only its
@@ -42,45 +43,34 @@ would jump) or while posing.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from ..errors import PodaError
 from ..figure.model import Dynamics, Figure
-from .centred import CentredFootholds
-from .dynamics import DynamicBody
-from .engine import FADE_PERIODS, _Change
-from .reach import LegReach
+from .engine import Engine, Frame
 from .stance import StanceBody
 from .step import Step
 
 
-def restep(engine: Any, steps: tuple[Step, ...], watch: Callable[[Any], None] | None = None,
+def restep(engine: Engine, steps: tuple[Step, ...], watch: Callable[[Frame], None] | None = None,
            watch_s: float = 0.0) -> None:
     """Walk `steps` (one per leg) from the next frame on (module doc), or raise PodaError and leave
     `engine` as it was. `watch(frame)` sees each frame of the walk-through (at least `watch_s` s of
     it), as in `Engine.command`; a PodaError it raises refuses the change."""
     if len(steps) != len(engine.legs):
         raise PodaError(f"steps: {len(steps)} given for {len(engine.legs)} legs")
-    plan = engine.plan.with_(steps=tuple(steps))
-    plan.check(engine._reach, *engine.checked_height_m)
-
-    def swap(e: Any) -> None:                       # the planner adapts them at each lift-off
-        e.plan = plan
-        e.footholds.steps = plan.steps
-    _walked(engine, swap, watch, watch_s)
+    engine.refit(steps=tuple(steps), watch=watch, watch_s=watch_s)
 
 
-def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None = None,
+def redynamics(engine: Engine, dyn: Dynamics, watch: Callable[[Frame], None] | None = None,
                watch_s: float = 0.0) -> None:
     """Walk with the dynamics `dyn` from the next frame on (module doc), or raise PodaError and leave
     `engine` as it was; `watch`, `watch_s` as in `restep`."""
     old = engine.dynamics
     gravity = dyn.gravity_mps2 != old.gravity_mps2
-    retimed = engine._body_kind is DynamicBody and (dyn.vertical_force_n != old.vertical_force_n or (
+    retimed = not engine.kinematic and (dyn.vertical_force_n != old.vertical_force_n or (
         dyn.vertical_force_n is not None and (dyn.mass_kg != old.mass_kg or gravity)))
     b = engine.body
     if isinstance(b, StanceBody) and not (engine.settled and b.k1 is None):
@@ -89,25 +79,11 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
     if gravity and (isinstance(b, StanceBody) or any(g for _, g in engine.sway.gains)):
         raise PodaError("dynamics: a new gravity is taken only while walking without sway (the bounce "
                         "cross-fades under way, eq. 12; the sway's time constant is √(h/g))")
-    t0 = engine.index * engine.dt
-    t1 = t0 + FADE_PERIODS * engine.gait.period_s
-
-    def swap(e: Any) -> None:
-        model = e.body.walking if isinstance(e.body, StanceBody) else e.body
-        if isinstance(model, DynamicBody) and gravity:
-            model.set_gravity(e.index, dyn, t0, t1)
-            e._checked = e._heights(model, t0, t1, e.gait.period_s)    # the new bounce, checked below
-        elif isinstance(model, DynamicBody):
-            model.set_forces(e.index, dyn)
-        if gravity:
-            e.sway.time_constant_s *= math.sqrt(old.gravity_mps2 / dyn.gravity_mps2)
-        e.dynamics, e._forces = dyn, None             # (a stop's braking limit, eq. 14: from these)
-        e.bend.rewind(e.index)
     if not retimed:
-        _walked(engine, swap, watch, watch_s, checked=gravity)
+        engine.refit(dynamics=dyn, watch=watch, watch_s=watch_s)
         return
     saved = copy.deepcopy(engine)
-    _walked(engine, swap, None, 0.0, checked=gravity)      # `watch` rides on the re-timing's walk-through
+    engine.refit(dynamics=dyn)                  # `watch` rides on the re-timing's walk-through
     try:                 # eq. 13's transfer from the new vertical force: the gait walked re-timed
         engine.command(gait=engine.gait.name, watch=watch, watch_s=watch_s)
     except BaseException:
@@ -115,7 +91,7 @@ def redynamics(engine: Any, dyn: Dynamics, watch: Callable[[Any], None] | None =
         raise
 
 
-def rereference(engine: Any, figure: Figure, watch: Callable[[Any], None] | None = None,
+def rereference(engine: Engine, figure: Figure, watch: Callable[[Frame], None] | None = None,
                 watch_s: float = 0.0) -> None:
     """Plan the footholds from `figure`'s legs' reference positions (`figure` the engine's with only
     those changed: `referenced`) from the next lift-off on (module doc), or raise PodaError and leave
@@ -129,18 +105,9 @@ def rereference(engine: Any, figure: Figure, watch: Callable[[Any], None] | None
     if any(g for _, g in engine.sway.gains):
         raise PodaError(f"figure: reference positions not taken while the body sways over its feet (gait "
                         f"{engine.gait.name}'s sway gain, the figure's [sway]): the sway is taken about them")
-    if engine._move is not None or engine._pending is not None:
+    if engine.posing:
         raise PodaError("figure: reference positions not taken while posing; send them again once it walks or stands")
-    reach = LegReach(figure, engine._solver)
-    engine.plan.check(reach, *engine.checked_height_m)
-
-    def swap(e: Any) -> None:
-        e.figure, e.legs, e._reach = figure, figure.legs, reach
-        e.footholds.figure, e.footholds.legs = figure, figure.legs
-        e.footholds.centred = CentredFootholds(figure, e.bend)
-        e.sway.figure, e.sway.legs = figure, figure.legs
-        e.bend.figure = e.aim.figure = figure        # (their chains are not legs: the same objects)
-    _walked(engine, swap, watch, watch_s)
+    engine.refit(figure=figure, watch=watch, watch_s=watch_s)
 
 
 def referenced(old: Figure, fresh: Figure) -> Figure:
@@ -159,24 +126,3 @@ def referenced(old: Figure, fresh: Figure) -> Figure:
     new.__post_init__()
     new.reference_q = fresh.reference_q.copy()
     return new
-
-
-def _walked(engine: Any, swap: Callable[[Any], None], watch: Callable[[Any], None] | None,
-            watch_s: float, checked: bool = False) -> None:
-    """`swap(e)` made on a copy of `engine` from its next frame (its blocks ahead undone), walked
-    through (`Engine._probe`: UnreachableError, the engine untouched), then on the engine: the
-    walk-through's frames kept as its next ones where they can be (`Engine._adopt`). `checked`: the
-    swap sets new heights to check (`checked_height_m`), the plan checked against them first."""
-    trial = copy.deepcopy(engine, engine._copy_memo())
-    trial._rewind_block()
-    swap(trial)
-    lo, hi = trial.checked_height_m
-    if checked:
-        trial.plan.check(trial._reach, lo, hi)
-    change = _Change(engine.plan, engine._steer, False, False, lo, hi, engine.index * engine.dt)
-    kept = engine._probe(trial, change, watch, watch_s)
-    if kept is not None:
-        engine._adopt(*kept)
-    else:
-        engine._rewind_block()
-        swap(engine)
