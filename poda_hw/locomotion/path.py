@@ -17,7 +17,9 @@ whose last key is (length, 0) brings the body to rest smoothly instead.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,15 +41,17 @@ class BodyPath:
     `curvature(s)` 1/m, positive turning left; `speed(s)` m/s. `speed_keys` (k, 2) rows (s_m, v_mps) or
     `speed_mps` a constant; with neither the path has no speed (`has_speed` False) until `with_speed`.
     `backend` ("numba", "numpy", None: numba when available) chooses compiled arclength and frame kernels
-    or the NumPy spline code (`kernels`, `body_kernels.kernels`); `with_backend` changes it.
+    or the NumPy spline code (`kernels`, `body_kernels.kernels`); `with_backend` changes it. `with_speed`
+    and `with_backend` share the spline and its arclength table (`arc`, built once: ~5 ms of NumPy).
     """
 
     def __init__(self, spline: Spline, speed_mps: float | None = None, speed_keys=None, name: str = "",
-                 backend: str | None = None):
+                 backend: str | None = None, arc: ArcLength | None = None):
         if spline.dim != 2:
             raise PodaError(f"a body path is planar: control points need 2 coordinates, got {spline.dim}")
         self.spline = spline
-        self.arc = ArcLength(spline)
+        #: the spline's arclength table (`arc`, when given: one already made for this very spline)
+        self.arc = arc if arc is not None and arc.spline is spline else ArcLength(spline)
         self.name = name
         self.kernels = bk.kernels(backend)
         self._last = None  # (s, u) of the last scalar lookup
@@ -111,9 +115,10 @@ class BodyPath:
         """Spline parameter at s; the last scalar lookup is remembered (a frame asks several times)."""
         if np.ndim(s) == 0:
             s = float(s)
-            if self._last is None or self._last[0] != s:
-                self._last = (s, self._u_array(np.array([s]))[0])
-            return self._last[1]
+            last = self._last                     # (read once: a path is shared by engines and threads)
+            if last is None or last[0] != s:
+                last = self._last = (s, self._u_array(np.array([s]))[0])
+            return last[1]
         return self._u_array(s)
 
     def _u_array(self, s):
@@ -177,12 +182,12 @@ class BodyPath:
 
     def with_speed(self, speed_mps: float) -> BodyPath:
         """The same curve at a constant speed (m/s)."""
-        return BodyPath(self.spline, speed_mps=speed_mps, name=self.name, backend=self.kernels.name)
+        return BodyPath(self.spline, speed_mps=speed_mps, name=self.name, backend=self.kernels.name, arc=self.arc)
 
     def with_backend(self, backend: str | None) -> BodyPath:
         """The same path (and speeds) on the kernels of `backend` ("numba", "numpy", None)."""
         return BodyPath(self.spline, speed_mps=self.speed_mps, speed_keys=self.speed_keys, name=self.name,
-                        backend=backend)
+                        backend=backend, arc=self.arc)
 
     def _profile(self, s):
         """The speed profile at s, without the stop at an open end: scalar array or (m,)."""
@@ -321,7 +326,16 @@ def parse_path(spec, speed_mps: float | None = None) -> BodyPath:
         raise PodaError(f"unknown path '{spec}': use straight[:L], circle[:R], eight[:R] (metres), "
                         f"points:x,y;x,y;... or FILE.toml")
     make, default = presets[kind]
-    return make(_positive_metres(spec, arg.strip(), default), speed_mps=speed_mps)
+    shape = _preset(make, _positive_metres(spec, arg.strip(), default), bk.kernels(None).name)
+    return shape if speed_mps is None else shape.with_speed(speed_mps)
+
+
+@functools.lru_cache(maxsize=16)
+def _preset(make: Callable[..., BodyPath], size_m: float, backend: str) -> BodyPath:
+    """A preset's path of size_m (no speed) on `backend`'s kernels, made once: a path is never changed
+    in place, and a live path command names the same few again and again (its arclength table is
+    ~5 ms of NumPy)."""
+    return make(size_m).with_backend(backend)
 
 
 def _points(table, key: str):
