@@ -42,7 +42,8 @@ class BodyPath:
     `speed_mps` a constant; with neither the path has no speed (`has_speed` False) until `with_speed`.
     `backend` ("numba", "numpy", None: numba when available) chooses compiled arclength and frame kernels
     or the NumPy spline code (`kernels`, `body_kernels.kernels`); `with_backend` changes it. `with_speed`
-    and `with_backend` share the spline and its arclength table (`arc`, built once: ~5 ms of NumPy).
+    and `with_backend` share the spline and its arclength table (`arc`, built once: ~5 ms of NumPy);
+    `placed` moves it with the curve (`ArcLength.moved`).
     """
 
     def __init__(self, spline: Spline, speed_mps: float | None = None, speed_keys=None, name: str = "",
@@ -177,8 +178,9 @@ class BodyPath:
         c, s = math.cos(heading_rad), math.sin(heading_rad)
         start = _anchored(self.spline)
         pts = start.points @ np.array([[c, s], [-s, c]]) + [x_m, y_m]
-        return BodyPath(Spline(pts, start.kind, closed=start.closed), speed_mps=self.speed_mps,
-                        speed_keys=self.speed_keys, name=self.name, backend=self.kernels.name)
+        moved = Spline(pts, start.kind, closed=start.closed)
+        return BodyPath(moved, speed_mps=self.speed_mps, speed_keys=self.speed_keys, name=self.name,
+                        backend=self.kernels.name, arc=self.arc.moved(moved))
 
     def with_speed(self, speed_mps: float) -> BodyPath:
         """The same curve at a constant speed (m/s)."""

@@ -24,6 +24,8 @@ interpolation in that table refined with safeguarded Newton steps.
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from ..errors import PodaError
@@ -163,6 +165,13 @@ class ArcLength:
         pieces = self._integrate(a, b)
         self.s_table = np.concatenate([[0.0], np.cumsum(pieces)])
         self.length = float(self.s_table[-1])
+
+    def moved(self, spline: Spline) -> ArcLength:
+        """The table of `spline`, a rigid motion of this one (the same parametrisation and |dp/du|: the
+        same table, to rounding), without integrating again."""
+        new = copy.copy(self)
+        new.spline = spline
+        return new
 
     def _speed(self, u):
         return np.linalg.norm(self.spline.d1(u), axis=-1)
