@@ -149,3 +149,34 @@ def test_beyond_localhost_the_page_and_its_websocket_are_refused_without_the_tok
             assert len(ws.recv(timeout=10)) > 0                           # with it: the scene comes
     finally:
         studio.close()
+
+
+def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing(figure):
+    import gzip
+    import urllib.error
+    import urllib.request
+
+    from poda_hw.live.inbox import Inbox
+    from poda_hw.studio.page import ANTIALIAS_OFF
+    from poda_hw.studio.server import Studio
+    studio = Studio(figure, Inbox(), lambda: "", gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2,
+                    duty=0.75, port=0)
+    script = ANTIALIAS_OFF.encode()
+    try:
+        for path in ("/", "/index.html"):
+            for encoding in ("gzip", "identity"):
+                request = urllib.request.Request(studio.url + path, headers={"Accept-Encoding": encoding})
+                with urllib.request.urlopen(request, timeout=10) as answer:
+                    body = answer.read()
+                    assert int(answer.headers["Content-Length"]) == len(body)
+                    zipped = answer.headers["Content-Encoding"] == "gzip"
+                assert zipped == (encoding == "gzip")
+                html = gzip.decompress(body) if zipped else body
+                head = html.index(b"<head>") + len(b"<head>")
+                assert html[head:head + len(script)] == script        # before the page's own scripts
+                assert html.count(b"antialias: false") == 1
+        with pytest.raises(urllib.error.HTTPError) as missing:              # not a page: viser's answer
+            urllib.request.urlopen(studio.url + "/missing.js", timeout=10)
+        assert missing.value.code == 404
+    finally:
+        studio.close()

@@ -81,6 +81,10 @@ def test_without_the_token_the_page_is_refused_and_with_it_the_pad_and_the_keys_
         # the page's websocket (opened at the bare address) carries the token in the cookie set
         page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=60_000)
         assert page.get_by_role("img").count() >= 1                   # the gait diagram
+        # the view's WebGL without antialiasing (studio/page.py: it halved the frames SwiftShader drew)
+        assert page.evaluate("(() => { const c = document.querySelector('canvas');"
+                             " const gl = c.getContext('webgl2') || c.getContext('webgl');"
+                             " return gl.getContextAttributes().antialias; })()") is False
         pad = page.locator("[data-poda-pad]")
         pad.wait_for(state="visible", timeout=60_000)
         page.locator("label", has_text="Pad").wait_for(state="visible", timeout=60_000)

@@ -16,7 +16,6 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -30,8 +29,9 @@ from ..locomotion.outlook import Outlook
 from .document import FigureDocument
 from .editors import Editors
 from .gaitdiagram import ROW_PX, WIDTH_PX, diagram
+from .page import hooked, rewritten
 from .panels import Panels
-from .token import gated
+from .token import gate
 from .view import View
 
 #: the display rate (frames/s drawn), the gait diagram's (images/s: each costs SwiftShader's page
@@ -55,9 +55,10 @@ class Studio:
                  outlook: Callable[[], Outlook | None] = lambda: None, token: str | None = None,
                  timing: Callable[[], tuple[float, float] | None] = lambda: None):
         self.token = token
-        with gated(token) if token is not None else nullcontext([True]) as made:
+        # the page served without antialiasing (page.py), and with a token only to a browser bringing it
+        with hooked(lambda inner: rewritten(inner) if token is None else gate(token, rewritten(inner))) as made:
             self.server = viser.ViserServer(host=host, port=port, verbose=False)
-        if not made:
+        if not made and token is not None:
             self.server.stop()
             raise PodaError("poda studio: viser no longer opens its server through websockets' serve, so the "
                             "page cannot ask for a token: the studio does not serve beyond localhost")

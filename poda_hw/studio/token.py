@@ -2,8 +2,8 @@
 any data or control) to a browser that does not bring the token printed at start.
 
     token = new_token()
-    with gated(token) as made:               # while the viser server is made (its one listener)
-        server = viser.ViserServer(host="0.0.0.0", port=8080)
+    with page.hooked(lambda inner: gate(token, inner)) as made:   # while the viser server is made
+        server = viser.ViserServer(host="0.0.0.0", port=8080)        # (its one listener)
     if not made: ...                         # viser changed: stop the server, refuse (Studio does)
     url = f"http://0.0.0.0:8080/?token={token}"
 
@@ -11,7 +11,7 @@ The address printed carries the token in its query; the answer to it sets a cook
 SameSite=Strict) that the page's websocket handshake then carries — viser's page opens its websocket
 at its own address without the query. Every HTTP request and every websocket handshake without the
 token (in the query or the cookie) is answered 403: a page without it gets no scene, no panels, and
-nothing it sends reaches the studio. viser takes no request hook, so `gated` wraps the request hook
+nothing it sends reaches the studio. viser takes no request hook, so `page.hooked` wraps the request hook
 viser gives `websockets.asyncio.server.serve` while the server is made (and says so if viser no longer
 calls it there: the studio then stops it and refuses to serve beyond localhost).
 """
@@ -22,13 +22,10 @@ import hashlib
 import hmac
 import http
 import secrets
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from http.cookies import SimpleCookie
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
-
-import websockets.asyncio.server as ws_server
 
 #: the token's length (bytes of randomness, URL-safe base64 in the address)
 TOKEN_BYTES = 16
@@ -69,21 +66,3 @@ def gate(token: str, inner: Callable[[Any, Any], Any] | None) -> Callable[[Any, 
             response.headers["Set-Cookie"] = f"{cookie_name(token)}={token}; Path=/; HttpOnly; SameSite=Strict"
         return response
     return process_request
-
-
-@contextmanager
-def gated(token: str) -> Iterator[list[bool]]:
-    """While in it, a websockets server made through `websockets.asyncio.server.serve` (viser's) answers
-    only requests carrying `token`; the list yielded is empty at the end if none was made so."""
-    serve = ws_server.serve
-    made: list[bool] = []
-
-    def gated_serve(handler: Any, *args: Any, process_request: Any = None, **kwargs: Any) -> Any:
-        made.append(True)
-        return serve(handler, *args, process_request=gate(token, process_request), **kwargs)
-
-    ws_server.serve = gated_serve  # type: ignore[assignment,misc]
-    try:
-        yield made
-    finally:
-        ws_server.serve = serve  # type: ignore[misc]
