@@ -46,11 +46,24 @@ def sphere(rings: int = 6, segments: int = 10) -> tuple[np.ndarray, np.ndarray]:
 
 
 def box() -> tuple[np.ndarray, np.ndarray]:
-    """A box of edge 1 centred at the origin."""
-    v = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
-    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                      [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    return v, faces.astype(np.int32)
+    """A box of edge 1 centred at the origin: each face its own four vertices (24), so that the page's
+    vertex normals are the faces' (shared corners gave each corner the mean of three faces' normals:
+    the faces shaded in curved bands)."""
+    v, faces = [], []
+    for axis in range(3):
+        for sign in (-0.5, 0.5):
+            u, w = [a for a in range(3) if a != axis]
+            corners = np.zeros((4, 3))
+            corners[:, axis] = sign
+            corners[:, u] = [-0.5, 0.5, 0.5, -0.5]
+            corners[:, w] = [-0.5, -0.5, 0.5, 0.5]
+            b = 4 * len(faces) // 2
+            # counter-clockwise seen from outside: the normal (u × w) points along +axis for (u, w) in order
+            turn = [[b, b + 1, b + 2], [b, b + 2, b + 3]]
+            outward = np.sign(np.cross(np.eye(3)[u], np.eye(3)[w])[axis]) * np.sign(sign) > 0
+            faces += turn if outward else [t[::-1] for t in turn]
+            v.append(corners)
+    return np.vstack(v), np.array(faces, dtype=np.int32)
 
 
 def along(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,8 +4,10 @@
     view.update(frame, outlook)   # from the display thread (Studio), never the frame loop
 
 Each kind of solid is one batched mesh (meshes.py): the boxes, the cylinders, the spheres — three
-messages a frame — opaque (translucent boxes washed the whole picture out under SwiftShader). Drawn: a
-ground grid (dots at its crossings, sent once); each section a box of its `size_m`; every chain's links as
+messages a frame — opaque (translucent boxes washed the whole picture out under SwiftShader), in
+three.js's toon material (5 tones: lit without the standard material's specular term, which cost
+SwiftShader a quarter of the view). Drawn: a ground grid (dots at its crossings, sent once, moved in
+whole cells to stay under the body); each section a box of its `size_m`; every chain's links as
 thin cylinders; each foot a sphere of its radius (solid colour in support, pale in transfer); the
 footprints (where feet planted, the last MAX_FOOTPRINTS); the support polygon on the ground; the body
 path behind (the last MAX_TRAIL points, sent PATH_HZ times a second); the centre of mass (the whole
@@ -39,8 +41,9 @@ MAX_TRAIL = 2000
 #: the body path keeps a point every this far (m), and is sent to the page at most this often (1/s)
 TRAIL_STEP_M = 0.005
 PATH_HZ = 4.0
-#: the ground grid's dots each way, and their size in the figure's largest section size
-GRID_DOTS = 81
+#: the ground grid's dots each way (its cells are half the figure's largest section size), and their
+#: size in that size
+GRID_DOTS = 41
 GRID_DOT = 0.012
 GRID_RGB = (150, 150, 150)
 SECTION_RGB = (90, 130, 200)
@@ -72,6 +75,7 @@ class View:
         scene.configure_default_lights(True, cast_shadow=False)
         scene.add_light_hemisphere("/light", sky_color=(255, 255, 255), ground_color=(150, 150, 150), intensity=1.5)
         scale_m = float(np.max([s.size_m.max() for s in figure.sections]))
+        self.grid_cell_m = 0.5 * scale_m
         self.grid = self._grid(scale_m)
         self.camera_offset_m = CAMERA_OFFSET * scale_m
         server.initial_camera.position = tuple(self.camera_offset_m)
@@ -96,9 +100,10 @@ class View:
         # again costs the page a shader compilation, hundreds of ms under SwiftShader)
         self.footprints_cloud = scene.add_point_cloud("/ground/footprints", points=np.zeros((1, 3)),
                                                       colors=FOOTPRINT_RGB, point_size=0.01, point_shape="circle",
-                                                      visible=False)
+                                                      point_shading="flat", visible=False)
         self.path_cloud = scene.add_point_cloud("/ground/path", points=np.zeros((1, 3)), colors=TRAIL_RGB,
-                                                point_size=self.link_radius_m, point_shape="circle", visible=False)
+                                                point_size=self.link_radius_m, point_shape="circle",
+                                                point_shading="flat", visible=False)
         self._path_due, self._trail_added, self._path_sent = 0.0, 0, 0
         self._planted: np.ndarray | None = None
         self.footprints: collections.deque[np.ndarray] = collections.deque(maxlen=MAX_FOOTPRINTS)
@@ -111,14 +116,16 @@ class View:
         self.frames_drawn = 0
 
     def _grid(self, scale_m: float) -> viser.PointCloudHandle:
-        """The ground grid: a dot at every crossing of lines `scale_m` / 2 apart, GRID_DOTS each way
-        (one point cloud, sent once). Under SwiftShader viser's infinite grid (a shader over every pixel
-        of the ground) cost the page 110 ms a frame, thin boxes as lines as much; the dots 12–35 ms."""
-        ticks = (np.arange(GRID_DOTS) - GRID_DOTS // 2) * 0.5 * scale_m
+        """The ground grid: a dot at every crossing of lines `grid_cell_m` apart, GRID_DOTS each way
+        about the node's position (one point cloud, sent once; `_mark` moves it by whole cells under the
+        body, so the dots stay where they are on the ground). Under SwiftShader viser's infinite grid
+        (a shader over every pixel of the ground) cost the page 110 ms a frame, a mesh of thin quads as
+        lines 30 ms more than 81 × 81 dots, which cost 12–35 ms; 41 × 41 flat dots cost 6 (Benchmark)."""
+        ticks = (np.arange(GRID_DOTS) - GRID_DOTS // 2) * self.grid_cell_m
         x, y = np.meshgrid(ticks, ticks)
         return self.server.scene.add_point_cloud(
             "/ground/grid", points=np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)]), colors=GRID_RGB,
-            point_size=GRID_DOT * scale_m, point_shape="square")
+            point_size=GRID_DOT * scale_m, point_shape="square", point_shading="flat")
 
     def _batch(self, name: str, mesh: tuple[np.ndarray, np.ndarray], rgb: np.ndarray,
                scales: np.ndarray | None = None) -> viser.BatchedMeshHandle:
@@ -129,7 +136,7 @@ class View:
             name, mesh[0], mesh[1], batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
             batched_positions=np.zeros((n, 3)),
             batched_scales=np.zeros((n, 3)) if scales is None else scales,
-            batched_colors=np.asarray(rgb).astype(np.uint8), lod="off", side="double",
+            batched_colors=np.asarray(rgb).astype(np.uint8), lod="off", side="double", material="toon5",
             cast_shadow=False, receive_shadow=False)
 
     def update(self, frame: Frame, outlook: Outlook | None = None) -> None:
@@ -191,7 +198,7 @@ class View:
 
     def _mark(self, feet: np.ndarray, contact: np.ndarray, frame: Frame) -> None:
         """The ground marks — the footprints of feet newly planted, the body path (at most PATH_HZ
-        times a second) — and the camera when it follows."""
+        times a second), the grid moved by whole cells under the body — and the camera when it follows."""
         new = contact if self._planted is None else contact & ~self._planted
         self._planted = contact.copy()
         if new.any():
@@ -200,6 +207,9 @@ class View:
             self.footprints_cloud.visible = True
         body = np.asarray(frame.body_in_world)[:3, 3]
         ground = np.array([body[0], body[1], 0.002])
+        centre = np.round(body[:2] / self.grid_cell_m) * self.grid_cell_m
+        if not np.allclose(centre, self.grid.position[:2]):
+            self.grid.position = (float(centre[0]), float(centre[1]), 0.0)
         if not self.trail or np.linalg.norm(ground - self.trail[-1]) >= TRAIL_STEP_M:
             self.trail.append(ground)
             self._trail_added += 1
