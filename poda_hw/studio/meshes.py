@@ -49,7 +49,8 @@ def box() -> tuple[np.ndarray, np.ndarray]:
     """A box of edge 1 centred at the origin: each face its own four vertices (24), so that the page's
     vertex normals are the faces' (shared corners gave each corner the mean of three faces' normals:
     the faces shaded in curved bands)."""
-    v, faces = [], []
+    v: list[np.ndarray] = []
+    faces: list[list[int]] = []
     for axis in range(3):
         for sign in (-0.5, 0.5):
             u, w = [a for a in range(3) if a != axis]
@@ -57,7 +58,7 @@ def box() -> tuple[np.ndarray, np.ndarray]:
             corners[:, axis] = sign
             corners[:, u] = [-0.5, 0.5, 0.5, -0.5]
             corners[:, w] = [-0.5, -0.5, 0.5, 0.5]
-            b = 4 * len(faces) // 2
+            b = 4 * len(v)                       # this face's first vertex
             # counter-clockwise seen from outside: the normal (u × w) points along +axis for (u, w) in order
             turn = [[b, b + 1, b + 2], [b, b + 2, b + 3]]
             outward = np.sign(np.cross(np.eye(3)[u], np.eye(3)[w])[axis]) * np.sign(sign) > 0
