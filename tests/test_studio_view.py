@@ -180,3 +180,17 @@ def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing(figure
         assert missing.value.code == 404
     finally:
         studio.close()
+
+
+def test_the_unit_box_s_faces_have_their_own_corners_turned_outward():
+    from poda_hw.studio.meshes import box
+    v, f = box()
+    assert v.shape == (24, 3) and f.shape == (12, 3) and np.abs(v).max() == 0.5
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    normal = np.cross(b - a, c - a)
+    centre = (a + b + c) / 3
+    assert np.all(np.einsum("ij,ij->i", normal, centre) > 0)               # counter-clockwise from outside
+    for quad in np.split(np.arange(24), 6):       # each face's four corners: on one side only, used by it only
+        on = np.isin(f, quad).all(axis=1)
+        assert on.sum() == 2 and np.isin(f[~on], quad).sum() == 0
+        assert (np.ptp(v[quad], axis=0) == 0).sum() == 1
