@@ -6,9 +6,10 @@ the frames the frame loop hands out.
     for frame in studio.tap(performer): ...     # the frame loop (poda drive's: to the rig, or at rate)
     studio.close()
 
-The frame loop only keeps the latest frame (`tap`: one reference assigned, no lock, no copy); a display
-thread draws it at DISPLAY_HZ, the gait diagram (gaitdiagram.py) at DIAGRAM_HZ and the status line,
-so the page never holds up the stream.
+The frame loop only keeps the latest frame (`tap`: one reference assigned and an event set, no copy);
+a display thread draws each new one as soon as it comes (at most DISPLAY_HZ a second: a change is
+sent to the page within a few ms of its frame, not up to a display period later), the gait diagram
+(gaitdiagram.py) at DIAGRAM_HZ and the status line, so the page never holds up the stream.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from .panels import Panels
 from .token import gate
 from .view import View
 
-#: the display rate (frames/s drawn), the gait diagram's (images/s: each costs SwiftShader's page
+#: the most frames drawn a second, the gait diagram's (images/s: each costs SwiftShader's page
 #: about a frame's drawing, docs/studio.md) and how often the status line is refreshed (s)
 DISPLAY_HZ = 45.0
 DIAGRAM_HZ = 10.0
@@ -82,6 +83,7 @@ class Studio:
         self.extras = [make(self) for make in extras]
         self.latest: Frame | None = None
         self._closed = threading.Event()
+        self._new = threading.Event()            # a frame came (set by `tap`, or `close`)
         self._thread = threading.Thread(target=self._display, name="studio-display", daemon=True)
         self._thread.start()
 
@@ -95,6 +97,7 @@ class Studio:
         """`frames`, each kept as the latest for the display on its way through."""
         for frame in frames:
             self.latest = frame
+            self._new.set()
             yield frame
 
     def say(self, line: str) -> None:
@@ -102,19 +105,25 @@ class Studio:
         self.panels.say(line)
         if self.editors is not None:
             self.editors.refused_line(line)
+        self.server.flush()                      # sent now, not at viser's next window (up to 16 ms)
 
     def _display(self) -> None:
-        """Draw the latest frame at DISPLAY_HZ, and the status line, until closed."""
+        """Draw each new frame as it comes, at most DISPLAY_HZ a second (`latest` assigned without
+        `tap` is seen within a period), and the status line, until closed."""
         drawn: Frame | None = None
         next_status = next_diagram = 0.0
         period_s = 1.0 / DISPLAY_HZ
-        due = time.monotonic()
-        while not self._closed.wait(max(0.0, due - time.monotonic())):
-            due = max(due + period_s, time.monotonic() - period_s)   # a fixed rate; a late draw not made up twice
+        last_drawn = -period_s
+        while not self._closed.is_set():
+            self._new.wait(period_s)
+            self._new.clear()                    # before `latest` is read: a frame after it sets it again
+            if self._closed.wait(max(0.0, last_drawn + period_s - time.monotonic())):
+                break
             frame = self.latest
             self.view.follow = bool(self.panels.follow.value)
             outlook = self.outlook()
             if frame is not None and frame is not drawn:
+                last_drawn = time.monotonic()
                 self.view.update(frame, outlook)
                 drawn = frame
             now = time.monotonic()
@@ -133,5 +142,6 @@ class Studio:
     def close(self) -> None:
         """Stop drawing and close the server (its port freed)."""
         self._closed.set()
+        self._new.set()
         self._thread.join(timeout=2.0)
         self.server.stop()
