@@ -10,11 +10,15 @@ software WebGL: SwiftShader): `poda studio FIGURE --rate 50` without a rig, the 
   target ≥ 30 with the PODA animal; `dpr` sets the page's pixel ratio (viser's `fixedDpr`);
 - change → first new frame on screen: a key pressed in the page (ArrowUp: a `speed` command) →
   the command taken by the performer (the recording's commands table: the frame k it took effect
-  before) → the view drawing frame k (server clock) → that drawing on screen: the server-to-page
-  delivery measured alone (a line put in the message line → seen in the page, polled every animation
-  frame) plus one animation frame. Target ≤ 100 ms. Where it goes is kept: press → command taken,
-  → frame k drawn (the frames computed ahead, poda_hw.live.apart's AHEAD_S, and the command's
-  preparation lead, poda_hw.live.performer), → on screen.
+  before) → the view drawing frame k (server clock) → that drawing drawn by the page: the scene's
+  server-to-page delivery measured alone (a scene node moved as the view moves its meshes → its
+  three.js object seen moved after the page's frame, polled every animation frame: the frame that
+  drew it drawn; its composition onto the screen, at most a vsync, not counted); a line put in the
+  message line → seen in the page's text is measured too (React's commit after the frame: a frame
+  more). Target ≤ 100 ms. Where it goes is kept: press → command taken, → frame k drawn (the frames
+  computed ahead, poda_hw.live.apart's AHEAD_S, and the command's preparation lead,
+  poda_hw.live.performer), → on screen; the display's part of it (frame k given to the studio →
+  drawn by its view, → drawn by the page) on its own.
 
     python -m bench.studio [--figure poda_quadruped] [--changes 5] [--window 5]   # writes results.json's "studio"
 """
@@ -26,6 +30,7 @@ import contextlib
 import io
 import json
 import os
+import signal
 import tempfile
 import threading
 import time
@@ -44,6 +49,10 @@ CHANGE_TARGET_S = 0.1
 _RAF_RATE = ("s => new Promise(done => { let n = 0; const t0 = performance.now();"
              " function f() { n++; if (performance.now() - t0 < s * 1000) requestAnimationFrame(f);"
              " else done(n / ((performance.now() - t0) / 1000)); } requestAnimationFrame(f); })")
+#: Date.now() once the page's three.js object of the bench's node is at x = the argument (polled every
+#: animation frame, after the page's own callback: the frame that drew it was drawn)
+_MOVED = ("x => { const o = window.__viserMutable.nodeRefFromName['/bench/delivery'];"
+          " return o !== undefined && Math.abs(o.position.x - x) < 1e-6 && Date.now(); }")
 #: [animation frames/s, frames the renderer drew per s] over s seconds
 _DRAWN_RATE = ("s => new Promise(done => { const info = window.__viserTestpoints.rendererInfo.render;"
                " const f0 = info.frame; let n = 0; const t0 = performance.now(); function f() { n++;"
@@ -83,7 +92,7 @@ def _descendants(root: int) -> list[int]:
 
 
 def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float,
-            dpr: float | None) -> None:
+            dpr: float | None, ended: threading.Event) -> None:
     """The page's side (a thread: the CLI keeps the main thread for its signals)."""
     from playwright.sync_api import sync_playwright
     t_end = time.monotonic() + 300
@@ -105,6 +114,9 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
             seen["view_fps"] = (studio.view.frames_drawn - n0) / elapsed_s
             seen["cpu_ms_per_drawn"] = (_cpu_s(pids) - c0) / max(seen["drawn_fps"] * elapsed_s, 1) * 1e3
             page.mouse.click(300, 320)                         # the focus on the view, out of any field
+            # a scene node of no size below the ground, moved as the view moves its meshes (one atomic
+            # message, flushed): seen moved by the page's three.js object after the frame that drew it
+            node = studio.server.scene.add_frame("/bench/delivery", show_axes=False, position=(0.0, 0.0, -1.0))
             rows = []
             for i in range(changes):
                 marker = f"bench delivery {i}"
@@ -112,6 +124,12 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                 studio.say(marker)
                 t_seen = page.wait_for_function("s => document.body.innerText.includes(s) && Date.now()", arg=marker,
                                                 polling="raf", timeout=60_000).json_value() / 1000.0
+                page.wait_for_timeout(200)
+                t_moved = time.time()
+                with studio.server.atomic():
+                    node.position = (float(i + 1), 0.0, -1.0)
+                t_shown = page.wait_for_function(_MOVED, arg=i + 1, polling="raf",
+                                                 timeout=60_000).json_value() / 1000.0
                 n_before = len(commands)
                 t_press = time.time()
                 page.keyboard.press("ArrowUp" if i % 2 == 0 else "ArrowDown")
@@ -127,12 +145,15 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                     t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
                 if t_taken is not None and t_drawn is not None:
                     rows.append({"taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
-                                 "delivery_s": t_seen - t_said})
+                                 "delivery_s": t_seen - t_said, "scene_delivery_s": t_shown - t_moved,
+                                 "view_s": t_drawn - t_taken})
                 page.wait_for_timeout(1500)
             seen["rows"] = rows
             page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
         finally:
             browser.close()
+            if not ended.is_set():                   # the run's end (after E-STOP the studio keeps the page)
+                os.kill(os.getpid(), signal.SIGTERM)
 
 
 def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None) -> dict:
@@ -162,8 +183,9 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
         add(self, index, source, command_json)
 
     seen: dict = {}
+    ended = threading.Event()
     server.Studio, recording.Recorder.add_command = Watched, heard
-    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr),
+    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended),
                               daemon=True)
     thread.start()
     try:
@@ -172,20 +194,25 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
             code = poda(["studio", figure, "--rate", "50", "--http", "127.0.0.1:0", "--seconds", "600",
                          "--record", os.path.join(tmp, "bench.npz")])
     finally:
+        ended.set()
         server.Studio, recording.Recorder.add_command = cls, add
     thread.join(30)
     rows = seen.get("rows", [])
     page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
     blank_fps = seen.get("blank_fps", 0.0)
     med = {key: float(np.median([r[key] for r in rows])) if rows else float("nan")
-           for key in ("taken_s", "drawn_s", "delivery_s")}
-    on_screen_s = med["drawn_s"] + med["delivery_s"] + 1.0 / max(drawn_fps, 1e-9)
+           for key in ("taken_s", "drawn_s", "delivery_s", "scene_delivery_s", "view_s")}
+    # frame k drawn by the view (server clock) → drawn by the page (the scene's delivery: to the end of
+    # the page's frame that drew it; its composition onto the screen, a vsync at most, not counted)
+    on_screen_s = med["drawn_s"] + med["scene_delivery_s"]
+    # the display's part: the command's frame k reached → drawn by the view, → drawn by the page
+    display_s = med["view_s"] + med["scene_delivery_s"]
     load = os.getloadavg()
     return dict(figure=figure, exit=code, dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
                 cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
                 display_fps=min(drawn_fps, view_fps),
                 fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
-                on_screen_s=on_screen_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
+                on_screen_s=on_screen_s, display_s=display_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
                 load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
 
 
@@ -195,12 +222,14 @@ def table(r: dict) -> list[str]:
             f"{r['changes']} key presses.", "",
             "| empty page frames/s | page frames/s | drawn frames/s | browser CPU ms a drawn frame | view frames/s "
             "| shown frames/s (≥ 30) | press → command taken ms | → its frame drawn ms | server → page ms "
-            "| → on screen ms (≤ 100) |",
-            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            "| scene → page drawn ms | → on screen ms (≤ 100) | of which the display's ms |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
             f"| {r['blank_fps']:.1f} | {r['page_fps']:.1f} | {r.get('drawn_fps', float('nan')):.1f} "
             f"| {r.get('cpu_ms_per_drawn', float('nan')):.0f} | {r['view_fps']:.1f} | {r['display_fps']:.1f} "
             f"{'met' if r['fps_met'] else 'MISSED'} | {r['taken_s'] * 1e3:.0f} | {r['drawn_s'] * 1e3:.0f} "
-            f"| {r['delivery_s'] * 1e3:.0f} | {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} |"]
+            f"| {r['delivery_s'] * 1e3:.0f} | {r.get('scene_delivery_s', float('nan')) * 1e3:.0f} "
+            f"| {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} "
+            f"| {r.get('display_s', float('nan')) * 1e3:.0f} |"]
 
 
 def main(argv=None) -> int:
