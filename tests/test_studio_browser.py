@@ -41,7 +41,8 @@ RATE_HZ = 25
 #: the period typed in the page (s; the run starts at 2.5)
 NEW_PERIOD_S = 2.0
 #: Chromium's WebGL in software (SwiftShader): no GPU in CI
-BROWSER_ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+BROWSER_ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+                "--disable-gpu-compositing"]   # the page composited in software (faster here)
 
 pytestmark = [pytest.mark.studio, pytest.mark.dynamixel, pytest.mark.slow,
               pytest.mark.skipif(not CHROMIUM.exists(),

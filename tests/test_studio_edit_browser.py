@@ -33,7 +33,8 @@ from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
 
 EDIT_SHOT = SHOT.with_name("studio_edit.png")
 STEP_SHOT = SHOT.with_name("studio_step.png")
-SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+               "--disable-gpu-compositing"]   # the page composited in software (faster here)
 
 pytestmark = [pytest.mark.studio,
               pytest.mark.skipif(not CHROMIUM.exists(),

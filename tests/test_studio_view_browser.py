@@ -23,7 +23,8 @@ from poda_hw.studio.server import Studio  # noqa: E402
 from poda_hw.studio.token import new_token  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
-ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-gpu-compositing"]   # the page composited in software (faster here)
 
 pytestmark = [pytest.mark.studio, pytest.mark.slow,
               pytest.mark.skipif(not CHROMIUM.exists(),
