@@ -194,3 +194,19 @@ def test_the_unit_box_s_faces_have_their_own_corners_turned_outward():
         on = np.isin(f, quad).all(axis=1)
         assert on.sum() == 2 and np.isin(f[~on], quad).sum() == 0
         assert (np.ptp(v[quad], axis=0) == 0).sum() == 1
+
+
+def test_the_grid_moves_by_whole_cells_under_the_walking_body(figure, server):
+    from poda_hw.studio.view import GRID_DOTS, View
+    view = View(server, figure)
+    cell = view.grid_cell_m
+    assert len(view.grid.points) == GRID_DOTS ** 2 and np.allclose(view.grid.position, 0.0)
+    feet, down = np.zeros((len(figure.legs), 3)), np.ones(len(figure.legs), bool)
+    for k, x in enumerate([0.0, 0.4 * cell, 0.6 * cell, 3.3 * cell, -7.8 * cell]):
+        body = np.eye(4)
+        body[:3, 3] = [x, -2.4 * cell, 0.1]
+        view.update(Frame(0.02 * k, k, body, figure.center.copy(), feet, down, np.zeros(len(figure.legs))))
+        at = np.asarray(view.grid.position)
+        assert np.allclose(at[:2] / cell, np.round(at[:2] / cell)) and at[2] == 0.0   # the dots stay put
+        assert np.all(np.abs(at[:2] - body[:2, 3]) <= 0.5 * cell + 1e-12)             # under the body
+    assert np.allclose(view.grid.position[:2], [-8 * cell, -2 * cell])

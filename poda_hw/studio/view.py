@@ -120,7 +120,8 @@ class View:
         about the node's position (one point cloud, sent once; `_mark` moves it by whole cells under the
         body, so the dots stay where they are on the ground). Under SwiftShader viser's infinite grid
         (a shader over every pixel of the ground) cost the page 110 ms a frame, a mesh of thin quads as
-        lines 30 ms more than 81 × 81 dots, which cost 12–35 ms; 41 × 41 flat dots cost 6 (Benchmark)."""
+        lines 30 ms more than 81 × 81 dots, which cost 12–35 ms; 41 × 41 flat dots cost 7, viser's
+        line segments through them 14 (Benchmark)."""
         ticks = (np.arange(GRID_DOTS) - GRID_DOTS // 2) * self.grid_cell_m
         x, y = np.meshgrid(ticks, ticks)
         return self.server.scene.add_point_cloud(
