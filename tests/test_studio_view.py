@@ -149,3 +149,64 @@ def test_beyond_localhost_the_page_and_its_websocket_are_refused_without_the_tok
             assert len(ws.recv(timeout=10)) > 0                           # with it: the scene comes
     finally:
         studio.close()
+
+
+def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing(figure):
+    import gzip
+    import urllib.error
+    import urllib.request
+
+    from poda_hw.live.inbox import Inbox
+    from poda_hw.studio.page import ANTIALIAS_OFF
+    from poda_hw.studio.server import Studio
+    studio = Studio(figure, Inbox(), lambda: "", gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2,
+                    duty=0.75, port=0)
+    script = ANTIALIAS_OFF.encode()
+    try:
+        for path in ("/", "/index.html"):
+            for encoding in ("gzip", "identity"):
+                request = urllib.request.Request(studio.url + path, headers={"Accept-Encoding": encoding})
+                with urllib.request.urlopen(request, timeout=10) as answer:
+                    body = answer.read()
+                    assert int(answer.headers["Content-Length"]) == len(body)
+                    zipped = answer.headers["Content-Encoding"] == "gzip"
+                assert zipped == (encoding == "gzip")
+                html = gzip.decompress(body) if zipped else body
+                head = html.index(b"<head>") + len(b"<head>")
+                assert html[head:head + len(script)] == script        # before the page's own scripts
+                assert html.count(b"antialias: false") == 1
+        with pytest.raises(urllib.error.HTTPError) as missing:              # not a page: viser's answer
+            urllib.request.urlopen(studio.url + "/missing.js", timeout=10)
+        assert missing.value.code == 404
+    finally:
+        studio.close()
+
+
+def test_the_unit_box_s_faces_have_their_own_corners_turned_outward():
+    from poda_hw.studio.meshes import box
+    v, f = box()
+    assert v.shape == (24, 3) and f.shape == (12, 3) and np.abs(v).max() == 0.5
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    normal = np.cross(b - a, c - a)
+    centre = (a + b + c) / 3
+    assert np.all(np.einsum("ij,ij->i", normal, centre) > 0)               # counter-clockwise from outside
+    for quad in np.split(np.arange(24), 6):       # each face's four corners: on one side only, used by it only
+        on = np.isin(f, quad).all(axis=1)
+        assert on.sum() == 2 and np.isin(f[~on], quad).sum() == 0
+        assert (np.ptp(v[quad], axis=0) == 0).sum() == 1
+
+
+def test_the_grid_moves_by_whole_cells_under_the_walking_body(figure, server):
+    from poda_hw.studio.view import GRID_DOTS, View
+    view = View(server, figure)
+    cell = view.grid_cell_m
+    assert len(view.grid.points) == GRID_DOTS ** 2 and np.allclose(view.grid.position, 0.0)
+    feet, down = np.zeros((len(figure.legs), 3)), np.ones(len(figure.legs), bool)
+    for k, x in enumerate([0.0, 0.4 * cell, 0.6 * cell, 3.3 * cell, -7.8 * cell]):
+        body = np.eye(4)
+        body[:3, 3] = [x, -2.4 * cell, 0.1]
+        view.update(Frame(0.02 * k, k, body, figure.center.copy(), feet, down, np.zeros(len(figure.legs))))
+        at = np.asarray(view.grid.position)
+        assert np.allclose(at[:2] / cell, np.round(at[:2] / cell)) and at[2] == 0.0   # the dots stay put
+        assert np.all(np.abs(at[:2] - body[:2, 3]) <= 0.5 * cell + 1e-12)             # under the body
+    assert np.allclose(view.grid.position[:2], [-8 * cell, -2 * cell])
