@@ -1,14 +1,11 @@
 """The live frame source computed apart (poda_hw.live.apart): a command is prepared for a frame counted
 from the first frame the consumer has not sent, not from the child's look-ahead — it takes effect
 inside the frames the child had computed ahead (those are dropped) — and the frames handed out are
-consecutive and those of an engine given the recorded commands at their frames; the child's preparations
-run below the thread that starts them (`performer.below`)."""
+consecutive and those of an engine given the recorded commands at their frames."""
 
 from __future__ import annotations
 
 import json
-import os
-import threading
 import time
 
 import numpy as np
@@ -17,11 +14,10 @@ import pytest
 from poda_hw.bridge.recording import Recorder
 from poda_hw.bridge.rig import load_rig
 from poda_hw.bridge.safety import Safety
-from poda_hw.bridge.scheduling import realtime
 from poda_hw.live import apart
 from poda_hw.live.commands import Command
 from poda_hw.live.inbox import Inbox
-from poda_hw.live.performer import Performer, SpeedCheck, below
+from poda_hw.live.performer import Performer, SpeedCheck
 from poda_hw.locomotion.engine import Engine
 from tests.test_performer import commands_of
 
@@ -65,36 +61,3 @@ def test_a_command_takes_effect_inside_the_frames_computed_ahead_and_the_frames_
             e.command(speed=json.loads(table[0][2])[1])
         rerun.append(e.step().q.copy())
     assert np.abs(np.array(q) - np.array(rerun)).max() <= 1e-9
-
-
-def _in_a_thread(first, *then) -> dict:
-    """Run `first()` then `below(*then)` in a thread of its own: its nice value and policy before and after."""
-    seen: dict = {}
-
-    def work() -> None:
-        tid = threading.get_native_id()
-        first()
-        seen["before"] = (os.getpriority(os.PRIO_PROCESS, tid), os.sched_getscheduler(0))
-        below(*then)
-        seen["after"] = (os.getpriority(os.PRIO_PROCESS, tid), os.sched_getscheduler(0))
-    t = threading.Thread(target=work)
-    t.start()
-    t.join(5)
-    return seen
-
-
-def test_a_preparation_thread_runs_nice_steps_below_and_never_real_time():
-    main_nice = os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
-    seen = _in_a_thread(lambda: None, 5)
-    nice, policy = seen["before"]
-    assert seen["after"] == (min(19, nice + 5), os.SCHED_OTHER)
-    assert os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) == main_nice   # only that thread
-    assert _in_a_thread(lambda: None, 0)["after"] == seen["before"]                    # 0: as it was
-
-
-@pytest.mark.realtime
-def test_a_preparation_thread_that_inherited_sched_fifo_drops_it():
-    seen = _in_a_thread(lambda: realtime(1), 3)
-    if seen["before"][1] != os.SCHED_FIFO:
-        pytest.skip("SCHED_FIFO is not permitted here")
-    assert seen["after"][1] == os.SCHED_OTHER

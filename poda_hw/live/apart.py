@@ -39,10 +39,6 @@ from .performer import EStop, Performer
 
 #: how far ahead (s of frames) the child computes: requests outstanding, at least 2
 AHEAD_S = 0.2
-#: how many nice steps below the child's loop its preparations run (`Performer.nice`): the controlled
-#: stop's ~1 s burst on both CPUs beside the stream starved the emulated bus's process and the stream's
-#: clock thread past the 100 ms bus watchdog (docs/performance.md, the Ctrl-C runs)
-PREPARE_NICE = 10
 
 
 class _Told:
@@ -90,7 +86,6 @@ def _perform(performer: Performer, conn: Connection, priority: int, depth: int) 
 
     if performer.background:
         performer.offer = offer
-        performer.nice = PREPARE_NICE
     sys.setswitchinterval(SWITCH_INTERVAL_S)   # the loop answering the parent waits at most this for the GIL
     if performer.background:
         performer.learn_finale_cost()     # before the first frame: the stream is not started yet

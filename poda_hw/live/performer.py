@@ -27,11 +27,7 @@ thread of its own while the frames go on, for a frame far enough ahead for what 
 lately (LEAD_MARGIN × that), and is adopted before that frame — or tried again further ahead when it
 came too late or the walk changed meanwhile (at most MAX_TRIES). Commands wait their turn, one
 prepared at a time; a newer speed, turn, period or look replaces one of its kind still waiting. So a
-command costs the stream no slot (and no bus watchdog), at the price of its latency. With `nice` > 0
-(the live frame source computed apart sets it) a preparation's thread runs `nice` steps below the
-thread that started it, under SCHED_OTHER (`below`): its CPU burst (the controlled stop's, ~0.5-1.5 s;
-a command's, tens of ms), in kernels that release the interpreter lock, then never holds a CPU that
-the stream's threads or the bus's peer wake up for.
+command costs the stream no slot (and no bus watchdog), at the price of its latency.
 
 A consumer behind (`unsent`, `offer`: the live frame source computed apart, `poda_hw.live.apart`, holds
 frames the performer handed out but it has not sent): a command is prepared for a frame counted from the
@@ -58,7 +54,6 @@ import collections
 import copy
 import dataclasses
 import math
-import os
 import sys
 import threading
 import time
@@ -195,20 +190,6 @@ def rest_command(engine: Engine) -> Command:
     return Command.make("posture", "rest") if "rest" in engine.figure.postures else Command.make("stop")
 
 
-def below(nice: int) -> None:
-    """The calling thread `nice` (> 0) steps below its nice value under SCHED_OTHER (a real-time policy it
-    inherited dropped); nothing where Linux's per-thread calls are missing or refused."""
-    if nice <= 0:
-        return
-    try:
-        if os.sched_getscheduler(0) != os.SCHED_OTHER:       # 0: the calling thread (Linux)
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        tid = threading.get_native_id()
-        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
-    except (OSError, AttributeError):
-        pass
-
-
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -277,8 +258,6 @@ class Performer:
         #: frames already handed out — whether it took them (had not sent frame k yet); None: none
         self.unsent: int | None = None
         self.offer: Callable[[int, list[Frame], Engine], bool] | None = None
-        #: in the background: how many nice steps below the thread that starts it a preparation runs (0: as it)
-        self.nice = 0
         #: with a consumer behind: (k0, snapshot at frame k0) of the blocks of this walk from the one
         #: the consumer's first unsent frame is in
         self._bases: collections.deque[tuple[int, Engine]] = collections.deque()
@@ -458,7 +437,6 @@ class Performer:
 
     def _prepare_job(self, job: _Job, base: Engine, k0: int, left: int | None) -> None:
         """The background's thread: `_prepare` the job's command at its frame, from `base` (frame k0)."""
-        below(self.nice)
         t0 = time.perf_counter()
         try:
             at, q_before = snapshot(base), None
