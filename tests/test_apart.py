@@ -1,7 +1,8 @@
 """The live frame source computed apart (poda_hw.live.apart): a command is prepared for a frame counted
 from the first frame the consumer has not sent, not from the child's look-ahead — it takes effect
 inside the frames the child had computed ahead (those are dropped) — and the frames handed out are
-consecutive and those of an engine given the recorded commands at their frames."""
+consecutive and those of an engine given the recorded commands at their frames; `newest()` is the newest
+frame the child computed, ahead of those handed out."""
 
 from __future__ import annotations
 
@@ -61,3 +62,21 @@ def test_a_command_takes_effect_inside_the_frames_computed_ahead_and_the_frames_
             e.command(speed=json.loads(table[0][2])[1])
         rerun.append(e.step().q.copy())
     assert np.abs(np.array(q) - np.array(rerun)).max() <= 1e-9
+
+
+@pytest.mark.slow
+def test_newest_is_a_frame_computed_ahead_of_the_one_handed_out():
+    rig = load_rig("dxl_quadruped")
+    engine = Engine(rig.figure, period=PERIOD_S, rate_hz=RATE, block_frames=BLOCK)
+    p = Performer(engine, Inbox(), SpeedCheck(Safety(rig, RATE)), driven=rig.driven, background=True)
+    depth = max(2, int(np.ceil(apart.AHEAD_S * RATE)))
+    with apart.Apart(p) as frames:
+        assert frames.newest() is None                      # nothing received yet
+        seen = []
+        for _, frame in zip(range(40), frames):
+            time.sleep(0.02)                                # the child fills its look-ahead meanwhile
+            newest = frames.newest()
+            if newest is not None:
+                assert frame.index < newest.index <= frame.index + depth
+                seen.append(newest.index - frame.index)
+        assert max(seen) > 1

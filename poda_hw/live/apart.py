@@ -154,6 +154,12 @@ class Apart:
         """The engine's plan around the block computed ahead (`locomotion.outlook`), as the child last said."""
         return self._outlook
 
+    def newest(self) -> Frame | None:
+        """The newest frame the child computed that is not handed out yet (None: none held): up to AHEAD_S
+        ahead of the one being sent, so a view drawing it shows a command's effect that much sooner (a
+        command's frames, once taken, replace those held from their first)."""
+        return next((h[1] for h in reversed(self._held) if h[0] == "frame"), None)
+
     def __iter__(self) -> Iterator[Frame]:
         return self
 
