@@ -4,26 +4,17 @@ forked child, iterated from the parent as it would be in-process.
     with Apart(performer, stop_when=lambda: signals.requested is not None) as frames:
         for frame in frames: ...
 
-Each `next()` hands the child the inbox's arrivals (an e-stop is raised at once, here), whether the
-controlled stop is asked and the first frame not yet sent, and takes a frame the child computed
-meanwhile: the child is AHEAD_S of frames ahead, so a stall of the child (a command's or the
-controlled stop's preparation holding its GIL) up to that long costs the stream no slot (one frame
-ahead tripped the 100 ms bus watchdog in most controlled stops by hand).
-
-A command (and the controlled stop) is prepared by the child's performer for a frame counted from
-the first frame the parent has not sent (`Performer.unsent`), not from the child's, AHEAD_S further:
-its frames replace those computed ahead from there. The child offers them (`Performer.offer`: the
-frame k they start at, the frames); the parent, before its next frame, takes them when it has not
-sent frame k yet — the frames it holds from k on are dropped — and answers; the child waits for the
-answer and goes on from the command's frames, or, refused, from its own (prepared again further
-ahead). Frames from the pipe are the child's in order: what came before the offer is the old walk's.
-The child's say lines, the commands it recorded and its counters come back with the frames. Nothing
+Each `next()` hands the child the inbox's arrivals (an e-stop is raised at once, here) and whether the
+controlled stop is asked, and takes a frame the child computed meanwhile: the child is AHEAD_S of
+frames ahead, so a stall of the child (a command's or the controlled stop's preparation holding its
+GIL) up to that long costs the stream no slot, and a command reaches the performer that much later
+than in-process (one frame ahead tripped the 100 ms bus watchdog in most controlled stops by hand).
+The child's say lines, the commands it recorded and its counters come back with each frame. Nothing
 grows with the run.
 """
 
 from __future__ import annotations
 
-import collections
 import math
 import sys
 from collections.abc import Callable, Iterator
@@ -31,7 +22,7 @@ from multiprocessing.connection import Connection
 
 from ..bridge.scheduling import realtime
 from ..bridge.stream import SWITCH_INTERVAL_S
-from ..locomotion.engine import Engine, EngineState, Frame
+from ..locomotion.engine import EngineState, Frame
 from ..locomotion.outlook import Outlook
 from .ahead import crossing, end, fork, receive
 from .inbox import Arrival
@@ -60,10 +51,9 @@ class _Told:
         self.events.append(("say", line))
 
 
-def _perform(performer: Performer, conn: Connection, priority: int, depth: int) -> None:
-    """The child's loop: frames up to `depth` past the first the parent has not sent, each with the
-    arrivals and the controlled stop the parent said before it; commands' frames offered (the module
-    doc); under SCHED_FIFO at `priority` (> 0, where permitted; its threads inherit it)."""
+def _perform(performer: Performer, conn: Connection, priority: int) -> None:
+    """The child's loop: per request (arrivals, the controlled stop asked), the next frame; under
+    SCHED_FIFO at `priority` (> 0, where permitted; its threads inherit it)."""
     realtime(priority)
     told = _Told()
     recorder = performer.recorder
@@ -71,36 +61,18 @@ def _perform(performer: Performer, conn: Connection, priority: int, depth: int) 
     performer.recorder = told if recorder is not None else None
     asked = [False]
     performer.stop_when = lambda: asked[0]
-    performer.unsent = performer.next_index
-
-    def hear(message: tuple) -> None:
-        _, arrivals, asked[0], unsent = message
-        told.arrivals.extend(arrivals)
-        performer.unsent = max(performer.unsent or 0, unsent)
-
-    def offer(k: int, frames: list[Frame], engine: Engine) -> bool:
-        conn.send(("offer", k, frames, engine.state(), engine.outlook()))
-        while (message := conn.recv())[0] != "answer":
-            hear(message)
-        return bool(message[1])
-
-    if performer.background:
-        performer.offer = offer
     sys.setswitchinterval(SWITCH_INTERVAL_S)   # the loop answering the parent waits at most this for the GIL
     if performer.background:
         performer.learn_finale_cost()     # before the first frame: the stream is not started yet
-    ended = False
     while True:
-        while ended or conn.poll(0) or performer.next_index >= (performer.unsent or 0) + depth:
-            hear(conn.recv())
+        arrivals, asked[0] = conn.recv()
+        told.arrivals.extend(arrivals)
         try:
             frame: Frame = next(performer)
         except StopIteration:
             reply: tuple = ("end", None)
-            ended = True
         except BaseException as e:  # noqa: BLE001 - an e-stop, or a bug: raised in the parent
             reply = ("error", crossing(e))
-            ended = True
         else:
             reply = ("frame", frame)
         events, told.events = told.events, []
@@ -125,16 +97,11 @@ class Apart:
         self.applied, self.refused = performer.applied, performer.refused
         self._state = performer.engine.state()
         self._outlook = performer.engine.outlook()
-        depth = max(2, math.ceil(AHEAD_S * performer.engine.rate_hz))
-        self._process, self._conn = fork(lambda conn: _perform(performer, conn, priority, depth))
+        self._process, self._conn = fork(lambda conn: _perform(performer, conn, priority))
         self._asked = False
-        self._next = performer.next_index     # the first frame not handed out yet
-        #: what the child sent, in order: ("frame" | "end" | "error", the frame or exception, the
-        #: engine's state and outlook, applied, refused)
-        self._held: collections.deque[tuple] = collections.deque()
+        self._depth = max(2, math.ceil(AHEAD_S * performer.engine.rate_hz))
+        self._outstanding = 0
         self._ended = False
-        #: frames the child sent that a command's frames replaced (dropped unsent)
-        self.dropped = 0
 
     def __enter__(self) -> Apart:
         return self
@@ -154,67 +121,39 @@ class Apart:
         """The engine's plan around the block computed ahead (`locomotion.outlook`), as the child last said."""
         return self._outlook
 
-    def newest(self) -> Frame | None:
-        """The newest frame the child computed that is not handed out yet (None: none held): up to AHEAD_S
-        ahead of the one being sent, so a view drawing it shows a command's effect that much sooner (a
-        command's frames, once taken, replace those held from their first)."""
-        return next((h[1] for h in reversed(self._held) if h[0] == "frame"), None)
-
     def __iter__(self) -> Iterator[Frame]:
         return self
 
-    def _tell(self) -> None:
-        """Hand the child the arrivals (an e-stop raised here), whether the controlled stop is asked and
-        the first frame not sent yet (its frames reach that far ahead of it)."""
+    def _request(self) -> None:
+        """Hand the child the arrivals (an e-stop raised here) and ask for its next frame."""
         arrivals = self.inbox.take()
         for a in arrivals:
             if a.command.kind == "estop":
                 raise EStop(a.source)
         self._asked = self._asked or (self.stop_when is not None and self.stop_when())
-        self._conn.send(("go", arrivals, self._asked, self._next))
-
-    def _take(self, wait: bool) -> bool:
-        """Take what the child sent (waiting for one message when `wait`): frames held in order (their
-        say lines and commands passed on now), offers answered; False when interrupted meanwhile."""
-        while wait or self._conn.poll(0):
-            message = receive(self._process, self._conn, self.interrupted)
-            if message is None:
-                return False
-            wait = False
-            if message[0] == "offer":
-                _, k, frames, state, outlook = message
-                taken = k >= self._next
-                if taken:              # the command's frames from k in place of the old walk's
-                    kept = [h for h in self._held if h[0] == "frame" and h[1].index < k]
-                    self.dropped += len(self._held) - len(kept)
-                    self._held = collections.deque(kept + [("frame", f, state, outlook, None, None) for f in frames])
-                self._conn.send(("answer", taken))
-                continue
-            kind, value, events, state, outlook, applied, refused = message
-            for event in events:
-                if event[0] == "say":
-                    self.say(event[1])
-                elif self.recorder is not None:
-                    self.recorder.add_command(*event[1:])
-            self._held.append((kind, value, state, outlook, applied, refused))
-        return True
+        self._conn.send((arrivals, self._asked))
+        self._outstanding += 1
 
     def __next__(self) -> Frame:
         if self._ended:
             raise StopIteration
-        self._tell()
-        while not self._held:
-            if not self._take(wait=True):
-                self._ended = True
-                raise StopIteration
-        self._take(wait=False)
-        kind, value, self._state, self._outlook, applied, refused = self._held.popleft()
-        if applied is not None:
-            self.applied, self.refused = applied, refused
+        while self._outstanding < self._depth:
+            self._request()
+        reply = receive(self._process, self._conn, self.interrupted)
+        if reply is None:
+            self._ended = True
+            raise StopIteration
+        self._outstanding -= 1
+        kind, value, events, self._state, self._outlook, self.applied, self.refused = reply
+        for event in events:
+            if event[0] == "say":
+                self.say(event[1])
+            elif self.recorder is not None:
+                self.recorder.add_command(*event[1:])
         if kind != "frame":
             self._ended = True
             if kind == "error":
                 raise value
             raise StopIteration
-        self._next = value.index + 1
+        self._request()              # a frame more, computed while this one is sent
         return value

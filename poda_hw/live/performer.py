@@ -29,13 +29,6 @@ came too late or the walk changed meanwhile (at most MAX_TRIES). Commands wait t
 prepared at a time; a newer speed, turn, period or look replaces one of its kind still waiting. So a
 command costs the stream no slot (and no bus watchdog), at the price of its latency.
 
-A consumer behind (`unsent`, `offer`: the live frame source computed apart, `poda_hw.live.apart`, holds
-frames the performer handed out but it has not sent): a command is prepared for a frame counted from the
-consumer's first unsent frame (OFFER_FRAMES more for the offer's round trip), from a snapshot kept of the
-block it falls in (kept back to the consumer's unsent frame); once prepared its first block is offered to the consumer,
-and taken (the frames handed out since dropped there) it is adopted from that frame, handed out again
-from there; not taken (the consumer sent that frame meanwhile), it is prepared again further ahead.
-
 Stopping. `finish()` (or `stop_when()` turning true, polled before each frame: a first SIGINT) is the
 controlled stop: `engine.stop()` from the next frame, its blocks checked as any, until the engine has
 settled (its last block's end); then the frames end (the stream's end turns torque off).
@@ -142,9 +135,6 @@ SUPERSEDED = frozenset({"speed", "turn", "period", "look"})
 MAX_TRIES = 4
 FIRST_COST_S = 0.1
 LEAD_MARGIN = 1.5
-#: with a consumer behind the performer (`offer`): the frames more a command is prepared ahead for, its
-#: offer's round trip (the consumer answers before its next frame)
-OFFER_FRAMES = 2
 
 
 class _Refused(PodaError):
@@ -253,14 +243,6 @@ class Performer:
         self._finale_whole = False      # the controlled stop's frames were prepared whole (background)
         self._finale_cost_s = FINALE_COST_S
         self._ahead: _Ahead | None = None  # in the background: the next block, being computed
-        #: a consumer behind the performer (`poda_hw.live.apart`): the first frame it has not sent yet (it
-        #: updates it), and `offer(k, frames, engine)`, asked before a command's frames from k replace
-        #: frames already handed out — whether it took them (had not sent frame k yet); None: none
-        self.unsent: int | None = None
-        self.offer: Callable[[int, list[Frame], Engine], bool] | None = None
-        #: with a consumer behind: (k0, snapshot at frame k0) of the blocks of this walk from the one
-        #: the consumer's first unsent frame is in
-        self._bases: collections.deque[tuple[int, Engine]] = collections.deque()
         self.limit = frames
         self.driven = np.ones(engine.figure.n_joints, bool) if driven is None else np.asarray(driven, bool)
         self.applied = 0
@@ -299,8 +281,6 @@ class Performer:
                 self.command(arrival.command, arrival.source)
         if self.background:
             self._service()
-            if self.limit is not None and self.sent >= self.limit:
-                self._end()                           # a command's frames taken by the consumer reach it
         if self.finale is None and self._asked is None and self.stop_when is not None and self.stop_when():
             self.finish("signal")
         if self._pos >= len(self._pending) and not (self._finale_block() if self.finale is not None
@@ -341,7 +321,7 @@ class Performer:
         if why is not None:
             self._refuse(command, source, k, why)
             return False
-        self._new_walk()
+        self._epoch += 1
         self._record(k, source, command)
         return True
 
@@ -369,20 +349,19 @@ class Performer:
         if job is not None and job.done.is_set() and job.k <= k:
             self._job = None
             self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
-            planned, current = isinstance(job.outcome, _Plan), job.epoch == self._epoch
-            if current and planned and (job.k == k or self._rewound(job)):
-                if job.k == k:
-                    self._adopt(job.outcome)  # type: ignore[arg-type]
-                self._new_walk()
-                self._record(job.k, job.arrival.source, job.arrival.command)
-            elif current and not planned and (job.k == k or self.offer is not None):
-                self._refuse(job.arrival.command, job.arrival.source, job.k, job.outcome)
-            elif job.tries >= MAX_TRIES:     # late, or the walk changed: again, further ahead
-                self._refuse(job.arrival.command, job.arrival.source, k,
-                             f"not prepared in time ({MAX_TRIES} tries, {job.cost_s * 1e3:.0f} ms each)")
+            if job.k < k or job.epoch != self._epoch:  # late, or the walk changed: again, further ahead
+                if job.tries >= MAX_TRIES:
+                    self._refuse(job.arrival.command, job.arrival.source, k,
+                                 f"not prepared in time ({MAX_TRIES} tries, {job.cost_s * 1e3:.0f} ms each)")
+                else:
+                    self._cost_s *= 2 if job.k < k else 1
+                    self._submit(job.arrival, job.tries + 1)
+            elif isinstance(job.outcome, _Plan):
+                self._adopt(job.outcome)
+                self._epoch += 1
+                self._record(k, job.arrival.source, job.arrival.command)
             else:
-                self._cost_s *= 2 if current else 1
-                self._submit(job.arrival, job.tries + 1)
+                self._refuse(job.arrival.command, job.arrival.source, k, job.outcome)
         if self._job is None and self._waiting and self._base is not None and self.finale is None:
             self._submit(self._waiting.popleft(), 1)
 
@@ -398,13 +377,11 @@ class Performer:
             self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
             if not job.finale:
                 self._refuse(job.arrival.command, job.arrival.source, k, "a controlled stop is under way")
-            elif (job.epoch == self._epoch and isinstance(job.outcome, _Plan)
-                  and (job.k == k or self._rewound(job))):
-                if job.k == k:
-                    self._adopt(job.outcome)
-                self.finale, self._finale_whole = job.k, True
-                self._record(job.k, source, job.arrival.command)
-                self.say(f"controlled stop from frame {job.k}: "
+            elif job.k == k and job.epoch == self._epoch and isinstance(job.outcome, _Plan):
+                self._adopt(job.outcome)
+                self.finale, self._finale_whole = k, True
+                self._record(k, source, job.arrival.command)
+                self.say(f"controlled stop from frame {k}: "
                          f"{'at rest' if job.arrival.command.kind == 'posture' else 'settled'} after "
                          f"{len(job.outcome.frames) / self._engine.rate_hz:.2f} s, then the frames end")
                 return
@@ -426,13 +403,9 @@ class Performer:
         assert self._base is not None
         cost_s = self._finale_cost_s if finale else self._cost_s
         lead = 1 + math.ceil(LEAD_MARGIN * cost_s * self._engine.rate_hz)
-        k = self.next_index + lead
-        if self.unsent is not None and self.offer is not None:     # the consumer's frame, not this one's
-            k = min(k, self.unsent + lead + OFFER_FRAMES)
-        k0, base = next(((k0, b) for k0, b in reversed(self._bases) if k0 <= k), (self._k0, self._base))
-        job = _Job(arrival, max(k, k0), self._epoch, tries, finale=finale)
+        job = _Job(arrival, self.next_index + lead, self._epoch, tries, finale=finale)
         self._job = job
-        args = (job, base, k0, self._left(job.k))
+        args = (job, self._base, self._k0, self._left(job.k))
         threading.Thread(target=self._prepare_job, args=args, name="poda-command", daemon=True).start()
 
     def _prepare_job(self, job: _Job, base: Engine, k0: int, left: int | None) -> None:
@@ -481,7 +454,6 @@ class Performer:
         k = self.next_index
         at = self._at(k)
         self._epoch += 1
-        self._bases.clear()
         try:
             bound = at.rest_time_bound_s() if command.kind == "posture" else at.stop_time_bound_s()
             apply(at, command)
@@ -601,34 +573,6 @@ class Performer:
     def _adopt(self, plan: _Plan) -> None:
         self._engine, self._base, self._next_base, self._pending = plan.engine, plan.base, None, plan.frames
         self._k0, self._pos = plan.k, 0
-        if self.offer is not None:
-            self._bases.append((plan.k, plan.base))
-            while len(self._bases) > 1 and self._bases[1][0] <= (self.unsent or 0):
-                self._bases.popleft()        # no command is prepared before the consumer's unsent frame
-
-    def _new_walk(self) -> None:
-        """The walk changed (a command took effect): a background job prepared before is prepared again,
-        and only the pending block's snapshot is a start for one."""
-        self._epoch += 1
-        self._bases.clear()
-        if self._base is not None and self.offer is not None:
-            self._bases.append((self._k0, self._base))
-
-    def _rewound(self, job: _Job) -> bool:
-        """`job`'s plan from its frame k, which this performer has handed out already (its consumer is
-        behind it: `offer`), offered to the consumer (its first block of frames): adopted when it took
-        them (it had not sent frame k), those frames handed out; whether so."""
-        plan = job.outcome
-        assert isinstance(plan, _Plan)
-        offered = plan.frames[:plan.engine.block_frames]      # the rest handed out as the others
-        if self.offer is None or not self.offer(plan.k, offered, plan.engine):
-            return False
-        self.sent -= self.next_index - plan.k - len(offered)
-        self._adopt(plan)
-        self._pos = len(offered)
-        if offered:
-            self._last_q = offered[-1].q
-        return True
 
     def _judge(self, q_before: np.ndarray | None, q: np.ndarray, k: int, names: list[str]) -> object | None:
         """Why frames k … of q (T, n), after q_before (n,) (None: the first), may not be sent, or None."""
@@ -708,7 +652,7 @@ class Performer:
         self.say(f"the walk cannot go on at frame {k}: {why}; stopping")
         stop = Command.make("stop")
         failed = self._try(snapshot(base), k, stop)
-        self._new_walk()
+        self._epoch += 1
         if failed is None:
             self._record(k, "performer", stop)
             return True
