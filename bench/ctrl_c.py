@@ -7,7 +7,8 @@ both processes): the drive's sync writes, bus transactions, waits for the frame 
 collections and (in the frame source's child) background preparations; the emulator's times at which
 servo 1 heard an instruction — the gaps its bus watchdog (100 ms) measures.
 
-    python -m bench.ctrl_c [--runs 20] [--sigint 5] [--out runs.jsonl] [--keep DIR] [--emulate FLAGS] [DRIVE FLAGS]
+    python -m bench.ctrl_c [--runs 20] [--sigint 5] [--steer N [--gap S]] [--out runs.jsonl] [--keep DIR]
+                           [--emulate FLAGS] [DRIVE FLAGS]
 
 A run is clean when it exits 130 with every torque 0 and no watchdog tripped. PODA_CTRL_C_LIVE=DIR runs
 the drive with DIR's performer.py and apart.py in place of poda_hw/live's (another commit's, to compare).
@@ -31,6 +32,8 @@ from pathlib import Path
 
 #: the OSC messages sent 1 s apart after the first write: two valid, two hostile (rejected)
 MESSAGES = [("/poda/speed", 0.035), ("/poda/turn", 8.0), ("/poda/speed", 1e9), ("/poda/gait", "nope")]
+#: with --steer N: N of these in turn, --gap s apart, 3 s after the first write (bench/osc_latency's)
+STEER = [("/poda/speed", 0.035), ("/poda/turn", 8.0), ("/poda/speed", 0.02), ("/poda/turn", -8.0)]
 TORQUE_ENABLE, BUS_WATCHDOG = 64, 98
 
 
@@ -177,7 +180,8 @@ def _gaps(timing: dict, sigint: float) -> dict:
                          if b - a > 0.01][:8]}
 
 
-def one(run: int, sigint_s: float, extra: list[str], keep: Path | None, emulate: list[str]) -> dict:
+def one(run: int, sigint_s: float, extra: list[str], keep: Path | None, emulate: list[str],
+        steer: int = 0, gap_s: float = 0.8) -> dict:
     """One run (see the module doc): its exit code, torques, watchdogs, the gaps between writes."""
     ids = list(range(1, 13))            # configs/rigs/dxl_quadruped.toml
     heard = Path(tempfile.mkdtemp()) / "heard.json"
@@ -203,8 +207,10 @@ def one(run: int, sigint_s: float, extra: list[str], keep: Path | None, emulate:
                     line = drive.stdout.readline()
                 t_first = time.monotonic()
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                for i, m in enumerate(MESSAGES):
-                    time.sleep(max(0.0, t_first + 1.0 + i - time.monotonic()))
+                plan = ([(1.0 + i, m) for i, m in enumerate(MESSAGES)] if not steer else
+                        [(3.0 + i * gap_s, STEER[i % len(STEER)]) for i in range(steer)])
+                for at_s, m in plan:
+                    time.sleep(max(0.0, t_first + at_s - time.monotonic()))
                     sock.sendto(_osc(*m), ("127.0.0.1", osc_port))
                 sock.close()
                 time.sleep(max(0.0, t_first + sigint_s - time.monotonic()))
@@ -250,6 +256,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sigint", type=float, default=5.0, help="s after the first write")
     ap.add_argument("--out", default=None, help="append each run's result (JSON lines)")
     ap.add_argument("--keep", default=None, help="a directory for each run's write times")
+    ap.add_argument("--steer", type=int, default=0, metavar="N",
+                    help="send N speed and turn changes --gap s apart from 3 s on instead (as bench/osc_latency)")
+    ap.add_argument("--gap", type=float, default=0.8)
     ap.add_argument("--emulate", default="", help="flags for poda emulate, e.g. '--wire-timing --realtime 10' "
                     "(the other flags go to poda drive)")
     args, extra = ap.parse_known_args(argv)
@@ -258,7 +267,7 @@ def main(argv=None) -> int:
         keep.mkdir(parents=True, exist_ok=True)
     clean = 0
     for r in range(args.runs):
-        res = one(r, args.sigint, extra, keep, args.emulate.split())
+        res = one(r, args.sigint, extra, keep, args.emulate.split(), args.steer, args.gap)
         ok = res["rc"] == 130 and res.get("torque") == [0] * len(res.get("torque", [])) \
             and all(w != 0xFF for w in res.get("watchdog", []))
         clean += ok
