@@ -244,3 +244,23 @@ def test_realtime_scheduling_is_asked_for_and_given_back():
     assert os.sched_getscheduler(0) == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 1
     restore_scheduling(before)
     assert os.sched_getscheduler(0) == policy
+
+
+@pytest.mark.dynamixel
+def test_the_clock_threads_scheduling_is_taken_before_torque_on_and_given_back(rig, frames, monkeypatch):
+    # the bus watchdog counts from torque on: a clock thread still under ordinary scheduling could be
+    # starved past it before the first frame (trips at frame -1 seen on a loaded machine)
+    import poda_hw.bridge.stream as stream_module
+    buses, drivers = emulated(rig)
+    seen: list[tuple[str, int]] = []
+
+    def torque_now() -> int:
+        return int(buses[0].servos[0].read(64, 1))
+    monkeypatch.setattr(stream_module, "realtime", lambda p: seen.append(("realtime", torque_now())) or "token")
+    monkeypatch.setattr(stream_module, "restore_scheduling", lambda b: seen.append((f"restore {b}", torque_now())))
+    with Stream(rig, drivers, StreamOptions(rate_hz=RATE, soft_start_s=0.1, soft_stop_s=0.0,
+                                            realtime_priority=5)) as s:
+        s.open()
+        result = s.run(frames[:20])
+    assert result.reason == "end"
+    assert seen == [("realtime", 0), ("restore token", 1)]

@@ -325,22 +325,24 @@ class Stream:
             return self._result("end", "no frames", 0)
         self._check_first(first)
         present = self.rig.split(sf.last.copy())
-        for drv, p in zip(self.drivers, present):
-            self._setup(partial(drv.write_goal, p), "writing the start goal")  # torque on holds still
-        for drv in self.drivers:
-            self._setup(partial(drv.torque, True), "turning torque on")
-        self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority)
-                         for b, d in zip(self.rig.buses, self.drivers)]
-        for w in self._workers:
-            w.thread.start()
         previous_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         gc.freeze()    # a full collection walks every object (numba's, LLVM's): 90-140 ms, all threads held
+        # the clock thread's scheduling before torque on: the bus watchdog counts from there, and a
+        # thread not yet under SCHED_FIFO could be starved past it before the first frame
         scheduling = realtime(o.realtime_priority)
-        self._t0 = time.perf_counter() + self.period_s
-        self._slot = 0
-        self._next_status = self._t0 + 1.0 / o.status_hz
         try:
+            for drv, p in zip(self.drivers, present):
+                self._setup(partial(drv.write_goal, p), "writing the start goal")  # torque on holds still
+            for drv in self.drivers:
+                self._setup(partial(drv.torque, True), "turning torque on")
+            self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority)
+                             for b, d in zip(self.rig.buses, self.drivers)]
+            for w in self._workers:
+                w.thread.start()
+            self._t0 = time.perf_counter() + self.period_s
+            self._slot = 0
+            self._next_status = self._t0 + 1.0 / o.status_hz
             reason = self._stream(first, it, signals)
         finally:
             gc.unfreeze()
