@@ -56,7 +56,9 @@ def run_cli(argv: list[str]) -> tuple[int, str]:
 def test_drive_without_a_rig_applies_and_records_commands_and_refuses_in_one_line(tmp_path, monkeypatch):
     scripted(monkeypatch, [("period", (3.0,)), ("gait", ("nosuch",)), ("speed", (0.02,))])
     out = tmp_path / "drive.npz"
-    code, err = run_cli(["drive", "servo_quadruped", "--seconds", "3", "--period", "2.5", "--rate", "50",
+    # 6 s: the three commands are prepared in the background one after another; on a loaded machine
+    # (a fresh clone's suite at load 6) the last was taken only at frame 150
+    code, err = run_cli(["drive", "servo_quadruped", "--seconds", "6", "--period", "2.5", "--rate", "50",
                          "--record", str(out)])
     assert code == 0, err
     refused = [line for line in err.splitlines() if line.startswith("refused")]
@@ -65,10 +67,10 @@ def test_drive_without_a_rig_applies_and_records_commands_and_refuses_in_one_lin
     rec = load(out)
     assert list(rec.command_json) == ['["period", 3.0]', '["speed", 0.02]']
     k1, k2 = rec.command_frame  # prepared in the background, each for a frame ahead
-    assert 0 < k1 < k2 < 150
+    assert 0 < k1 < k2 < 300
     e = Engine(shipped_figure("servo_quadruped"), period=2.5, rate_hz=50)
     q = []
-    for k in range(150):
+    for k in range(300):
         if k == k1:
             e.command(period=3.0)
         if k == k2:

@@ -131,7 +131,10 @@ def test_any_damaged_recording_streams_or_is_refused_in_one_line_with_torque_off
         write_arrays(path, mutant, draw(st.booleans()))
     code, err, buses = replay(path)
     event(f"exit {code}")
-    assert code in (0, 1), err
+    # a valid mutant streams; on a loaded test machine the stream may fall behind its rate and stop
+    # itself safely (exit 3, one line): that is the stream's own fault path, not the recording's
+    behind = code == 3 and len(err) == 1 and "could not keep up" in err[0] and err[0].endswith("torque off")
+    assert code in (0, 1) or behind, err
     if code == 1:
         assert len(err) == 1 and err[0].startswith(f"poda replay: {path}") and not buses, err
     torque_on = [(s.id, bus) for bus in buses for s in bus.servos if s.torque_enabled]

@@ -25,6 +25,16 @@ RATE = 50.0
 
 
 @pytest.fixture(scope="module")
+def unwatched(tmp_path_factory):
+    """The shipped rig without its bus watchdog, for tests of the stream's own fault paths: on a loaded
+    test machine a > 100 ms stall of the in-process emulator would trip the watchdog first."""
+    from poda_hw.bridge.rig import load_rig, resolve_rig
+    path = tmp_path_factory.mktemp("rig") / "dxl_quadruped.toml"
+    path.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 0"))
+    return load_rig(str(path))
+
+
+@pytest.fixture(scope="module")
 def frames(rig):
     return list(Engine(rig.figure, gait="walk", period=2.5, rate_hz=RATE).run(0.6))
 
@@ -193,7 +203,8 @@ def test_a_signal_ends_a_slow_stream_before_its_next_slot(rig, frames):
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
-def test_a_rate_the_bus_cannot_keep_up_with_ends_as_a_fault(rig):
+def test_a_rate_the_bus_cannot_keep_up_with_ends_as_a_fault(unwatched):
+    rig = unwatched
     (bus,), drivers = rig_on_emulated_buses(rig, instant=True)
     fast = list(Engine(rig.figure, gait="walk", period=2.5, rate_hz=100).run(50))  # sent 1000× faster
     with Stream(rig, drivers, StreamOptions(rate_hz=100_000, soft_start_s=0.0)) as s:
@@ -204,7 +215,8 @@ def test_a_rate_the_bus_cannot_keep_up_with_ends_as_a_fault(rig):
 
 
 @pytest.mark.dynamixel
-def test_a_run_that_skips_over_a_tenth_of_its_frames_ends_as_a_fault(rig, frames, stream_clock):
+def test_a_run_that_skips_over_a_tenth_of_its_frames_ends_as_a_fault(unwatched, frames, stream_clock):
+    rig = unwatched
     (bus,), drivers = rig_on_emulated_buses(rig, instant=True)
 
     def losing():
