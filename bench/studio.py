@@ -39,11 +39,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .studio_trace import Trace, breakdown
+
 CHROMIUM = "/usr/bin/chromium"
 #: the tests' browser, its page composited in software: SwiftShader's GL compositing cost the page
 #: ~25 ms a frame even with nothing drawn (an empty page 43 frames/s, 60 without; docs/studio.md)
 ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-gpu-compositing"]
+#: the steps of a press's path (bench/studio_trace.py), s after the press, and what they count
+STEPS = ("arrival", "queued", "submitted", "prepared", "adopted", "computed", "handed", "drawn", "cost_s", "tries",
+         "child_ahead_frames")
 FPS_TARGET = 30.0
 CHANGE_TARGET_S = 0.1
 _RAF_RATE = ("s => new Promise(done => { let n = 0; const t0 = performance.now();"
@@ -144,7 +149,7 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                     time.sleep(0.002)
                     t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
                 if t_taken is not None and t_drawn is not None:
-                    rows.append({"taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
+                    rows.append({"t_press": t_press, "taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
                                  "delivery_s": t_seen - t_said, "scene_delivery_s": t_shown - t_moved,
                                  "view_s": t_drawn - t_taken})
                 page.wait_for_timeout(1500)
@@ -184,6 +189,10 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
 
     seen: dict = {}
     ended = threading.Event()
+    fd, trace_path = tempfile.mkstemp(prefix="poda-studio-trace-")
+    os.close(fd)
+    trace = Trace(trace_path)
+    trace.install()
     server.Studio, recording.Recorder.add_command = Watched, heard
     thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended),
                               daemon=True)
@@ -196,8 +205,16 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     finally:
         ended.set()
         server.Studio, recording.Recorder.add_command = cls, add
+        trace.uninstall()
     thread.join(30)
     rows = seen.get("rows", [])
+    events = trace.read()
+    os.unlink(trace.path)
+    for r in rows:
+        r["steps"] = breakdown(events, r["t_press"])
+        r["steps"]["drawn"] = r["drawn_s"]
+    steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
+             for key in STEPS if any(key in r["steps"] for r in rows)}
     page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
     blank_fps = seen.get("blank_fps", 0.0)
     med = {key: float(np.median([r[key] for r in rows])) if rows else float("nan")
@@ -212,7 +229,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
                 cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
                 display_fps=min(drawn_fps, view_fps),
                 fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
-                on_screen_s=on_screen_s, display_s=display_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
+                on_screen_s=on_screen_s, display_s=display_s, steps=steps,
+                change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
                 load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
 
 
@@ -229,7 +247,10 @@ def table(r: dict) -> list[str]:
             f"{'met' if r['fps_met'] else 'MISSED'} | {r['taken_s'] * 1e3:.0f} | {r['drawn_s'] * 1e3:.0f} "
             f"| {r['delivery_s'] * 1e3:.0f} | {r.get('scene_delivery_s', float('nan')) * 1e3:.0f} "
             f"| {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} "
-            f"| {r.get('display_s', float('nan')) * 1e3:.0f} |"]
+            f"| {r.get('display_s', float('nan')) * 1e3:.0f} |", "",
+            "press → (ms, medians) " + ", ".join(
+                f"{key} {v * 1e3:.0f}" if key not in ("tries", "child_ahead_frames") else f"{key} {v:g}"
+                for key, v in r.get("steps", {}).items())]
 
 
 def main(argv=None) -> int:
