@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import re
 import signal
@@ -25,6 +26,7 @@ from poda_hw.bridge.recording import load
 from poda_hw.bridge.rig import load_rig, resolve_rig
 from poda_hw.cli import _drivers as drivers_cli
 from poda_hw.cli import drive, main
+from poda_hw.live import apart, performer
 from poda_hw.live.commands import Command
 from poda_hw.live.performance import Performance, check_rerun
 from poda_hw.live.script import Script, run_script
@@ -280,6 +282,25 @@ def test_an_estop_ends_the_run_at_once_with_exit_4(monkeypatch, rig):
     assert code == 4, err
     assert "stopped by an e-stop from api" in err and "Traceback" not in err
     assert all(not s.torque_enabled for b in watch.buses for s in b.servos)
+
+
+@pytest.mark.dynamixel
+@pytest.mark.parametrize("rig", [[], ["--rig", "dxl_quadruped", "--port", "emulated"]])
+def test_with_a_rig_the_frames_ahead_and_the_command_lead_are_the_watchdogs_without_the_least(monkeypatch, rig):
+    """With a rig the child computes AHEAD_S of frames ahead and commands are prepared LEAD_MARGIN × their
+    cost ahead, a late one prepared again (the bus watchdog's margins); without one (a display only) two
+    frames ahead, and a command prepared for its expected end, a late one waited for."""
+    seen: list[tuple[int, float, bool]] = []
+
+    class Seen(apart.Apart):
+        def __init__(self, p, **kw):
+            super().__init__(p, **kw)
+            seen.append((self._depth, p.lead_margin, p.late_waits))
+    monkeypatch.setattr(drive, "Apart", Seen)
+    scripted(monkeypatch, [("estop", ())])
+    code, err = run_cli(["drive", "servo_quadruped", "--period", "2.5", "--rate", "50", *rig])
+    assert code == 4, err
+    assert seen == ([(math.ceil(apart.AHEAD_S * 50), performer.LEAD_MARGIN, False)] if rig else [(2, 1.0, True)])
 
 
 SESSION = [(1.0, "/poda/start", ()), (1.0, "/poda/speed", (0.03,)), (1.5, "/poda/turn", (4.0,)),

@@ -309,3 +309,26 @@ def test_a_command_is_walked_through_once(rig, monkeypatch):
     block = p.engine.block_frames
     span = block + math.ceil((PROBE_PERIODS * 2.5 + 2.5) * RATE)
     assert span <= computed[0] < span + block      # the walk, in blocks, and nothing more
+
+
+def test_without_a_rig_a_late_command_is_waited_for_at_its_frame_with_a_rig_prepared_again_further(rig):
+    """`late_waits` (no rig: only a display follows): the command prepared for the next frame but one
+    (`lead_margin=0`, frames taken unpaced: its preparation always late) is waited for and takes effect
+    at that frame, prepared once; without it (a rig's performer) it is prepared again further ahead
+    (here, unpaced, until the frames end)."""
+    def command_frames(late_waits: bool) -> tuple[list[int], np.ndarray]:
+        rec = Recorder(rig.figure.joint_names, rig.figure.leg_names, RATE)
+        p = Performer(walk(rig), Inbox(), SpeedCheck(Safety(rig, RATE)), recorder=rec, frames=120, background=True,
+                      lead_margin=0.0, late_waits=late_waits)
+        q = []
+        for i, frame in enumerate(p):
+            q.append(frame.q.copy())
+            if i == 20:
+                p.inbox.put(Command.make("speed", 0.03), "api")
+        return [k for k, _, _ in commands_of(rec)], np.array(q)
+
+    ks, q = command_frames(True)
+    assert ks == [22]                     # submitted before frame 21, for frame 21 + 1
+    assert np.abs(q - engine_q(walk(rig), 120, {22: {"speed": 0.03}})).max() <= 1e-12
+    ks, _ = command_frames(False)
+    assert 22 not in ks and all(k > 22 for k in ks)

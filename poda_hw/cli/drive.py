@@ -28,7 +28,7 @@ from ..bridge.stream import sleep_until
 from ..errors import PodaError
 from ..figure.loader import load_figure
 from ..figure.model import Figure
-from ..live.apart import Apart
+from ..live.apart import AHEAD_S, Apart
 from ..live.inbox import Inbox
 from ..live.inputs import open_input
 from ..live.performer import FINALE_PREPARE_S, EStop, Performer, SpeedCheck
@@ -44,6 +44,9 @@ from ._twin import BusTwin, EngineTwin
 #: sends, and a posture's move costs ~3 ms a frame on servo_quadruped (12 on poda_quadruped), so 64
 #: frames at once held the clock past a 100 ms bus watchdog; the frames do not depend on it
 LIVE_BLOCK_FRAMES = 16
+#: without a rig (only a display follows the frames, no bus watchdog): a command prepared for the frame
+#: its preparation is expected to end at, and waited for when late (live/performer.py)
+NO_RIG_LEAD = {"lead_margin": 1.0, "late_waits": True}
 
 
 def register(sub) -> None:
@@ -150,19 +153,22 @@ def prepare(args, signals: Signals, inbox: Inbox | None = None) -> Drive:
         check_engine_preflight(rig, engine, args.preflight, args.force, feedback_every=args.feedback_every)
     inbox = inbox if inbox is not None else Inbox()
     performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
-                          driven=rig.driven if rig is not None else None, background=True)
+                          driven=rig.driven if rig is not None else None, background=True,
+                          **({} if rig is not None else NO_RIG_LEAD))
     return Drive(rig, engine, rec, inbox, performer, StatusLine(None, inbox))
 
 
 def perform(drive: Drive, args, signals: Signals,
             tap: Callable[[Iterable[Frame]], Iterable[Frame]] | None = None, **stream) -> int:
-    """Run the performer's frames, computed apart (`Apart`: a process of its own, off the stream's clock),
+    """Run the performer's frames, computed apart (`Apart`: a process of its own, off the stream's clock;
+    AHEAD_S of frames ahead for a rig's bus watchdog, two frames without a rig: only a display follows),
     through `tap` (None: as they are): streamed to the rig's servos (and the emulated buses' twin with
     --twin), or at frame rate without one (and the MuJoCo twin with --twin); the exit status. `stream`:
     more of `stream_run`'s arguments (the studio's `telemetry` and `emulated`)."""
     with Apart(drive.performer, stop_when=lambda: signals.requested is not None,
                interrupted=lambda: signals.signum is not None,
-               priority=max(0, args.realtime - 1) if drive.rig is not None else 0) as source:
+               priority=max(0, args.realtime - 1) if drive.rig is not None else 0,
+               ahead_s=AHEAD_S if drive.rig is not None else 0.0) as source:
         drive.status.performer = source
         frames = tap(source) if tap is not None else source
         if drive.rig is not None:

@@ -6,9 +6,11 @@ forked child, iterated from the parent as it would be in-process.
 
 Each `next()` hands the child the inbox's arrivals (an e-stop is raised at once, here) and whether the
 controlled stop is asked, and takes a frame the child computed meanwhile: the child is AHEAD_S of
-frames ahead, so a stall of the child (a command's or the controlled stop's preparation holding its
-GIL) up to that long costs the stream no slot, and a command reaches the performer that much later
-than in-process (one frame ahead tripped the 100 ms bus watchdog in most controlled stops by hand).
+frames ahead (by default; `ahead_s`), so a stall of the child (a command's or the controlled stop's
+preparation holding its GIL) up to that long costs the stream no slot, and a command reaches the
+performer that much later than in-process (one frame ahead tripped the 100 ms bus watchdog in most
+controlled stops by hand). Where no servo follows (no rig: no bus, no watchdog) a stall costs only a
+display frame, and the caller asks for the least (`ahead_s=0`: two frames requested).
 The child's say lines, the commands it recorded and its counters come back with each frame. Nothing
 grows with the run.
 """
@@ -28,7 +30,7 @@ from .ahead import crossing, end, fork, receive
 from .inbox import Arrival
 from .performer import EStop, Performer
 
-#: how far ahead (s of frames) the child computes: requests outstanding, at least 2
+#: how far ahead (s of frames) the child computes for a rig: requests outstanding, at least 2
 AHEAD_S = 0.2
 
 
@@ -86,12 +88,12 @@ class Apart:
     asks the controlled stop; `interrupted()` (polled while waiting for the child) ends the frames at once;
     `priority` > 0: the child and its threads under SCHED_FIFO at it (a stream's --realtime less one:
     below the stream's own threads, above the machine's other load, as a compute thread of the stream's
-    process would be).
+    process would be); `ahead_s`: how far ahead the child computes (s of frames, at least two frames).
     `applied`, `refused`, `state()` and `outlook()` (the engine's, at the end of the block computed
     ahead) as the child last said. Use it in a `with` (or call `close()`): the child ends there."""
 
     def __init__(self, performer: Performer, stop_when: Callable[[], bool] | None = None,
-                 interrupted: Callable[[], bool] = lambda: False, priority: int = 0):
+                 interrupted: Callable[[], bool] = lambda: False, priority: int = 0, ahead_s: float = AHEAD_S):
         self.inbox, self.recorder, self.say = performer.inbox, performer.recorder, performer.say
         self.stop_when, self.interrupted = stop_when, interrupted
         self.applied, self.refused = performer.applied, performer.refused
@@ -99,7 +101,7 @@ class Apart:
         self._outlook = performer.engine.outlook()
         self._process, self._conn = fork(lambda conn: _perform(performer, conn, priority))
         self._asked = False
-        self._depth = max(2, math.ceil(AHEAD_S * performer.engine.rate_hz))
+        self._depth = max(2, math.ceil(ahead_s * performer.engine.rate_hz))
         self._outstanding = 0
         self._ended = False
 

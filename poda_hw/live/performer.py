@@ -27,7 +27,10 @@ thread of its own while the frames go on, for a frame far enough ahead for what 
 lately (LEAD_MARGIN × that), and is adopted before that frame — or tried again further ahead when it
 came too late or the walk changed meanwhile (at most MAX_TRIES). Commands wait their turn, one
 prepared at a time; a newer speed, turn, period or look replaces one of its kind still waiting. So a
-command costs the stream no slot (and no bus watchdog), at the price of its latency.
+command costs the stream no slot (and no bus watchdog), at the price of its latency. Where no servo
+follows (no rig: only a display), `lead_margin=1` and `late_waits=True`: prepared for the frame its
+preparation is expected to end at, and one not done by then waited for (at most LATE_WAIT_S) — a
+display frame late, rather than prepared again further ahead.
 
 Stopping. `finish()` (or `stop_when()` turning true, polled before each frame: a first SIGINT) is the
 controlled stop: `engine.stop()` from the next frame, its blocks checked as any, until the engine has
@@ -135,6 +138,8 @@ SUPERSEDED = frozenset({"speed", "turn", "period", "look"})
 MAX_TRIES = 4
 FIRST_COST_S = 0.1
 LEAD_MARGIN = 1.5
+#: with `late_waits`, the longest a frame waits for the command prepared for it (s)
+LATE_WAIT_S = 0.5
 
 
 class _Refused(PodaError):
@@ -224,15 +229,16 @@ class Performer:
     only the engine's own refusals and finite angles; `driven` (n,) bool the joints a servo drives,
     default all); `recorder` gets the commands that took effect; `frames`: how many to yield (None:
     until stopped); `stop_when()`, polled before each frame, asks for the controlled stop;
-    `background`: commands prepared in a thread of their own; `say` prints a refusal's line.
-    `applied` and `refused` count commands."""
+    `background`: commands prepared in a thread of their own, for a frame `lead_margin` × what
+    preparations take ahead, a late one waited for (`late_waits`) or prepared again further ahead;
+    `say` prints a refusal's line. `applied` and `refused` count commands."""
 
     def __init__(self, engine: Engine, inbox: Inbox, check: Check | None = None, *,
                  recorder: Any = None, frames: int | None = None, driven: np.ndarray | None = None,
                  stop_when: Callable[[], bool] | None = None, background: bool = False,
-                 say: Callable[[str], None] = _say):
+                 lead_margin: float = LEAD_MARGIN, late_waits: bool = False, say: Callable[[str], None] = _say):
         self.inbox, self.check, self.recorder, self.say = inbox, check, recorder, say
-        self.background = background
+        self.background, self.lead_margin, self.late_waits = background, lead_margin, late_waits
         self._waiting: collections.deque[Arrival] = collections.deque(maxlen=MAX_WAITING)
         self._job: _Job | None = None
         self._epoch = 0                # counts the changes of the walk a background job must start from
@@ -346,6 +352,8 @@ class Performer:
         if self._asked is not None and self.finale is None:
             self._service_finale()
             return
+        if job is not None and self.late_waits and job.k == k:
+            job.done.wait(LATE_WAIT_S)
         if job is not None and job.done.is_set() and job.k <= k:
             self._job = None
             self._cost_s = max(job.cost_s, 0.5 * (self._cost_s + job.cost_s))
@@ -402,7 +410,7 @@ class Performer:
         """Prepare `arrival` in a thread of its own for a frame far enough ahead for what it takes."""
         assert self._base is not None
         cost_s = self._finale_cost_s if finale else self._cost_s
-        lead = 1 + math.ceil(LEAD_MARGIN * cost_s * self._engine.rate_hz)
+        lead = 1 + math.ceil((LEAD_MARGIN if finale else self.lead_margin) * cost_s * self._engine.rate_hz)
         job = _Job(arrival, self.next_index + lead, self._epoch, tries, finale=finale)
         self._job = job
         args = (job, self._base, self._k0, self._left(job.k))
