@@ -112,6 +112,7 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
             page.goto(studio.url + ("" if dpr is None else ("&" if "?" in studio.url else "?") + f"fixedDpr={dpr}"))
             page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
             page.wait_for_timeout(4000)                       # its shaders compiled
+            seen["t_measured"] = time.time()
             pids = _descendants(os.getpid())
             n0, t0, c0 = studio.view.frames_drawn, time.perf_counter(), _cpu_s(pids)
             seen["page_fps"], seen["drawn_fps"] = page.evaluate(_DRAWN_RATE, window_s)
@@ -213,6 +214,16 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     for r in rows:
         r["steps"] = breakdown(events, r["t_press"])
         r["steps"]["drawn"] = r["drawn_s"]
+    # the display's steadiness: the gaps (ms) between frames the parent took from the child, from the
+    # first measure of the page on (its start-up left out), and the longest in the second after each press
+    t_handed = np.array([t for t, step, _ in events if step == "handed"])
+    t_handed = t_handed[t_handed >= seen.get("t_measured", 0.0)]
+    handed = np.diff(t_handed) * 1e3
+    after_press = [float(handed[(t_handed[1:] >= r["t_press"]) & (t_handed[1:] < r["t_press"] + 1.0)].max(initial=0))
+                   for r in rows]
+    gaps = dict(p50=float(np.median(handed)), p99=float(np.percentile(handed, 99)), max=float(handed.max()),
+                over_60=int((handed > 60).sum()), frames=len(t_handed),
+                after_press_max=float(np.median(after_press)) if after_press else float("nan")) if len(handed) else {}
     steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
              for key in STEPS if any(key in r["steps"] for r in rows)}
     page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
@@ -229,7 +240,7 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
                 cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
                 display_fps=min(drawn_fps, view_fps),
                 fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
-                on_screen_s=on_screen_s, display_s=display_s, steps=steps,
+                on_screen_s=on_screen_s, display_s=display_s, steps=steps, handed_gap_ms=gaps,
                 change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
                 load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
 
@@ -250,7 +261,10 @@ def table(r: dict) -> list[str]:
             f"| {r.get('display_s', float('nan')) * 1e3:.0f} |", "",
             "press → (ms, medians) " + ", ".join(
                 f"{key} {v * 1e3:.0f}" if key not in ("tries", "child_ahead_frames") else f"{key} {v:g}"
-                for key, v in r.get("steps", {}).items())]
+                for key, v in r.get("steps", {}).items()),
+            "frames taken from the child, gaps (ms) " + ", ".join(f"{key} {v:.0f}" if isinstance(v, float)
+                                                                 else f"{key} {v}"
+                                                                 for key, v in r.get("handed_gap_ms", {}).items())]
 
 
 def main(argv=None) -> int:
