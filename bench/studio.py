@@ -97,15 +97,24 @@ def _descendants(root: int) -> list[int]:
 
 
 def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float,
-            dpr: float | None, ended: threading.Event) -> None:
-    """The page's side (a thread: the CLI keeps the main thread for its signals)."""
+            dpr: float | None, ended: threading.Event, niced: bool = False) -> None:
+    """The page's side (a thread: the CLI keeps the main thread for its signals); `niced`: the browser
+    under nice 10."""
     from playwright.sync_api import sync_playwright
     t_end = time.monotonic() + 300
     while not studios and time.monotonic() < t_end:
         time.sleep(0.1)
     studio = studios[0]
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    while not drawn and time.monotonic() < t_end:   # the browser's start-up not at the stream's (a rig's watchdog)
+        time.sleep(0.1)
+    time.sleep(1.0)
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as tmp:
+        executable = CHROMIUM
+        if niced:      # a rig's stream beside it: the browser's start-up starved the frame source a second
+            executable = os.path.join(tmp, "chromium")
+            Path(executable).write_text(f'#!/bin/sh\nexec nice -n 10 {CHROMIUM} "$@"\n')
+            os.chmod(executable, 0o755)
+        browser = pw.chromium.launch(executable_path=executable, args=ARGS)
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 640})
             seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
@@ -162,8 +171,10 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                 os.kill(os.getpid(), signal.SIGTERM)
 
 
-def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None) -> dict:
-    """The measures (see the module doc), medians over `changes` key presses."""
+def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None,
+        rig: str | None = None) -> dict:
+    """The measures (see the module doc), medians over `changes` key presses; `rig`: the studio on that
+    rig's emulated buses (`--rig RIG --port emulated`)."""
     from poda_hw.bridge import recording  # here: `python -m bench` imports this module for its table
     from poda_hw.cli import main as poda
     from poda_hw.studio import server
@@ -194,15 +205,18 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     os.close(fd)
     trace = Trace(trace_path)
     trace.install()
+    err = io.StringIO()                      # the studio's stderr: its last lines kept when it fails
     server.Studio, recording.Recorder.add_command = Watched, heard
-    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended),
+    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended,
+                                                    rig is not None),
                               daemon=True)
     thread.start()
     try:
-        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(io.StringIO()), \
+        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(err), \
                 contextlib.redirect_stdout(io.StringIO()):
             code = poda(["studio", figure, "--rate", "50", "--http", "127.0.0.1:0", "--seconds", "600",
-                         "--record", os.path.join(tmp, "bench.npz")])
+                         "--record", os.path.join(tmp, "bench.npz"),
+                         *([] if rig is None else ["--rig", rig, "--port", "emulated", "--realtime", "10"])])
     finally:
         ended.set()
         server.Studio, recording.Recorder.add_command = cls, add
@@ -210,7 +224,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     thread.join(30)
     rows = seen.get("rows", [])
     events = trace.read()
-    os.unlink(trace.path)
+    if not os.environ.get("PODA_BENCH_KEEP_TRACE"):
+        os.unlink(trace.path)
     for r in rows:
         r["steps"] = breakdown(events, r["t_press"])
         r["steps"]["drawn"] = r["drawn_s"]
@@ -224,6 +239,7 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     gaps = dict(p50=float(np.median(handed)), p99=float(np.percentile(handed, 99)), max=float(handed.max()),
                 over_60=int((handed > 60).sum()), frames=len(t_handed),
                 after_press_max=float(np.median(after_press)) if after_press else float("nan")) if len(handed) else {}
+    gaps["ahead_waits_s"] = [float(rest[1]) for _, step, rest in events if step == "ahead_wait"]
     steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
              for key in STEPS if any(key in r["steps"] for r in rows)}
     page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
@@ -236,7 +252,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     # the display's part: the command's frame k reached → drawn by the view, → drawn by the page
     display_s = med["view_s"] + med["scene_delivery_s"]
     load = os.getloadavg()
-    return dict(figure=figure, exit=code, dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
+    return dict(figure=figure, rig=rig, exit=code, stderr_tail=err.getvalue().splitlines()[-5:] if code else [],
+                dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
                 cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
                 display_fps=min(drawn_fps, view_fps),
                 fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
@@ -246,7 +263,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
 
 
 def table(r: dict) -> list[str]:
-    return [f"{r['figure']} at 50 frames/s, no rig, headless Chromium (SwiftShader), pixel ratio "
+    rig = "no rig" if r.get("rig") is None else f"{r['rig']} on emulated buses"
+    return [f"{r['figure']} at 50 frames/s, {rig}, headless Chromium (SwiftShader), pixel ratio "
             f"{r.get('dpr') or 1}, load average {r['load_average'][0]:.1f} on this machine; medians of "
             f"{r['changes']} key presses.", "",
             "| empty page frames/s | page frames/s | drawn frames/s | browser CPU ms a drawn frame | view frames/s "
@@ -273,13 +291,14 @@ def main(argv=None) -> int:
     ap.add_argument("--changes", type=int, default=5)
     ap.add_argument("--window", type=float, default=5.0, help="seconds the page's frame rate is counted over")
     ap.add_argument("--dpr", type=float, default=None, help="the page's pixel ratio (default: the browser's, 1)")
+    ap.add_argument("--rig", default=None, help="on this rig's emulated buses (--port emulated); not the studio row")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = ap.parse_args(argv)
-    r = run(args.figure, args.changes, args.window, args.dpr)
+    r = run(args.figure, args.changes, args.window, args.dpr, args.rig)
     print("\n".join(table(r)))
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
-    results["studio"] = r
+    results["studio" if args.rig is None else "studio_rig"] = r
     out.write_text(json.dumps(results, indent=1, default=float) + "\n")   # as python -m bench writes it
     return 0
 

@@ -8,7 +8,8 @@ command's path, from the parent and from the frame source's child alike, appende
 The steps: `arrival` (the inbox's put, parent), `queued` (the child took it with a request),
 `submitted` (its background preparation started, for frame k; `tries`), `prepared` (done), `adopted`
 (recorded as taking effect before frame k), `computed` (frame k computed by the child), `handed`
-(frame k taken by the parent from the child, at its slot). The view's drawing of k is bench/studio.py's.
+(frame k taken by the parent from the child, at its slot); and `ahead_wait` (the child waited over 50 ms
+for the block computed ahead in its thread: k, s, whether it came). The view's drawing of k is bench/studio.py's.
 Each event one line written with O_APPEND on a descriptor the child inherits: whole lines, in order.
 """
 
@@ -90,7 +91,17 @@ class Trace:
                 return frame
             return f
 
+        def take_ahead(old):
+            def f(p, k):
+                t0 = time.perf_counter()
+                took = old(p, k)
+                if time.perf_counter() - t0 > 0.05:
+                    w("ahead_wait", k, f"{time.perf_counter() - t0:.3f}", took)
+                return took
+            return f
+
         self._patch(Inbox, "put", put)
+        self._patch(Performer, "_take_ahead", take_ahead)
         self._patch(Performer, "_queue", queue)
         self._patch(Performer, "_submit", submit)
         self._patch(Performer, "_prepare_job", prepare_job)
