@@ -171,10 +171,44 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                 os.kill(os.getpid(), signal.SIGTERM)
 
 
+def _press_direct(seen: dict, studios: list, commands: deque, drawn: deque, changes: int,
+                  ended: threading.Event) -> None:
+    """No page: each press a `speed` command put in the studio's inbox as its panel puts it (source
+    `studio`), 1.5 s apart — the performer's path alone, no browser in the process."""
+    from poda_hw.live.commands import Command
+    t_end = time.monotonic() + 300
+    while not (studios and drawn) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    time.sleep(2.0)
+    seen["t_measured"] = time.time()
+    rows = []
+    for i in range(changes):
+        n_before = len(commands)
+        t_press = time.time()
+        studios[0].bench_inbox.put(Command.make("speed", 0.033 if i % 2 == 0 else 0.03), "studio")
+        while len(commands) <= n_before and time.time() < t_press + 30:
+            time.sleep(0.002)
+        if len(commands) > n_before:
+            t_taken, k = commands[n_before]
+            t_drawn = None
+            while t_drawn is None and time.time() < t_press + 30:
+                t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
+                time.sleep(0.002)
+            if t_drawn is not None:
+                rows.append({"t_press": t_press, "taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
+                             "delivery_s": float("nan"), "scene_delivery_s": float("nan"),
+                             "view_s": t_drawn - t_taken})
+        time.sleep(1.5)
+    seen["rows"] = rows
+    if not ended.is_set():
+        os.kill(os.getpid(), signal.SIGINT)        # the controlled stop
+
+
 def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None,
-        rig: str | None = None) -> dict:
+        rig: str | None = None, page: bool = True) -> dict:
     """The measures (see the module doc), medians over `changes` key presses; `rig`: the studio on that
-    rig's emulated buses (`--rig RIG --port emulated`)."""
+    rig's emulated buses (`--rig RIG --port emulated`); `page`: False, no browser (the presses put in
+    the inbox: `_press_direct`)."""
     from poda_hw.bridge import recording  # here: `python -m bench` imports this module for its table
     from poda_hw.cli import main as poda
     from poda_hw.studio import server
@@ -186,6 +220,7 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     class Watched(cls):  # type: ignore[misc, valid-type]
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
+            self.bench_inbox = a[1] if len(a) > 1 else kw["inbox"]
             update = self.view.update
 
             def timed(frame, outlook=None):
@@ -207,9 +242,10 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     trace.install()
     err = io.StringIO()                      # the studio's stderr: its last lines kept when it fails
     server.Studio, recording.Recorder.add_command = Watched, heard
-    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended,
-                                                    rig is not None),
-                              daemon=True)
+    thread = (threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended,
+                                                     rig is not None), daemon=True) if page else
+              threading.Thread(target=_press_direct, args=(seen, studios, commands, drawn, changes, ended),
+                               daemon=True))
     thread.start()
     try:
         with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(err), \
@@ -292,13 +328,14 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=float, default=5.0, help="seconds the page's frame rate is counted over")
     ap.add_argument("--dpr", type=float, default=None, help="the page's pixel ratio (default: the browser's, 1)")
     ap.add_argument("--rig", default=None, help="on this rig's emulated buses (--port emulated); not the studio row")
+    ap.add_argument("--no-page", action="store_true", help="no browser: the presses put in the studio's inbox")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = ap.parse_args(argv)
-    r = run(args.figure, args.changes, args.window, args.dpr, args.rig)
+    r = run(args.figure, args.changes, args.window, args.dpr, args.rig, not args.no_page)
     print("\n".join(table(r)))
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
-    results["studio" if args.rig is None else "studio_rig"] = r
+    results["studio" + ("_rig" if args.rig else "") + ("_no_page" if args.no_page else "")] = r
     out.write_text(json.dumps(results, indent=1, default=float) + "\n")   # as python -m bench writes it
     return 0
 
