@@ -31,7 +31,7 @@ from ..figure.model import Figure
 from ..live.apart import AHEAD_S, Apart
 from ..live.inbox import Inbox
 from ..live.inputs import open_input
-from ..live.performer import FINALE_PREPARE_S, EStop, Performer, SpeedCheck
+from ..live.performer import FINALE_PREPARE_S, LEAD_MARGIN, EStop, Performer, SpeedCheck
 from ..locomotion.engine import Engine, Frame
 from ..locomotion.gait import NAMES, gait_pattern
 from ._bridge import EXIT_ESTOP, add_record_flags, add_rig_flags, check_engine_preflight, recorder_for, stream_run
@@ -45,8 +45,9 @@ from ._twin import BusTwin, EngineTwin
 #: frames at once held the clock past a 100 ms bus watchdog; the frames do not depend on it
 LIVE_BLOCK_FRAMES = 16
 #: without a rig (only a display follows the frames, no bus watchdog): a command prepared for the frame
-#: its preparation is expected to end at, and waited for when late (live/performer.py)
-NO_RIG_LEAD = {"lead_margin": 1.0, "late_waits": True}
+#: its preparation is expected to end at (this × its recent cost ahead), and waited for when late
+#: (live/performer.py `late_waits`)
+NO_RIG_LEAD_MARGIN = 1.0
 
 
 def register(sub) -> None:
@@ -154,7 +155,7 @@ def prepare(args, signals: Signals, inbox: Inbox | None = None) -> Drive:
     inbox = inbox if inbox is not None else Inbox()
     performer = Performer(engine, inbox, _check(rig, engine, args.force), recorder=rec, frames=frames,
                           driven=rig.driven if rig is not None else None, background=True,
-                          **({} if rig is not None else NO_RIG_LEAD))
+                          lead_margin=LEAD_MARGIN if rig is not None else NO_RIG_LEAD_MARGIN, late_waits=rig is None)
     return Drive(rig, engine, rec, inbox, performer, StatusLine(None, inbox))
 
 
