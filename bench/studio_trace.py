@@ -77,19 +77,14 @@ class Trace:
                 return old(p, k, source, command)
             return f
 
-        def computed(old):
-            def f(p):
-                frame = old(p)
-                w("computed", frame.index)
-                return frame
-            return f
-
-        def handed(old):
-            def f(a):
-                frame = old(a)
-                w("handed", frame.index)
-                return frame
-            return f
+        def frame_step(step: str):
+            def make(old):
+                def f(source):
+                    frame = old(source)
+                    w(step, frame.index)
+                    return frame
+                return f
+            return make
 
         def take_ahead(old):
             def f(p, k):
@@ -106,8 +101,8 @@ class Trace:
         self._patch(Performer, "_submit", submit)
         self._patch(Performer, "_prepare_job", prepare_job)
         self._patch(Performer, "_record", record)
-        self._patch(Performer, "__next__", computed)
-        self._patch(Apart, "__next__", handed)
+        self._patch(Performer, "__next__", frame_step("computed"))
+        self._patch(Apart, "__next__", frame_step("handed"))
 
     def uninstall(self) -> None:
         for cls, name, old in reversed(self._saved):
