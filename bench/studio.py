@@ -18,7 +18,12 @@ software WebGL: SwiftShader): `poda studio FIGURE --rate 50` without a rig, the 
   more). Target ≤ 100 ms. Where it goes is kept: press → command taken, → frame k drawn (the frames
   computed ahead, poda_hw.live.apart's AHEAD_S, and the command's preparation lead,
   poda_hw.live.performer), → on screen; the display's part of it (frame k given to the studio →
-  drawn by its view, → drawn by the page) on its own.
+  drawn by its view, → drawn by the page) on its own; and each press's steps (bench/studio_trace.py:
+  the inbox's arrival, the child's preparation submitted, prepared, adopted before frame k, k computed
+  by the child, taken by the parent, drawn) with the gaps between frames the parent took.
+- `--rig RIG`: the studio on that rig's emulated buses (`--realtime 10`; the browser under nice 10);
+  `--no-page`: no browser, each press a `speed` command put in the studio's inbox (the performer's
+  path alone; results.json's `studio_no_page`, `studio_rig_no_page`).
 
     python -m bench.studio [--figure poda_quadruped] [--changes 5] [--window 5]   # writes results.json's "studio"
 """
