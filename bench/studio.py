@@ -18,7 +18,12 @@ software WebGL: SwiftShader): `poda studio FIGURE --rate 50` without a rig, the 
   more). Target ≤ 100 ms. Where it goes is kept: press → command taken, → frame k drawn (the frames
   computed ahead, poda_hw.live.apart's AHEAD_S, and the command's preparation lead,
   poda_hw.live.performer), → on screen; the display's part of it (frame k given to the studio →
-  drawn by its view, → drawn by the page) on its own.
+  drawn by its view, → drawn by the page) on its own; and each press's steps (bench/studio_trace.py:
+  the inbox's arrival, the child's preparation submitted, prepared, adopted before frame k, k computed
+  by the child, taken by the parent, drawn) with the gaps between frames the parent took.
+- `--rig RIG`: the studio on that rig's emulated buses (`--realtime 10`; the browser under nice 10);
+  `--no-page`: no browser, each press a `speed` command put in the studio's inbox (the performer's
+  path alone; results.json's `studio_no_page`, `studio_rig_no_page`).
 
     python -m bench.studio [--figure poda_quadruped] [--changes 5] [--window 5]   # writes results.json's "studio"
 """
@@ -39,11 +44,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .studio_trace import Trace, breakdown
+
 CHROMIUM = "/usr/bin/chromium"
 #: the tests' browser, its page composited in software: SwiftShader's GL compositing cost the page
 #: ~25 ms a frame even with nothing drawn (an empty page 43 frames/s, 60 without; docs/studio.md)
 ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
         "--disable-gpu-compositing"]
+#: the steps of a press's path (bench/studio_trace.py), s after the press, and what they count
+STEPS = ("arrival", "queued", "submitted", "prepared", "adopted", "computed", "handed", "drawn", "cost_s", "tries",
+         "child_ahead_frames")
 FPS_TARGET = 30.0
 CHANGE_TARGET_S = 0.1
 _RAF_RATE = ("s => new Promise(done => { let n = 0; const t0 = performance.now();"
@@ -92,21 +102,31 @@ def _descendants(root: int) -> list[int]:
 
 
 def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float,
-            dpr: float | None, ended: threading.Event) -> None:
-    """The page's side (a thread: the CLI keeps the main thread for its signals)."""
+            dpr: float | None, ended: threading.Event, niced: bool = False) -> None:
+    """The page's side (a thread: the CLI keeps the main thread for its signals); `niced`: the browser
+    under nice 10."""
     from playwright.sync_api import sync_playwright
     t_end = time.monotonic() + 300
     while not studios and time.monotonic() < t_end:
         time.sleep(0.1)
     studio = studios[0]
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+    while not drawn and time.monotonic() < t_end:   # the browser's start-up not at the stream's (a rig's watchdog)
+        time.sleep(0.1)
+    time.sleep(1.0)
+    with sync_playwright() as pw, tempfile.TemporaryDirectory() as tmp:
+        executable = CHROMIUM
+        if niced:      # a rig's stream beside it: the browser's start-up starved the frame source a second
+            executable = os.path.join(tmp, "chromium")
+            Path(executable).write_text(f'#!/bin/sh\nexec nice -n 10 {CHROMIUM} "$@"\n')
+            os.chmod(executable, 0o755)
+        browser = pw.chromium.launch(executable_path=executable, args=ARGS)
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 640})
             seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
             page.goto(studio.url + ("" if dpr is None else ("&" if "?" in studio.url else "?") + f"fixedDpr={dpr}"))
             page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
             page.wait_for_timeout(4000)                       # its shaders compiled
+            seen["t_measured"] = time.time()
             pids = _descendants(os.getpid())
             n0, t0, c0 = studio.view.frames_drawn, time.perf_counter(), _cpu_s(pids)
             seen["page_fps"], seen["drawn_fps"] = page.evaluate(_DRAWN_RATE, window_s)
@@ -144,7 +164,7 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                     time.sleep(0.002)
                     t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
                 if t_taken is not None and t_drawn is not None:
-                    rows.append({"taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
+                    rows.append({"t_press": t_press, "taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
                                  "delivery_s": t_seen - t_said, "scene_delivery_s": t_shown - t_moved,
                                  "view_s": t_drawn - t_taken})
                 page.wait_for_timeout(1500)
@@ -156,8 +176,44 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                 os.kill(os.getpid(), signal.SIGTERM)
 
 
-def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None) -> dict:
-    """The measures (see the module doc), medians over `changes` key presses."""
+def _press_direct(seen: dict, studios: list, commands: deque, drawn: deque, changes: int,
+                  ended: threading.Event) -> None:
+    """No page: each press a `speed` command put in the studio's inbox as its panel puts it (source
+    `studio`), 1.5 s apart — the performer's path alone, no browser in the process."""
+    from poda_hw.live.commands import Command
+    t_end = time.monotonic() + 300
+    while not (studios and drawn) and time.monotonic() < t_end:
+        time.sleep(0.1)
+    time.sleep(2.0)
+    seen["t_measured"] = time.time()
+    rows = []
+    for i in range(changes):
+        n_before = len(commands)
+        t_press = time.time()
+        studios[0].bench_inbox.put(Command.make("speed", 0.033 if i % 2 == 0 else 0.03), "studio")
+        while len(commands) <= n_before and time.time() < t_press + 30:
+            time.sleep(0.002)
+        if len(commands) > n_before:
+            t_taken, k = commands[n_before]
+            t_drawn = None
+            while t_drawn is None and time.time() < t_press + 30:
+                t_drawn = next((t for t, idx in list(drawn) if idx >= k and t >= t_press), None)
+                time.sleep(0.002)
+            if t_drawn is not None:
+                rows.append({"t_press": t_press, "taken_s": t_taken - t_press, "drawn_s": t_drawn - t_press,
+                             "delivery_s": float("nan"), "scene_delivery_s": float("nan"),
+                             "view_s": t_drawn - t_taken})
+        time.sleep(1.5)
+    seen["rows"] = rows
+    if not ended.is_set():
+        os.kill(os.getpid(), signal.SIGINT)        # the controlled stop
+
+
+def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0, dpr: float | None = None,
+        rig: str | None = None, page: bool = True) -> dict:
+    """The measures (see the module doc), medians over `changes` key presses; `rig`: the studio on that
+    rig's emulated buses (`--rig RIG --port emulated`); `page`: False, no browser (the presses put in
+    the inbox: `_press_direct`)."""
     from poda_hw.bridge import recording  # here: `python -m bench` imports this module for its table
     from poda_hw.cli import main as poda
     from poda_hw.studio import server
@@ -169,6 +225,7 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     class Watched(cls):  # type: ignore[misc, valid-type]
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
+            self.bench_inbox = a[1] if len(a) > 1 else kw["inbox"]
             update = self.view.update
 
             def timed(frame, outlook=None):
@@ -184,20 +241,48 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
 
     seen: dict = {}
     ended = threading.Event()
+    fd, trace_path = tempfile.mkstemp(prefix="poda-studio-trace-")
+    os.close(fd)
+    trace = Trace(trace_path)
+    trace.install()
+    err = io.StringIO()                      # the studio's stderr: its last lines kept when it fails
     server.Studio, recording.Recorder.add_command = Watched, heard
-    thread = threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended),
-                              daemon=True)
+    thread = (threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended,
+                                                     rig is not None), daemon=True) if page else
+              threading.Thread(target=_press_direct, args=(seen, studios, commands, drawn, changes, ended),
+                               daemon=True))
     thread.start()
     try:
-        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(io.StringIO()), \
+        with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stderr(err), \
                 contextlib.redirect_stdout(io.StringIO()):
             code = poda(["studio", figure, "--rate", "50", "--http", "127.0.0.1:0", "--seconds", "600",
-                         "--record", os.path.join(tmp, "bench.npz")])
+                         "--record", os.path.join(tmp, "bench.npz"),
+                         *([] if rig is None else ["--rig", rig, "--port", "emulated", "--realtime", "10"])])
     finally:
         ended.set()
         server.Studio, recording.Recorder.add_command = cls, add
+        trace.uninstall()
     thread.join(30)
     rows = seen.get("rows", [])
+    events = trace.read()
+    if not os.environ.get("PODA_BENCH_KEEP_TRACE"):
+        os.unlink(trace.path)
+    for r in rows:
+        r["steps"] = breakdown(events, r["t_press"])
+        r["steps"]["drawn"] = r["drawn_s"]
+    # the display's steadiness: the gaps (ms) between frames the parent took from the child, from the
+    # first measure of the page on (its start-up left out), and the longest in the second after each press
+    t_handed = np.array([t for t, step, _ in events if step == "handed"])
+    t_handed = t_handed[t_handed >= seen.get("t_measured", 0.0)]
+    handed = np.diff(t_handed) * 1e3
+    after_press = [float(handed[(t_handed[1:] >= r["t_press"]) & (t_handed[1:] < r["t_press"] + 1.0)].max(initial=0))
+                   for r in rows]
+    gaps = dict(p50=float(np.median(handed)), p99=float(np.percentile(handed, 99)), max=float(handed.max()),
+                over_60=int((handed > 60).sum()), frames=len(t_handed),
+                after_press_max=float(np.median(after_press)) if after_press else float("nan")) if len(handed) else {}
+    gaps["ahead_waits_s"] = [float(rest[1]) for _, step, rest in events if step == "ahead_wait"]
+    steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
+             for key in STEPS if any(key in r["steps"] for r in rows)}
     page_fps, view_fps, drawn_fps = seen.get("page_fps", 0.0), seen.get("view_fps", 0.0), seen.get("drawn_fps", 0.0)
     blank_fps = seen.get("blank_fps", 0.0)
     med = {key: float(np.median([r[key] for r in rows])) if rows else float("nan")
@@ -208,16 +293,19 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     # the display's part: the command's frame k reached → drawn by the view, → drawn by the page
     display_s = med["view_s"] + med["scene_delivery_s"]
     load = os.getloadavg()
-    return dict(figure=figure, exit=code, dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
+    return dict(figure=figure, rig=rig, exit=code, stderr_tail=err.getvalue().splitlines()[-5:] if code else [],
+                dpr=dpr, blank_fps=blank_fps, page_fps=page_fps, drawn_fps=drawn_fps,
                 cpu_ms_per_drawn=seen.get("cpu_ms_per_drawn", float("nan")), view_fps=view_fps,
                 display_fps=min(drawn_fps, view_fps),
                 fps_met=min(drawn_fps, view_fps) >= FPS_TARGET, changes=len(rows), **med,
-                on_screen_s=on_screen_s, display_s=display_s, change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
+                on_screen_s=on_screen_s, display_s=display_s, steps=steps, handed_gap_ms=gaps,
+                change_met=on_screen_s <= CHANGE_TARGET_S, rows=rows,
                 load_average=list(load), targets=dict(fps=FPS_TARGET, change_s=CHANGE_TARGET_S))
 
 
 def table(r: dict) -> list[str]:
-    return [f"{r['figure']} at 50 frames/s, no rig, headless Chromium (SwiftShader), pixel ratio "
+    rig = "no rig" if r.get("rig") is None else f"{r['rig']} on emulated buses"
+    return [f"{r['figure']} at 50 frames/s, {rig}, headless Chromium (SwiftShader), pixel ratio "
             f"{r.get('dpr') or 1}, load average {r['load_average'][0]:.1f} on this machine; medians of "
             f"{r['changes']} key presses.", "",
             "| empty page frames/s | page frames/s | drawn frames/s | browser CPU ms a drawn frame | view frames/s "
@@ -229,7 +317,13 @@ def table(r: dict) -> list[str]:
             f"{'met' if r['fps_met'] else 'MISSED'} | {r['taken_s'] * 1e3:.0f} | {r['drawn_s'] * 1e3:.0f} "
             f"| {r['delivery_s'] * 1e3:.0f} | {r.get('scene_delivery_s', float('nan')) * 1e3:.0f} "
             f"| {r['on_screen_s'] * 1e3:.0f} {'met' if r['change_met'] else 'MISSED'} "
-            f"| {r.get('display_s', float('nan')) * 1e3:.0f} |"]
+            f"| {r.get('display_s', float('nan')) * 1e3:.0f} |", "",
+            "press → (ms, medians) " + ", ".join(
+                f"{key} {v * 1e3:.0f}" if key not in ("tries", "child_ahead_frames") else f"{key} {v:g}"
+                for key, v in r.get("steps", {}).items()),
+            "frames taken from the child, gaps (ms) " + ", ".join(f"{key} {v:.0f}" if isinstance(v, float)
+                                                                 else f"{key} {v}"
+                                                                 for key, v in r.get("handed_gap_ms", {}).items())]
 
 
 def main(argv=None) -> int:
@@ -238,13 +332,15 @@ def main(argv=None) -> int:
     ap.add_argument("--changes", type=int, default=5)
     ap.add_argument("--window", type=float, default=5.0, help="seconds the page's frame rate is counted over")
     ap.add_argument("--dpr", type=float, default=None, help="the page's pixel ratio (default: the browser's, 1)")
+    ap.add_argument("--rig", default=None, help="on this rig's emulated buses (--port emulated); not the studio row")
+    ap.add_argument("--no-page", action="store_true", help="no browser: the presses put in the studio's inbox")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = ap.parse_args(argv)
-    r = run(args.figure, args.changes, args.window, args.dpr)
+    r = run(args.figure, args.changes, args.window, args.dpr, args.rig, not args.no_page)
     print("\n".join(table(r)))
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
-    results["studio"] = r
+    results["studio" + ("_rig" if args.rig else "") + ("_no_page" if args.no_page else "")] = r
     out.write_text(json.dumps(results, indent=1, default=float) + "\n")   # as python -m bench writes it
     return 0
 
