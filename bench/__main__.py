@@ -222,7 +222,9 @@ def main(argv=None) -> int:
     kept = {}
     if set(only) != set(SECTIONS) and out.exists():      # a partial run keeps the other sections' results
         old = json.loads(out.read_text())
-        kept = {k: old[k] for k in SECTIONS if k in old and k not in only}
+        # every other result kept, the sections not run and the keys bench/studio.py writes beside its own
+        kept = {k: v for k, v in old.items()
+                if k not in only and k not in ("machine", "repeats", "elapsed_s", "kept", "markdown")}
     t0 = time.perf_counter()
     if "engine" in only:
         print("engine frames per CPU second (public API):", flush=True)

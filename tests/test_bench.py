@@ -111,3 +111,19 @@ def test_the_physics_tables_merge_replaces_a_row_in_place_and_adds_a_new_loop_be
     out = merged(old, [row("a", "closed", 20), row("b", "closed", 30), row("c", "open", 40)])
     assert [(r["path"], r["loop"], r["v"]) for r in out] == [
         ("a", "open", 1), ("a", "closed", 20), ("b", "closed", 30), ("b", "open", 3), ("c", "open", 40)]
+
+
+def test_a_partial_bench_run_keeps_every_result_it_did_not_measure(tmp_path, monkeypatch):
+    import json
+
+    from bench import __main__ as bench_main
+    from bench import ik_step
+    shipped = json.loads((Path(bench_main.__file__).with_name("results.json")).read_text())
+    out = tmp_path / "results.json"
+    out.write_text(json.dumps({"machine": shipped["machine"], "repeats": 7, "ik": {"old": True},
+                               "studio_rig": {"seen": 1}, "stream": shipped["stream"]}))
+    monkeypatch.setattr(ik_step, "run", lambda *a, **k: shipped["ik"])
+    assert bench_main.main(["--only", "ik", "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert r["ik"] == shipped["ik"] and r["studio_rig"] == {"seen": 1} and r["stream"] == shipped["stream"]
+    assert r["kept"] == ["stream", "studio_rig"]
