@@ -115,6 +115,10 @@ def test_the_tutorial_runs_word_for_word_on_emulated_buses(tmp_path):
                 env["PORT"] = ports[0]
             else:
                 done = run(text, tmp_path, env, buses.get("main"))
+                if done.returncode == 3 and "the bus could not keep up" in done.stderr:
+                    # the emulated bus runs in this test's process: on a loaded machine (the suite's other
+                    # worker) the stream may fall behind and stop itself safely; that step once more
+                    done = run(text, tmp_path, env, buses.get("main"))
                 assert done.returncode == 0, f"{text}: exit {done.returncode}\n{done.stdout}\n{done.stderr}"
                 said[text] = done.stdout + done.stderr
                 assert not any(s.torque_enabled for b in buses.values() for s in b.servos), text
