@@ -1,7 +1,8 @@
 """What every emulated device on a serial line shares (the servo bus, the Maestro board): its clock, its
 counters and captured traffic, its faults, the port vanishing, and its transports.
 
-    dev.now()             # device time (s) since it was made: the wall clock until the first step()
+    dev.now()             # device time (s) since it was made: the wall clock until the first step(), less
+                          # the time a pty's serving thread was held up (`looked`)
     dev.step(0.01)        # lock-step: from then on only step() advances time (`_advance()` catches up)
     dev.serial()          # an in-process pyserial-like port; dev.open_pty(): a /dev/pts/N from a thread
     dev.stats, dev.requests(), dev.replies()
@@ -21,9 +22,19 @@ from typing import Self
 from .faults import Faults, FaultSpec
 from .transport import InProcessSerial, PtyServer
 
+#: a pty's serving thread looks at its wire at least every 10 ms; a gap longer than this means it was held up
+#: (the machine's load, the GIL), and device time does not count the rest of the gap
+BLIND_S = 0.03
+
 
 class SerialDevice(ABC):
-    """The host side of an emulated device; `baud` is its in-process port's default."""
+    """The host side of an emulated device; `baud` is its in-process port's default.
+
+    Served on a pty, the device keeps a *witnessed* clock: time its serving thread could not run (it did not
+    look at the wire for more than `BLIND_S`) is not device time. Hardware is never held up by the host's
+    load; an emulator is, and without this a stall of its own thread reads as the host's silence: the bus
+    watchdog trips on instructions that were sent on time and waited in the pty. Time the thread watched and
+    heard nothing still counts, so a host that stops sending still trips it."""
 
     baud = 115_200
 
@@ -31,6 +42,9 @@ class SerialDevice(ABC):
         self.lock = threading.RLock()
         self._t0 = time.monotonic()
         self._manual_t: float | None = None
+        # (monotonic time a serving thread last looked at the wire or None, blind seconds so far): one tuple,
+        # replaced whole, so a reader on another thread never sees one without the other
+        self._watch: tuple[float | None, float] = (None, 0.0)
         self.stats: Counter = Counter()
         self.traffic: deque = deque(maxlen=capture)
         self.faults = Faults(faults)
@@ -40,8 +54,29 @@ class SerialDevice(ABC):
     # ---- time --------------------------------------------------------------------------------------
 
     def now(self) -> float:
-        """Device time in seconds since it was made (virtual once `step()` has been called)."""
-        return self._manual_t if self._manual_t is not None else time.monotonic() - self._t0
+        """Device time in seconds since it was made (virtual once `step()` has been called): while a serving
+        thread is held up it runs on for `BLIND_S` past its last look, then stands still (continuous and
+        non-decreasing across the thread's next look)."""
+        if self._manual_t is not None:
+            return self._manual_t
+        t = time.monotonic()
+        looked, blind = self._watch
+        if looked is not None:
+            t = min(t, looked + BLIND_S)
+        return t - blind - self._t0
+
+    def looked(self, t: float | None = None) -> None:
+        """A serving thread looks at its wire at monotonic time `t` (default: now); a gap since its last look
+        longer than `BLIND_S` was time it could not watch, and its excess stops counting."""
+        t = time.monotonic() if t is None else t
+        looked, blind = self._watch
+        if looked is not None and t - looked > BLIND_S:
+            blind += t - looked - BLIND_S
+        self._watch = (max(t, looked or t), blind)
+
+    def unwatched(self) -> None:
+        """No thread serves the wire any more: device time follows the wall clock again (blind time kept)."""
+        self._watch = (None, self._watch[1])
 
     def step(self, dt_s: float) -> None:
         """Advance device time by `dt_s` (lock-step; the wall clock no longer moves anything)."""
@@ -118,6 +153,7 @@ class SerialDevice(ABC):
         for server in self._pty:
             server.close()
         self._pty.clear()
+        self.unwatched()
 
     def __enter__(self) -> Self:
         return self

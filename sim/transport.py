@@ -226,6 +226,7 @@ class PtyServer:
 
     def _serve(self) -> None:
         _fine_timers(self._priority)
+        self._bus.looked()
         pending = bytearray()  # due bytes the pty did not take yet (a partial write)
         while not self._stop:
             if self._bus.vanished:  # close the port mid-stream: the host's next read fails with EIO
@@ -238,6 +239,7 @@ class PtyServer:
             if pending:
                 timeout = min(timeout, 0.0005)
             ready, _, _ = select.select([self._master, self._wake_r], [], [], timeout)
+            self._bus.looked()
             if self._master in ready:
                 try:
                     data = os.read(self._master, 4096)

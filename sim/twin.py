@@ -10,8 +10,9 @@ nothing), advances the physics, and writes back present position, velocity and l
 servo) hold the figure's reference angles.
 
 Two clocks: `step(dt)` is lock-step (it also advances the buses' clocks, so watchdogs and timed faults
-follow simulated time) — for tests and for the demo, which renders while it streams; `start()` runs the
-same loop in its own thread, paced to the wall clock, for `poda emulate RIG --twin FIGURE`.
+follow simulated time) — for tests; `start()` runs the same loop in its own thread, paced to the wall
+clock, for `poda emulate RIG --twin FIGURE`, `poda drive --twin` and `poda demo` (poda_hw/cli/_twin.py's
+`BusTwin`: in a process of its own).
 """
 
 from __future__ import annotations

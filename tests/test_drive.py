@@ -382,7 +382,8 @@ def test_the_twin_walks_with_the_drive(rig):
     (3 s at 0.03 m/s: 0.09 m commanded), it stays up, and the run ends with exit 0."""
     pytest.importorskip("mujoco", reason="mujoco not installed: pip install 'poda_hw[sim]'")
     code, err = run_cli(["drive", "servo_quadruped", "--seconds", "3", "--rate", "50", "--twin", *rig,
-                         *(["--soft-start", "0.2", "--preflight", "1"] if rig else [])])
+                         # with the rig's 100 ms bus watchdog: real-time where permitted, as a show would run
+                         *(["--soft-start", "0.2", "--preflight", "1", "--realtime", "20"] if rig else [])])
     assert code == 0, err
     body_m, foot_m = twin_moved(err)
     assert 0.04 < body_m < 0.2 and foot_m > 0.03, err

@@ -256,3 +256,71 @@ def test_in_process_port_waits_for_a_reply_like_select():
     assert ser.read(64) == b""  # held back 5 ms
     assert ser.wait_readable(1.0) is True
     assert ser.read(64) == bus.replies()[-1]
+
+
+def _pty_sdk(bus):
+    """dynamixel_sdk's PortHandler and protocol 2.0 handler on a new pty of `bus` (served from a thread)."""
+    port = dxl.PortHandler(bus.open_pty())
+    assert port.openPort() and port.setBaudRate(1_000_000)
+    return port, dxl.PacketHandler(2.0)
+
+
+def _watchdog_after(hold_lock: bool) -> int:
+    """A 100 ms bus watchdog, torque on, a goal every 10 ms; then 0.3 s in which either the emulator's own thread
+    is held up (the bus lock taken from another thread) while the host goes on sending, or the host sends nothing
+    while the emulator watches; then the watchdog register (0xFF: tripped)."""
+    import threading
+    import time
+
+    bus = EmulatedBus("2.0", {1: "XL430-W250"})
+    port, ph = _pty_sdk(bus)
+    try:
+        assert ph.write1ByteTxRx(port, 1, 98, 5)[0] == dxl.COMM_SUCCESS
+        assert ph.write1ByteTxRx(port, 1, 64, 1)[0] == dxl.COMM_SUCCESS
+        for _ in range(5):
+            ph.write4ByteTxOnly(port, 1, 116, 2048)
+            time.sleep(0.01)
+        if hold_lock:
+            held = threading.Event()
+
+            def hold():
+                with bus.lock:
+                    held.set()
+                    time.sleep(0.3)
+            holder = threading.Thread(target=hold)
+            holder.start()
+            held.wait()
+            for _ in range(30):   # sent on time; they wait in the pty for the held-up emulator
+                ph.write4ByteTxOnly(port, 1, 116, 2048)
+                time.sleep(0.01)
+            holder.join()
+        else:
+            time.sleep(0.3)
+        value, result, _ = ph.read1ByteTxRx(port, 1, 98)
+        assert result == dxl.COMM_SUCCESS
+        return value
+    finally:
+        port.closePort()
+        bus.close()
+
+
+def test_a_stall_of_the_emulators_own_thread_is_not_the_hosts_silence():
+    assert _watchdog_after(hold_lock=True) == 5       # device time stood still while its thread could not look
+    assert _watchdog_after(hold_lock=False) == 0xFF   # watched silence still trips it
+
+
+def test_device_time_stands_still_past_a_gap_in_the_looks_and_goes_on_continuously():
+    import time
+
+    from poda_hw.sim.device import BLIND_S
+    bus = EmulatedBus("2.0", {1: "XL430-W250"})
+    t = time.monotonic()
+    bus.looked(t)
+    before = bus.now()
+    time.sleep(BLIND_S + 0.05)
+    frozen = bus.now()
+    assert frozen - before == pytest.approx(BLIND_S, abs=0.01)
+    bus.looked()
+    assert bus.now() - frozen < 0.005
+    bus.unwatched()
+    assert bus.now() - frozen < 0.005

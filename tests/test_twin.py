@@ -152,13 +152,14 @@ def test_mujoco_driver_is_a_plugin_that_simulates_the_rig():
 def test_a_demo_whose_stream_ends_early_says_so_and_exits_non_zero(tmp_path, capsys, stream_clock, monkeypatch):
     """A servo that vanishes mid-walk ends the demo's stream (a fault): the demo still writes what was
     streamed, says how far it got, and exits with the stream's fault status (it exited 0 before)."""
-    import poda_hw.cli.demo as demo
+    import poda_hw.cli._twin as twin
     from poda_hw.cli import main
-    monkeypatch.setattr(demo, "emulated_buses", lambda rig: emulated_buses(rig, faults="vanish@0.2"))
-    code = main(["demo", "--out", str(tmp_path), "--seconds", "0.5"])
+    # the twin's process (forked) makes its buses by this name; bus time starts as the child builds the twin
+    monkeypatch.setattr(twin, "emulated_buses", lambda rig: emulated_buses(rig, faults="vanish@3.0"))
+    code = main(["demo", "--out", str(tmp_path), "--seconds", "5"])
     err = capsys.readouterr().err
     assert code == EXIT_FAULT, err
-    assert "demo: the stream ended after" in err and "of 50 frames (fault: " in err
+    assert "demo: the stream ended after" in err and "of 500 frames (fault: " in err
     assert (tmp_path / "demo_summary.json").stat().st_size > 0
 
 

@@ -3,7 +3,8 @@
 - With a rig on `--port emulated` (`BusTwin`): the rig's emulated buses and the MuJoCo twin behind
   them (poda_hw.sim.twin, real time) are served on ptys from a process of their own — `poda emulate
   RIG --twin FIGURE` forked — and the stream opens those ptys as it would real adapters (the physics
-  never shares the stream's interpreter lock). On close the child says how the twin moved.
+  never shares the stream's interpreter lock). On close the child says how the twin moved; `poda demo`
+  also takes back the physics states it recorded, to render them.
 - Without a rig (`EngineTwin`): the engine's frames become the position actuators' targets of a
   MuJoCo model of the figure, one frame of physics each (poda_hw.sim.preview's physics preview, live).
 
@@ -13,12 +14,15 @@ whether it fell (its body's z axis tipped past FALL_UPRIGHT).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 
 from ..bridge.rig import Rig
 from ..figure.model import Figure
 from ..live.ahead import end, fork, receive
 from ..locomotion.engine import Frame
+from ._drivers import emulated_buses
 
 #: the twin fell when its body's z axis points less up than this (cos of the tilt)
 FALL_UPRIGHT = 0.5
@@ -73,24 +77,36 @@ class EngineTwin:
         return self.motion.line(self.slip.max_m) if self.motion is not None else "MuJoCo twin: no frame"
 
 
-def _serve(rig: Rig, conn) -> None:
-    """The child's part: the emulated buses and the twin behind them on ptys (their paths sent), until
-    the parent closes; then how the twin moved."""
+@dataclass
+class TwinReport:
+    """What a `BusTwin` did: `line` (how it moved), `history` [(t_s, qpos (nq,))] at its record rate (empty
+    without one), the largest foot slip in contact (m), and each bus's counters {bus name: {key: n}}."""
+
+    line: str
+    history: list[tuple[float, np.ndarray]] = field(default_factory=list)
+    slip_max_m: float = 0.0
+    stats: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def _serve(rig: Rig, conn, record_hz: float | None, priority: int) -> None:
+    """The child's part: the emulated buses and the twin behind them on ptys (their paths sent; served at
+    real-time `priority` where permitted when > 0), until the parent closes; then its `TwinReport`."""
     from ..sim.twin import Twin
-    from ._drivers import emulated_buses
     buses = emulated_buses(rig)
     twin = Twin(rig, buses)
+    twin.record(record_hz)
     motion = _Motion(twin.mjf.root_pose(), twin.mjf.feet())
     twin.start()
     try:
-        conn.send({name: bus.open_pty() for name, bus in buses.items()})
+        conn.send({name: bus.open_pty(priority) for name, bus in buses.items()})
         while not conn.poll(0.05):
             with twin.lock:
                 motion.add(twin.mjf.root_pose(), twin.mjf.feet())
         conn.recv()
-        with twin.lock:
-            motion.add(twin.mjf.root_pose(), twin.mjf.feet())
-        conn.send(motion.line(twin.slip.max_m))
+        twin.stop()
+        motion.add(twin.mjf.root_pose(), twin.mjf.feet())
+        conn.send(TwinReport(motion.line(twin.slip.max_m), twin.history, twin.slip.max_m,
+                             {name: {k: int(v) for k, v in bus.stats.items()} for name, bus in buses.items()}))
     finally:
         twin.stop()
         for bus in buses.values():
@@ -99,15 +115,17 @@ def _serve(rig: Rig, conn) -> None:
 
 class BusTwin:
     """`rig`'s emulated buses with the MuJoCo twin behind them, in a process of their own: `ports`
-    {bus name: pty path} for `--port`; `close()` ends it and returns how the twin moved."""
+    {bus name: pty path} for `--port`; `close()` ends it and returns its `TwinReport` (with the physics
+    state `record_hz` times a second when given). `priority` > 0: the ptys are served by real-time threads
+    where permitted (`poda emulate --realtime`)."""
 
-    def __init__(self, rig: Rig):
-        self._process, self._conn = fork(lambda conn: _serve(rig, conn))
+    def __init__(self, rig: Rig, record_hz: float | None = None, priority: int = 0):
+        self._process, self._conn = fork(lambda conn: _serve(rig, conn, record_hz, priority))
         self.ports: dict[str, str] = receive(self._process, self._conn)
 
-    def close(self) -> str:
+    def close(self) -> TwinReport:
         try:
             self._conn.send(None)
-            return str(receive(self._process, self._conn))
+            return receive(self._process, self._conn)
         finally:
             end(self._process, self._conn)

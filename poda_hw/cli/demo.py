@@ -20,13 +20,16 @@ from ..files import atomic_output, write_text
 from ..locomotion.engine import Engine
 from ..plotting import save_gait_plot
 from ._bridge import check_preflight
-from ._drivers import emulated_buses, make_drivers
+from ._drivers import make_drivers
 from ._flags import file_name, real
 from .check import summary
 from .walk import diagnostics
 
 FIGURE, RIG, GAIT, PATH = "servo_quadruped", "dxl_quadruped", "walk", "circle:1.0"
 VIDEO_FPS = 30.0
+#: the stream's clock thread and the emulator's pty threads run under SCHED_FIFO at this priority where the
+#: system permits it (`--realtime`): a show's stream, like hardware, is not held up by the machine's other load
+REALTIME_PRIORITY = 20
 
 
 def register(sub) -> None:
@@ -70,43 +73,44 @@ def run(args) -> int:
 
 
 def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path, StreamResult]:
-    """Stream `frames` through the Dynamixel driver and a pty to the MuJoCo-moved emulated bus;
-    render what the twin did and report it; the stream's result (a fault ends it early: its exit
-    status is the demo's)."""
+    """Stream `frames` through the Dynamixel driver and a pty to the MuJoCo-moved emulated bus, served
+    from a process of its own (`BusTwin`: its physics and its emulator never wait on the stream's
+    interpreter lock, nor the stream on theirs); render what the twin did and report it; the stream's
+    result (a fault ends it early: its exit status is the demo's)."""
     from ..sim.mj import mujoco
+    from ..sim.mjcf import ModelOptions
+    from ..sim.mjfigure import MjFigure
     from ..sim.preview import report_of
-    from ..sim.twin import Twin
+    from ..sim.twin import servo_profile_of
     from ..sim.video import Progress, VideoWriter
+    from ._twin import BusTwin
 
     rig = load_rig(RIG)
     check_preflight(rig, np.array([f.q for f in frames]), engine.rate_hz, force=False)
-    buses = emulated_buses(rig)
-    twin = Twin(rig, buses)
-    twin.record(VIDEO_FPS)
     bus = rig.buses[0]
-    pty = buses[bus.name].open_pty()
-    (driver,), _ = make_drivers(rig, {bus.name: pty})
-    print(f"streaming {len(frames)} frames: engine -> {bus.driver} driver -> dynamixel_sdk -> {pty} -> "
-          f"emulated bus ({len(bus.servos)} {bus.servos[0].model.name}) -> MuJoCo twin", file=sys.stderr)
-    stream = Stream(rig, [driver], StreamOptions(rate_hz=engine.rate_hz))
-    twin.start()
+    twin = BusTwin(rig, record_hz=VIDEO_FPS, priority=REALTIME_PRIORITY)
     try:
-        stream.open()
-        result = stream.run(frames)
+        pty = twin.ports[bus.name]
+        (driver,), _ = make_drivers(rig, {bus.name: pty})
+        print(f"streaming {len(frames)} frames: engine -> {bus.driver} driver -> dynamixel_sdk -> {pty} -> "
+              f"emulated bus ({len(bus.servos)} {bus.servos[0].model.name}) -> MuJoCo twin", file=sys.stderr)
+        stream = Stream(rig, [driver], StreamOptions(rate_hz=engine.rate_hz, realtime_priority=REALTIME_PRIORITY))
+        try:
+            stream.open()
+            result = stream.run(frames)
+        finally:
+            stream.close()
     finally:
-        stream.close()
-        twin.stop()
-        stats = dict(buses[bus.name].stats)
-        for b in buses.values():
-            b.close()
+        twin_report = twin.close()
     print("\n".join(stream.summary(result)))
 
-    mjf = twin.mjf
+    servo = servo_profile_of(rig)
+    mjf = MjFigure(rig.figure, ModelOptions(servo=servo))
     poses = []
-    progress = Progress(len(twin.history), "rendering demo.mp4")
+    progress = Progress(len(twin_report.history), "rendering demo.mp4")
     video = out / "demo.mp4"
     with atomic_output(video, True, "demo") as tmp, VideoWriter(tmp, mjf.model, fps=VIDEO_FPS) as writer:
-        for _, qpos in twin.history:
+        for _, qpos in twin_report.history:
             mjf.data.qpos[:] = qpos
             mjf.data.qvel[:] = 0.0
             mujoco.mj_forward(mjf.model, mjf.data)
@@ -115,13 +119,13 @@ def twin_run(engine: Engine, frames: list, out: Path) -> tuple[Path, Path, Strea
             progress.update()
     progress.close()
     report = report_of("twin", engine.path, np.array(poses), np.array([f.body_in_world for f in frames]),
-                       engine.gait.period_s, VIDEO_FPS, engine.height_m, twin.slip.max_m)
+                       engine.gait.period_s, VIDEO_FPS, engine.height_m, twin_report.slip_max_m)
     print("\n".join(report.lines()))
     late = result.lateness_s
     data = dict(report.as_dict(), figure=FIGURE, rig=RIG, gait=engine.gait.name, path=engine.path.name,
-                period_s=engine.gait.period_s, speed_mps=engine.gait.speed_mps, servo=twin.options.servo,
+                period_s=engine.gait.period_s, speed_mps=engine.gait.speed_mps, servo=servo,
                 stream={"reason": result.reason, "frames": result.frames, "skipped": result.skipped,
                         "p99_late_ms": float(np.percentile(late, 99) * 1e3) if len(late) else 0.0},
-                bus={k: int(v) for k, v in stats.items()})
+                bus=twin_report.stats[bus.name])
     path = write_text(out / "demo_summary.json", json.dumps(data, indent=2) + "\n", True, "demo")
     return video, path, result

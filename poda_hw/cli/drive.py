@@ -226,7 +226,7 @@ def twin_ports(rig: Rig, args) -> Iterator[None]:
         yield
     finally:
         with shielded():
-            print(twin.close(), file=sys.stderr)
+            print(twin.close().line, file=sys.stderr)
 
 
 def _check(rig: Rig | None, engine: Engine, force: bool) -> SpeedCheck | None:
