@@ -8,13 +8,18 @@ scored against the physics table's bar, searched by `poda_hw.sim.search`.
   set around the start: period ×0.6–2, duty −0.1…+0.25, stroke ×0.5–1.25, step height ×0.5–2,
   lift and land 0.05–0.35; period, stroke and height on log scales. A figure whose every leg has its
   own `step` keys is tuned on period, duty and stroke only.
-- **The start** (`start_settings`): the walk `poda preview FIGURE --gait G --physics` takes (the figure's
-  own [gaits.G], [locomotion], else the library's; a flight gait's period shortened to reach, as the
-  tempo fit does).
+- **The start** (`start_settings`): the figure's own `[gaits.G]` as shipped (what the physics table
+  previews: its period even where its frames leave the legs' reach, as the PODA bound's swinging front
+  legs do at 0.4 s); for a gait the figure has no table for, the walk `poda preview FIGURE --gait G
+  --physics` takes ([locomotion], else the library's; a flight gait's period shortened to reach, as
+  the tempo fit does). The start is previewed whatever its reach, as the reference the candidates are
+  measured against; out of reach it is shown so, never written (it is the figure's already), and the
+  search is not refined around it (its score is told as a refusal's).
 - **Checks before a candidate is simulated** (`evaluate`): no slower than `min_speed_mps`; the engine
   builds (the plan's reach, the bounce); its first three periods keep every foot on its target
-  (`tempo.walks`); and the caller's `check` (`poda tune --rig`: the rig's servos' speeds, by the very
-  pre-flight `poda walk --rig` runs). A refused candidate costs no preview.
+  (`tempo.walks`: the engine's residual bound, 0.1 mm, on every leg and frame); and the caller's
+  `check` (`poda tune --rig`: the rig's servos' speeds, by the very pre-flight `poda walk --rig`
+  runs). A refused candidate costs no preview.
 - **The preview**: the candidate walks `distance_m` of commanded distance (the table's 2 m), in
   physics, with the rig's servos as actuators when a rig is given, ending early once it is down;
   closed loop (the engine steered from the measured pose, `steering.PoseSteering`: the physics
@@ -27,6 +32,12 @@ scored against the physics table's bar, searched by `poda_hw.sim.search`.
   (1 − min uprightness), less 1 for a fall, less SCORE_SLOWER × the fraction by which the candidate
   walks slower than the start (a slower walk meets the bar more easily; tuning should not buy it
   with the walk's speed alone). The search maximises the score plus 1 for meeting the bar.
+- **Re-runs** (`confirm`): one preview is not repeatable for a chaotic gait (the PODA bound's best
+  candidates re-run with their settings rounded to 1 mm / 1 ms gave 86 % → 89 % and 20° off, or a
+  fall). Before a winner is written the CONFIRM best candidates are previewed again RERUNS times each,
+  their settings jittered (`jittered`: each length by up to JITTER_M, each other setting by up to
+  JITTER_OF of itself, seeded), and ranked by their worst run (`worst_merit`); a winner meets the bar
+  in every run.
 """
 
 from __future__ import annotations
@@ -49,7 +60,7 @@ from ..locomotion.engine import DEFAULT_JOINT_SPEED_RAD_S, Engine
 from ..locomotion.gait import Gait, named_gait
 from ..locomotion.gaitwalk import DEFAULT_LIFT, GaitWalk
 from ..locomotion.plan import UNREACHABLE_M
-from ..locomotion.tempo import CHECK_PERIODS, fit_reach, walks
+from ..locomotion.tempo import CHECK_PERIODS, fit_reach, out_of_reach, walks
 from .preview import FALL_UPRIGHT, physics_preview
 from .search import Search
 
@@ -69,6 +80,14 @@ SCORE_SLOWER = 0.25
 MIN_SPEED_OF_START = 0.5
 #: the search gives up after this many candidates per preview of the budget (most refused)
 MAX_TRIES_PER_PREVIEW = 10
+#: the re-runs: the best this many candidates, each previewed this many times more, jittered
+CONFIRM = 3
+RERUNS = 2
+#: a re-run's jitter: lengths (m) by up to this, the other settings by up to this fraction of themselves
+JITTER_M = 0.001
+JITTER_OF = 0.01
+#: the settings that are lengths (m), jittered by JITTER_M
+LENGTH_KNOBS = ("stroke_m", "step_height_m")
 
 #: the tuned settings, in the order a table shows them
 KNOBS = ("period_s", "duty", "stroke_m", "step_height_m", "step_lift", "step_land")
@@ -157,10 +176,28 @@ class Outcome:
     report: dict | None = None
     of_start_speed: float = 1.0
     index: int = field(default=0)
+    #: why a previewed walk may not be written (the start out of the legs' reach); None: it may
+    out_of_reach: str | None = None
+    #: the re-runs' outcomes (`confirm`), jittered copies of these settings
+    reruns: list[Outcome] = field(default_factory=list)
 
     @property
     def passes(self) -> bool:
         return self.report is not None and meets_bar(self.report)
+
+    @property
+    def writable(self) -> bool:
+        """Previewed, and its walk within the engine's bounds: a winner may be written from it."""
+        return self.report is not None and self.out_of_reach is None
+
+    @property
+    def worst_merit(self) -> float:
+        """The least merit of this preview and its re-runs (a re-run refused: −inf)."""
+        return min([self.merit] + [r.merit for r in self.reruns])
+
+    @property
+    def passes_every_run(self) -> bool:
+        return self.passes and all(r.passes for r in self.reruns)
 
     @property
     def score(self) -> float:
@@ -216,13 +253,14 @@ def _speeds(rig: Rig | None) -> np.ndarray | None:
 
 
 def start_settings(walk: Walk) -> dict[str, float]:
-    """The settings of the walk `poda preview FIGURE --gait G --path P --physics` takes (module doc)."""
+    """The start's settings (module doc): the figure's own [gaits.G] as shipped, else the walk
+    `poda preview FIGURE --gait G --path P --physics` takes."""
     fig, rig = _figure(walk.figure), rig_of(walk.rig) if walk.rig else None
 
     def build(**kw) -> Engine:
         return Engine(fig, gait=walk.gait, path=walk.path, rate_hz=DEFAULT_RATE_HZ, joint_speed_rad_s=_speeds(rig),
                       **kw)
-    e = fit_reach(build, fig, walk.gait, DEFAULT_RATE_HZ).engine
+    e = build() if walk.gait in fig.gaits else fit_reach(build, fig, walk.gait, DEFAULT_RATE_HZ).engine
     own = fig.gait_walks.get(walk.gait, GaitWalk())
     return {"period_s": e.gait.period_s, "duty": e.gait.duty, "stroke_m": e.stroke_m,
             "step_height_m": e.step_height_m, "step_lift": own.step_lift or DEFAULT_LIFT,
@@ -261,8 +299,9 @@ def candidate_engine(walk: Walk, settings: dict[str, float]) -> Engine:
                   rate_hz=DEFAULT_RATE_HZ, period=settings["period_s"], joint_speed_rad_s=_speeds(rig))
 
 
-def evaluate(walk: Walk, settings: dict[str, float]) -> Outcome:
-    """One candidate: refused by the first check it fails (module doc), else its physics preview."""
+def evaluate(walk: Walk, settings: dict[str, float], start: bool = False) -> Outcome:
+    """One candidate: refused by the first check it fails (module doc), else its physics preview.
+    `start`: the start, previewed out of reach too (then marked `out_of_reach`, never written)."""
     speed = speed_of(settings)
     of_start = speed / walk.start_speed_mps if walk.start_speed_mps else 1.0
     if of_start < MIN_SPEED_OF_START:
@@ -272,7 +311,8 @@ def evaluate(walk: Walk, settings: dict[str, float]) -> Outcome:
         engine = candidate_engine(walk, settings)
     except (PodaError, ValueError) as e:
         return Outcome(settings, refused=str(e).splitlines()[0])
-    if not walks(engine):
+    far = out_of_reach(engine) if start else None
+    if not start and not walks(engine):
         return Outcome(settings, refused=f"a foot leaves its target by more than {UNREACHABLE_M * 1000:g} mm "
                                          f"within {CHECK_PERIODS} periods")
     why = walk.check(engine) if walk.check else None
@@ -281,7 +321,7 @@ def evaluate(walk: Walk, settings: dict[str, float]) -> Outcome:
     rig = rig_of(walk.rig) if walk.rig else None
     rep = physics_preview(engine, walk.distance_m / engine.gait.speed_mps, rig=rig, stop_when_fallen=True,
                           closed_loop=walk.closed_loop)
-    return Outcome(settings, report=rep.as_dict(), of_start_speed=of_start)
+    return Outcome(settings, report=rep.as_dict(), of_start_speed=of_start, out_of_reach=far)
 
 
 def n_initial(budget: int) -> int:
@@ -293,10 +333,12 @@ OnDone = Callable[[Outcome], None]
 
 
 def tune(walk: Walk, budget: int, seed: int = 0, executor: Executor | None = None,
-         on_done: OnDone | None = None) -> tuple[Space, list[Outcome]]:
+         on_done: OnDone | None = None, confirm: int = CONFIRM, reruns: int = RERUNS
+         ) -> tuple[Space, list[Outcome]]:
     """Search `walk`'s gait settings with at most `budget` physics previews: the start first (outcome
     0), then `Search`'s batches, each batch's candidates evaluated on `executor` (None: here, one at a
-    time). `on_done(outcome)` as each candidate ends; the outcomes come back in the order they were
+    time); then the best `confirm` candidates re-run `reruns` times each (`confirm_best`: their
+    `reruns`). `on_done(outcome)` as each candidate ends; the outcomes come back in the order they were
     asked for, so a seed gives the same search however many processes run it."""
     if budget < 1:
         raise PodaError(f"--budget {budget}: at least 1 preview")
@@ -308,28 +350,66 @@ def tune(walk: Walk, budget: int, seed: int = 0, executor: Executor | None = Non
         walk = replace(walk, start_speed_mps=speed_of(start))
     search = Search(space.unit(start), n_initial(budget), seed)
     outcomes: list[Outcome] = []
+    done = on_done or (lambda o: None)
     previews = 0
     while previews < budget and len(outcomes) < MAX_TRIES_PER_PREVIEW * budget:
         points = search.ask(budget - previews)
         wanted = [start if not outcomes and k == 0 else space.settings(u) for k, u in enumerate(points)]
-        batch = _run(walk, wanted, executor, on_done or (lambda o: None))
+        batch = _run(walk, wanted, executor, done, start_first=not outcomes)
         for o in batch:
             o.index = len(outcomes)
             outcomes.append(o)
             previews += o.report is not None
-        search.tell(points, [o.merit if o.report is not None else None for o in batch])
+        search.tell(points, [o.merit if o.writable else None for o in batch])      # not around a start out of reach
+    confirm_best(walk, outcomes, confirm, reruns, seed, executor, done)
     return space, outcomes
 
 
-def _run(walk: Walk, wanted: list[dict], executor: Executor | None, done: OnDone) -> list[Outcome]:
-    """Evaluate the settings `wanted`, returned in their order; `done` called as each ends."""
+def jittered(settings: dict[str, float], rng: np.random.Generator) -> dict[str, float]:
+    """`settings` each moved by a uniform draw: a length (LENGTH_KNOBS) by up to JITTER_M, any other by
+    up to JITTER_OF of itself."""
+    out = {}
+    for k, v in settings.items():
+        u = float(rng.uniform(-1.0, 1.0))
+        out[k] = v + u * JITTER_M if k in LENGTH_KNOBS else v * (1.0 + u * JITTER_OF)
+    return out
+
+
+def ranked(outcomes: list[Outcome]) -> list[Outcome]:
+    """The writable outcomes best first: those re-run by their worst run (meeting the bar in every run
+    first), ahead of the rest by their one preview."""
+    ok = [o for o in outcomes if o.writable]
+    rerun = sorted((o for o in ok if o.reruns), key=lambda o: (o.passes_every_run, o.worst_merit), reverse=True)
+    once = sorted((o for o in ok if not o.reruns), key=lambda o: (o.passes, o.merit), reverse=True)
+    return rerun + once
+
+
+def confirm_best(walk: Walk, outcomes: list[Outcome], confirm: int, reruns: int, seed: int,
+                 executor: Executor | None, done: OnDone) -> None:
+    """Re-run the best `confirm` writable outcomes `reruns` times each, jittered (`jittered`, from a
+    generator of `seed`, drawn in rank order), into their `reruns`."""
+    best = sorted((o for o in outcomes if o.writable), key=lambda o: (o.passes, o.merit), reverse=True)[:confirm]
+    if not best or reruns < 1:
+        return
+    rng = np.random.Generator(np.random.PCG64([seed, 1]))
+    wanted = [jittered(o.settings, rng) for o in best for _ in range(reruns)]
+    got = _run(walk, wanted, executor, done)
+    for n, o in enumerate(best):
+        o.reruns = got[n * reruns:(n + 1) * reruns]
+
+
+def _run(walk: Walk, wanted: list[dict], executor: Executor | None, done: OnDone,
+         start_first: bool = False) -> list[Outcome]:
+    """Evaluate the settings `wanted`, returned in their order (the first as the start when
+    `start_first`); `done` called as each ends."""
+    starts = [start_first and k == 0 for k in range(len(wanted))]
     if executor is None:
         out = []
-        for s in wanted:
-            out.append(evaluate(walk, s))
+        for s, st in zip(wanted, starts):
+            out.append(evaluate(walk, s, st))
             done(out[-1])
         return out
-    futures = [executor.submit(evaluate, walk, s) for s in wanted]
+    futures = [executor.submit(evaluate, walk, s, st) for s, st in zip(wanted, starts)]
     for f in as_completed(futures):
         done(f.result())
     return [f.result() for f in futures]

@@ -89,6 +89,58 @@ def test_the_bar_is_the_physics_tables():
     assert score(report(), of_start_speed=0.6) == pytest.approx(score(report()) - 0.1)
 
 
+def test_a_rerun_jitters_each_length_by_a_millimetre_and_the_rest_by_a_percent():
+    from poda_hw.cli import tune as cli
+    from poda_hw.sim.tune import CONFIRM, JITTER_M, JITTER_OF, LENGTH_KNOBS, RERUNS, jittered
+    assert (cli.CONFIRM, cli.RERUNS) == (CONFIRM, RERUNS)                # --help's defaults are the search's
+    s = {"period_s": 0.4, "duty": 0.6, "stroke_m": 0.236, "step_height_m": 0.118, "step_lift": 0.2,
+         "step_land": 0.2}
+    runs = [jittered(s, np.random.default_rng(7)) for _ in range(2)] + [jittered(s, np.random.default_rng(8))]
+    assert runs[0] == runs[1] and runs[0] != runs[2]
+    for r in runs:
+        for k, v in s.items():
+            bound = JITTER_M if k in LENGTH_KNOBS else JITTER_OF * v
+            assert 0.0 < abs(r[k] - v) <= bound, k
+
+
+def _fake_evaluate(walk, settings, start=False):
+    """A preview's outcome read off the settings: `duty` is the distance ratio, and a candidate with
+    stroke_m 0.2 falls once jittered (a chaotic one); the start is out of reach."""
+    from poda_hw.sim.tune import Outcome
+    fell = settings["stroke_m"] != pytest.approx(0.2, abs=1e-9) and abs(settings["stroke_m"] - 0.2) < 0.002
+    return Outcome(settings, report=report(settings["duty"], fell=fell), out_of_reach="far" if start else None)
+
+
+def test_the_winner_is_the_best_worst_rerun_and_never_an_out_of_reach_start(monkeypatch):
+    from poda_hw.sim import tune as t
+    monkeypatch.setattr(t, "evaluate", _fake_evaluate)
+    walk = t.Walk("f.toml", "bound", "straight:3")
+    base = {"period_s": 0.4, "stroke_m": 0.1, "step_height_m": 0.1, "step_lift": 0.2, "step_land": 0.2}
+    wanted = [dict(base, duty=1.0), dict(base, duty=0.99, stroke_m=0.2), dict(base, duty=0.95), dict(base, duty=0.5)]
+    outcomes = t._run(walk, wanted, None, lambda o: None, start_first=True)
+    assert outcomes[0].out_of_reach and not outcomes[0].writable and outcomes[1].writable
+    assert [o.settings["duty"] for o in t.ranked(outcomes)] == [0.99, 0.95, 0.5]     # one preview each
+    t.confirm_best(walk, outcomes, 2, 3, seed=0, executor=None, done=lambda o: None)
+    assert [len(o.reruns) for o in outcomes] == [0, 3, 3, 0]
+    assert outcomes[1].passes and not outcomes[1].passes_every_run and outcomes[2].passes_every_run
+    best = t.ranked(outcomes)
+    assert [o.settings["duty"] for o in best] == [0.95, 0.99, 0.5]
+    assert best[0].worst_merit == pytest.approx(min(o.merit for o in [best[0], *best[0].reruns]))
+
+
+def test_the_start_is_the_shipped_gait_even_where_its_swing_leaves_reach():
+    """The PODA bound as shipped (0.4 s): the tuner starts there, not at the tempo fit's shorter
+    period; its frames out of reach are the swinging front legs' (docs/mujoco.md)."""
+    from poda_hw.locomotion.tempo import out_of_reach, walks
+    from poda_hw.sim.tune import Walk, candidate_engine, start_settings
+    walk = Walk(str(resolve_figure("poda_quadruped")), "bound", "straight:3")
+    s = start_settings(walk)
+    assert (s["period_s"], s["duty"], s["stroke_m"]) == pytest.approx((0.4, 0.6, 0.236))
+    engine = candidate_engine(walk, s)
+    why = out_of_reach(engine)
+    assert not walks(engine) and "(front_left, front_right; all swinging)" in why
+
+
 # -- [gaits.NAME] walk settings ---------------------------------------------------------------------
 def test_a_gait_table_sets_the_stroke_step_height_and_lift_timing(tmp_path):
     p = tmp_path / "sq.toml"
@@ -197,18 +249,19 @@ def test_candidates_out_of_reach_too_slow_or_too_fast_for_the_servos_are_refused
 @pytest.mark.slow
 def test_tune_fixes_the_library_trot_of_the_servo_quadruped(tmp_path, capsys):
     """From duty 0.5 at 1 s (86 % of 1 m closed loop, 80 % open: the support exchange drags the feet,
-    docs/mujoco.md "Why"), six closed-loop previews on two processes find settings that meet the bar;
-    written, they walk so."""
+    docs/mujoco.md "Why"), six closed-loop previews on two processes find settings that meet the bar,
+    and again in a jittered re-run of the best; written, they walk so."""
     from poda_hw.sim.preview import physics_preview
     from poda_hw.sim.tune import meets_bar
     p = library_trot(tmp_path)
-    assert main(["tune", str(p), "--gait", "trot", "--distance", "1", "--budget", "6", "--jobs", "2"]) == 0
+    assert main(["tune", str(p), "--gait", "trot", "--distance", "1", "--budget", "6", "--jobs", "2",
+                 "--confirm", "1", "--reruns", "1"]) == 0
     got = capsys.readouterr()
     out = got.out
     assert got.err == ""                            # no progress bar on a pipe
     start = next(line for line in out.splitlines() if "(start)" in line)
     assert start.split("|")[9].strip() == "86" and start.rstrip().endswith("| no |")
-    assert "closed loop" in out.splitlines()[0]
+    assert "closed loop" in out.splitlines()[0] and "and 1 re-runs" in out.splitlines()[0]
     assert "wrote [gaits.trot]" in out
     fig = load_figure(p)
     trot = tomllib.loads(p.read_text())["gaits"]["trot"]

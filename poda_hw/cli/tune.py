@@ -8,8 +8,12 @@ commanded distance, closed loop (the engine steered from the measured pose, as t
 runs) unless --open-loop. The bar is the physics table's (docs/mujoco.md): ≥ 90 % of the commanded
 distance, heading error ≤ 10°, no fall. The search (a seeded Latin hypercube, then an evolution
 strategy around the best) spends at most --budget previews, --jobs at a time, and gives the same
-answer for the same --seed. The winner, when it meets the bar, is written into the figure file (the
-old one kept as FILE.bak), or to --out FILE (a shipped figure is never written: --out is needed).
+answer for the same --seed. The search starts from the figure's own [gaits.G] as shipped (previewed as
+the reference even where its frames leave the legs' reach; then it is never the winner). One preview
+is not repeatable for a chaotic gait: the --confirm best candidates are previewed --reruns times more,
+their settings jittered by up to 1 mm / 1 %, and ranked by their worst run. The winner, when it meets
+the bar in every run, is written into the figure file (the old one kept as FILE.bak), or to --out FILE
+(a shipped figure is never written: --out is needed).
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ from ._common import figure_for_rig
 from ._flags import file_name, integer, real
 from ._gaitwrite import conflicts, writable_target, write_gait
 from ._tempo import DEFAULT_PREFLIGHT_S, servo_ratio
+
+#: the tuner's re-runs (poda_hw.sim.tune.CONFIRM, RERUNS; repeated here so --help needs no MuJoCo)
+CONFIRM, RERUNS = 3, 2
 
 if TYPE_CHECKING:
     from ..sim.tune import Outcome
@@ -57,6 +64,10 @@ def register(sub) -> None:
                    help="previews in parallel, one process each (default 2)")
     p.add_argument("--seed", type=integer(0, 2**32 - 1), default=0, help="the search's seed (default 0)")
     p.add_argument("--top", type=integer(1, 100), default=5, metavar="K", help="candidates shown (default 5)")
+    p.add_argument("--confirm", type=integer(0, 100), default=CONFIRM, metavar="K",
+                   help=f"the best K candidates re-run before a winner is taken (default {CONFIRM}; 0: none)")
+    p.add_argument("--reruns", type=integer(1, 100), default=RERUNS, metavar="R",
+                   help=f"re-runs of each, jittered by up to 1 mm / 1 %% (default {RERUNS}); ranked by the worst")
     p.add_argument("--out", type=file_name, default=None, metavar="FILE.toml",
                    help="write the tuned figure here (a new file) instead of into FIGURE")
     p.add_argument("--no-write", action="store_true", help="only show the candidates")
@@ -93,7 +104,7 @@ class _Bar:
 
 
 def run(args) -> int:
-    from ..sim.tune import BAR_DISTANCE_OF_COMMANDED, BAR_HEADING_DEG, Walk, distance_ratio, heading_deg, tune
+    from ..sim.tune import BAR_DISTANCE_OF_COMMANDED, BAR_HEADING_DEG, Walk, distance_ratio, heading_deg, ranked, tune
     from ..sim.video import Progress
 
     source, target = writable_target(args.figure, args.out) if not args.no_write else (None, None)
@@ -106,42 +117,51 @@ def run(args) -> int:
     walk = Walk(figure=str(figure.source), gait=args.gait, path=args.path, distance_m=args.distance,
                 rig=str(rig.path) if rig else None, closed_loop=not args.open_loop,
                 check=partial(servo_refusal, str(rig.path), args.distance) if rig else None)
-    progress = _Bar(Progress(args.budget, f"tune {figure.name} {args.gait}", log=False), args.budget)
+    total = args.budget + args.confirm * args.reruns
+    progress = _Bar(Progress(total, f"tune {figure.name} {args.gait}", log=False), total)
     try:
         if args.jobs > 1:
             with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-                space, outcomes = tune(walk, args.budget, args.seed, pool, progress.done)
+                space, outcomes = tune(walk, args.budget, args.seed, pool, progress.done, args.confirm, args.reruns)
         else:
-            space, outcomes = tune(walk, args.budget, args.seed, None, progress.done)
+            space, outcomes = tune(walk, args.budget, args.seed, None, progress.done, args.confirm, args.reruns)
     finally:
         progress.bar.close()
     simulated = [o for o in outcomes if o.report is not None]
-    ranked = sorted(simulated, key=lambda o: (o.passes, o.merit), reverse=True)
+    best_first = ranked(outcomes)
     start = outcomes[0]
-    shown = ranked[:args.top] + ([start] if start.report is not None and start not in ranked[:args.top] else [])
+    shown = best_first[:args.top] + ([start] if start.report is not None and start not in best_first[:args.top]
+                                     else [])
+    reruns = sum(len(o.reruns) for o in outcomes)
     loop = "open" if args.open_loop else "closed"
     print(f"{figure.name}, gait {args.gait}, {args.path}, {args.distance:g} m, {loop} loop: {len(simulated)} previews "
-          f"(seed {args.seed}); bar: ≥ {BAR_DISTANCE_OF_COMMANDED:.0%} of the distance, heading ≤ "
-          f"{BAR_HEADING_DEG:g}°, no fall")
+          f"and {reruns} re-runs (seed {args.seed}); bar: ≥ {BAR_DISTANCE_OF_COMMANDED:.0%} of the distance, heading ≤ "
+          f"{BAR_HEADING_DEG:g}°, no fall" + (", in every run" if reruns else ""))
     if start.report is None:
         print(f"the start (#0) is refused before its preview: {start.refused}")
+    elif start.out_of_reach:
+        print(f"the start (#0, the figure's own) is previewed as it is, but its frames leave the legs' reach "
+              f"(the engine's 0.1 mm bound), so it is not a candidate: {start.out_of_reach}")
     print("\n".join(table(shown, [k.name for k in space.knobs], start)))
     refused = [o for o in outcomes if o.refused]
     if refused:
         first = refused[0]
         print(f"{len(refused)} candidates refused before their preview (e.g. #{first.index}: {first.refused})")
-    if not ranked or not ranked[0].passes:
-        print("no candidate meets the bar; nothing written (a larger --budget, another --path, or another gait)",
-              file=sys.stderr)
+    if not best_first or not best_first[0].passes_every_run:
+        print("no candidate meets the bar" + (" in every run" if reruns else "") + "; nothing written (a larger "
+              "--budget, another --path, or another gait)", file=sys.stderr)
         return 1
-    best = ranked[0]
+    best = best_first[0]
     if args.no_write:
         return 0
     assert source is not None and target is not None
     base = args.gait if args.gait in NAMES and args.gait not in figure.gaits else None
     r = best.report
+    runs = [o.report for o in best.reruns]
+    worst = (f"; its {len(runs)} jittered re-runs ≥ {min(100 * distance_ratio(x) for x in runs):.0f} %, "
+             f"≤ {max(heading_deg(x) for x in runs):.1f} deg") if runs else ""
     comment = (f"poda tune: {100 * distance_ratio(r):.0f} % of {args.distance:g} m on "
-               f"{args.path} ({loop} loop), heading error {heading_deg(r):.1f} deg "
+               f"{args.path} ({loop} loop), heading error {heading_deg(r):.1f} deg{worst} "
                f"(seed {args.seed}, {len(simulated)} previews" + (f", rig {rig.path.stem})" if rig else ")"))
     written = write_gait(source, target, args.gait, best.settings, base, comment)
     print(f"wrote [gaits.{args.gait}] (#{best.index}) to {written}" + (" (the old file kept as .bak)"
@@ -151,13 +171,14 @@ def run(args) -> int:
 
 def table(outcomes, knobs: list[str], start) -> list[str]:
     """Markdown rows of simulated candidates: their settings, speed, distance %, heading error,
-    uprightness, fall, score and the bar; the start marked."""
+    uprightness, fall, score, the worst re-run's score ("-": not re-run) and the bar (in every run);
+    the start marked."""
     from ..sim.tune import distance_ratio, heading_deg, speed_of
     names = {"period_s": "period s", "duty": "duty", "stroke_m": "stroke mm", "step_height_m": "step mm",
              "step_lift": "lift", "step_land": "land"}
     scale = {"stroke_m": 1000.0, "step_height_m": 1000.0}
     head = ["#"] + [names[k] for k in knobs] + ["speed m/s", "distance %", "heading °", "upright", "fell", "score",
-                                                 "bar"]
+                                                 "worst re-run", "bar"]
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for o in outcomes:
         r = o.report
@@ -165,6 +186,8 @@ def table(outcomes, knobs: list[str], start) -> list[str]:
         cells = [label] + [f"{o.settings[k] * scale.get(k, 1.0):.3g}" for k in knobs]
         cells += [f"{speed_of(o.settings):.3f}", f"{100 * distance_ratio(r):.0f}", f"{heading_deg(r):.1f}",
                   f"{r['min_upright']:.3f}",
-                  "yes" if r["fell"] else "no", f"{o.score:.3f}", "meets" if o.passes else "no"]
+                  "yes" if r["fell"] else "no", f"{o.score:.3f}",
+                  f"{min(x.score for x in o.reruns):.3f}" if o.reruns else "-",
+                  "meets" if o.passes_every_run else "no"]
         rows.append("| " + " | ".join(cells) + " |")
     return rows

@@ -25,6 +25,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..config.bounds import MAX_DURATION_S
 from ..errors import PodaError, UnreachableError
 from ..figure.model import Figure
@@ -84,6 +86,26 @@ def walks(engine: Engine) -> bool:
     probe = copy.deepcopy(engine)
     n = int(math.ceil(CHECK_PERIODS * engine.gait.period_s * engine.rate_hz)) + 1
     return all(float(probe.step().residual_m.max()) <= UNREACHABLE_M for _ in range(n))
+
+
+def out_of_reach(engine: Engine) -> str | None:
+    """What of `engine`'s first CHECK_PERIODS periods (walked on a copy, every frame) leaves a foot
+    farther than UNREACHABLE_M from its target — how many frames, the worst leg and residual, whether
+    it was swinging or supporting — or None when nothing does (`walks`)."""
+    probe = copy.deepcopy(engine)
+    n = int(math.ceil(CHECK_PERIODS * engine.gait.period_s * engine.rate_hz)) + 1
+    frames = [probe.step() for _ in range(n)]
+    residual = np.array([f.residual_m for f in frames])                     # (n, L) m
+    bad = residual > UNREACHABLE_M
+    if not bad.any():
+        return None
+    j, i = np.unravel_index(int(np.argmax(residual)), residual.shape)
+    legs = sorted({engine.legs[k].name for k in np.flatnonzero(bad.any(axis=0))})
+    support = np.array([f.contact for f in frames])
+    how = ("all swinging" if not (bad & support).any() else
+           f"{int((bad & support).sum())} of them supporting")
+    return (f"{int(bad.any(axis=1).sum())} of {n} frames in {CHECK_PERIODS} periods out of reach ({', '.join(legs)}; "
+            f"{how}), {residual[j, i] * 1000:.1f} mm at worst ({engine.legs[i].name}, {frames[j].t:.2f} s)")
 
 
 def _try(build: Build, **kw) -> Engine | None:
