@@ -127,3 +127,16 @@ def test_a_partial_bench_run_keeps_every_result_it_did_not_measure(tmp_path, mon
     r = json.loads(out.read_text())
     assert r["ik"] == shipped["ik"] and r["studio_rig"] == {"seen": 1} and r["stream"] == shipped["stream"]
     assert r["kept"] == ["stream", "studio_rig"]
+
+
+def test_the_gait_trace_times_a_pairs_touchdowns_from_the_planned_one():
+    from bench.gait_trace import onsets, pair_splits
+    planned = np.zeros((40, 2), dtype=bool)
+    planned[10:20] = True                                          # the pair planned down together at 10
+    touch = np.zeros((40, 2), dtype=bool)
+    touch[12:15, 0] = True                                         # the left foot lands at 12, the right at 9
+    touch[9:11, 1] = True
+    touch[16:18, 1] = True                                         # a bounce: its second landing not counted
+    assert onsets(touch[:, 1]).tolist() == [9, 16]
+    assert pair_splits(planned, touch, [(0, 1)]) == [3.0]
+    assert pair_splits(planned, np.zeros_like(touch), [(0, 1)]) == []   # no landing: nothing to time
