@@ -10,11 +10,12 @@ scored against the physics table's bar, searched by `poda_hw.sim.search`.
   own `step` keys is tuned on period, duty and stroke only.
 - **The start** (`start_settings`): the figure's own `[gaits.G]` as shipped (what the physics table
   previews: its period even where its frames leave the legs' reach, as the PODA bound's swinging front
-  legs do at 0.4 s); for a gait the figure has no table for, the walk `poda preview FIGURE --gait G
-  --physics` takes ([locomotion], else the library's; a flight gait's period shortened to reach, as
-  the tempo fit does). The start is previewed whatever its reach, as the reference the candidates are
-  measured against; out of reach it is shown so, never written (it is the figure's already), and the
-  search is not refined around it (its score is told as a refusal's).
+  legs do at 0.4 s); for a gait the figure has no table for, or one the engine refuses to build,
+  the walk `poda preview FIGURE --gait G --physics` takes ([locomotion], else the library's; a flight
+  gait's period shortened to reach, as the tempo fit does). The start is previewed whatever its
+  reach, as the reference the candidates are measured against; out of reach it is shown so, never
+  written (it is the figure's already), and the search is not refined around it (its score is told
+  as a refusal's).
 - **Checks before a candidate is simulated** (`evaluate`): no slower than `min_speed_mps`; the engine
   builds (the plan's reach, the bounce); its first three periods keep every foot on its target
   (`tempo.walks`: the engine's residual bound, 0.1 mm, on every leg and frame); and the caller's
@@ -53,7 +54,7 @@ import numpy as np
 
 from ..bridge.rig import Rig, load_rig
 from ..config.bounds import DEFAULT_RATE_HZ
-from ..errors import PodaError
+from ..errors import PodaError, UnreachableError
 from ..figure.loader import load_figure
 from ..figure.model import Figure
 from ..locomotion.engine import DEFAULT_JOINT_SPEED_RAD_S, Engine
@@ -260,7 +261,11 @@ def start_settings(walk: Walk) -> dict[str, float]:
     def build(**kw) -> Engine:
         return Engine(fig, gait=walk.gait, path=walk.path, rate_hz=DEFAULT_RATE_HZ, joint_speed_rad_s=_speeds(rig),
                       **kw)
-    e = build() if walk.gait in fig.gaits else fit_reach(build, fig, walk.gait, DEFAULT_RATE_HZ).engine
+    try:
+        own = build() if walk.gait in fig.gaits else None
+    except UnreachableError:                       # the figure's own gait does not build: as preview takes it
+        own = None
+    e = own if own is not None else fit_reach(build, fig, walk.gait, DEFAULT_RATE_HZ).engine
     own = fig.gait_walks.get(walk.gait, GaitWalk())
     return {"period_s": e.gait.period_s, "duty": e.gait.duty, "stroke_m": e.stroke_m,
             "step_height_m": e.step_height_m, "step_lift": own.step_lift or DEFAULT_LIFT,

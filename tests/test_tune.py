@@ -141,6 +141,16 @@ def test_the_start_is_the_shipped_gait_even_where_its_swing_leaves_reach():
     assert not walks(engine) and "(front_left, front_right; all swinging)" in why
 
 
+def test_a_figures_own_gait_the_engine_refuses_starts_where_the_tempo_fit_takes_it(tmp_path):
+    from poda_hw.sim.tune import Walk, start_settings
+    p = tmp_path / "q.toml"
+    p.write_text(SQ.read_text() + '\n[gaits.bound]\nbase = "bound"\nperiod_s = 1.0\n')   # out of reach at 1 s
+    with pytest.raises(PodaError, match="out of reach"):
+        Engine(load_figure(p), gait="bound")
+    s = start_settings(Walk(str(p), "bound", "straight:3"))
+    assert s["period_s"] < 1.0 and Engine(load_figure(p), gait="bound", period=s["period_s"]).gait.duty == s["duty"]
+
+
 # -- [gaits.NAME] walk settings ---------------------------------------------------------------------
 def test_a_gait_table_sets_the_stroke_step_height_and_lift_timing(tmp_path):
     p = tmp_path / "sq.toml"
