@@ -296,8 +296,10 @@ def test_the_search_does_not_depend_on_the_number_of_processes():
 
     from poda_hw.sim.tune import Walk, tune
     walk = Walk(str(SQ), "trot", "straight:3", distance_m=0.3)
-    _, alone = tune(walk, 3, seed=5)
+    _, alone = tune(walk, 3, seed=5, confirm=1, reruns=1)
     with ProcessPoolExecutor(2) as pool:
-        _, pooled = tune(walk, 3, seed=5, executor=pool)
+        _, pooled = tune(walk, 3, seed=5, executor=pool, confirm=1, reruns=1)
     assert [o.settings for o in alone] == [o.settings for o in pooled]
     assert [o.report for o in alone] == [o.report for o in pooled]
+    again = [[(r.settings, r.report) for r in o.reruns] for o in alone]
+    assert again == [[(r.settings, r.report) for r in o.reruns] for o in pooled] and sum(map(len, again)) == 1
