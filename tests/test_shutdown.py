@@ -199,6 +199,27 @@ def test_a_signal_ends_a_slow_stream_before_its_next_slot(rig, frames):
     assert not any(torque(bus))
 
 
+@pytest.mark.dynamixel
+def test_a_signal_that_ends_the_frames_before_the_first_is_the_runs_exit_status(rig):
+    """A live source (poda drive's frames' process) gives up on a signal while the stream waits for its
+    first frame: the run is that signal's (SIGHUP: 129), not an ordinary end with no frames (it exited 0
+    before: `poda drive` hung up 5 s into its start-up said nothing and exited 0)."""
+    (bus,), drivers = rig_on_emulated_buses(rig, instant=True)
+
+    def source(sig):
+        os.kill(os.getpid(), signal.SIGHUP)   # taken while the source waits, then it ends without a frame
+        while sig.signum is None:
+            pass
+        return
+        yield
+
+    with Signals() as sig, Stream(rig, drivers, StreamOptions(rate_hz=RATE)) as s:
+        s.open()
+        result = s.run(source(sig), sig)
+    assert (result.reason, result.exit_code) == ("SIGHUP", 129)
+    assert not any(torque(bus))
+
+
 # -- item 12 (the stream's part): a rate the bus cannot keep up with is a fault -------------------
 
 @pytest.mark.slow

@@ -321,7 +321,9 @@ class Stream:
         signals.deferred = True
         it = iter(frames)
         first = next(it, None)
-        if first is None:
+        if first is None:   # a live source ends without a frame on a signal: the run is that signal's
+            if signals.signum is not None:
+                return self.interrupted(signals.signum)
             return self._result("end", "no frames", 0)
         self._check_first(first)
         present = self.rig.split(sf.last.copy())
