@@ -151,17 +151,17 @@ def test_beyond_localhost_the_page_and_its_websocket_are_refused_without_the_tok
         studio.close()
 
 
-def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing(figure):
+def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing_and_no_background_plane(figure):
     import gzip
     import urllib.error
     import urllib.request
 
     from poda_hw.live.inbox import Inbox
-    from poda_hw.studio.page import ANTIALIAS_OFF
+    from poda_hw.studio.page import SCRIPTS
     from poda_hw.studio.server import Studio
     studio = Studio(figure, Inbox(), lambda: "", gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2,
                     duty=0.75, port=0)
-    script = ANTIALIAS_OFF.encode()
+    script = SCRIPTS.encode()
     try:
         for path in ("/", "/index.html"):
             for encoding in ("gzip", "identity"):
@@ -174,7 +174,7 @@ def test_the_page_is_served_with_its_webgl_asked_for_without_antialiasing(figure
                 html = gzip.decompress(body) if zipped else body
                 head = html.index(b"<head>") + len(b"<head>")
                 assert html[head:head + len(script)] == script        # before the page's own scripts
-                assert html.count(b"antialias: false") == 1
+                assert html.count(b"antialias: false") == 1 and html.count(b"backgroundMaterial") == 2
         with pytest.raises(urllib.error.HTTPError) as missing:              # not a page: viser's answer
             urllib.request.urlopen(studio.url + "/missing.js", timeout=10)
         assert missing.value.code == 404

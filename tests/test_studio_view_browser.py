@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("viser")
@@ -86,6 +87,15 @@ def test_without_the_token_the_page_is_refused_and_with_it_the_pad_and_the_keys_
         assert page.evaluate("(() => { const c = document.querySelector('canvas');"
                              " const gl = c.getContext('webgl2') || c.getContext('webgl');"
                              " return gl.getContextAttributes().antialias; })()") is False
+        # viser's background-image plane (a full-view quad, every pixel discarded: half of SwiftShader's
+        # frame) is drawn only while the page has a background image (studio/page.py)
+        plane = ("() => { const m = window.__viserMutable; let v = null; m.scene.traverse(o => {"
+                 " if (o.material === m.backgroundMaterial) v = o.visible; }); return v; }")
+        page.wait_for_function(f"() => ({plane})() === false", timeout=10_000)
+        s.server.scene.set_background_image(np.full((4, 4, 3), 200, np.uint8), format="png")
+        page.wait_for_function(f"() => ({plane})() === true", timeout=10_000)
+        s.server.scene.set_background_image(None)
+        page.wait_for_function(f"() => ({plane})() === false", timeout=10_000)
         pad = page.locator("[data-poda-pad]")
         pad.wait_for(state="visible", timeout=60_000)
         page.locator("label", has_text="Pad").wait_for(state="visible", timeout=60_000)

@@ -12,6 +12,16 @@ the samples resolved each frame (docs/studio.md, Benchmark: 100 → 37 ms of bro
 takes no renderer options, so every HTML page it serves gets a script at the start of its head, run
 before viser's own, that asks WebGL for a context without antialiasing (`ANTIALIAS_OFF`). The edges
 of the figure's solids are a little jagged; nothing else changes.
+
+viser's scene also holds a plane for a background image, in front of the camera and covering the
+whole view, drawn every frame whether an image is set or not: its fragment shader discards every
+pixel when none is (and writes the depth of each when one is). The studio sets none; under
+SwiftShader that plane cost about 20 of the page's 41 ms of GPU process time a frame (docs/studio.md,
+Benchmark). `BACKGROUND_OFF`, a second script, makes the plane drawn only while viser has an image
+for it: once the page's scene exists (viser's `window.__viserMutable`, the object it exposes for
+its browser tests), the mesh carrying viser's background material has its `visible` read from that
+material's own `enabled` uniform (a plane mounted again is found again; without that object the
+script does nothing).
 """
 
 from __future__ import annotations
@@ -33,10 +43,21 @@ ANTIALIAS_OFF = (
     " options = Object.assign({}, options || {}, {antialias: false});"
     " return get.call(this, kind, options); }; })();</script>")
 
+#: run with it: viser's background-image plane drawn only while it has an image (every 250 ms, the
+#: scene's meshes looked through for a plane not yet seen: a few dozen objects)
+BACKGROUND_OFF = (
+    "<script>setInterval(() => { const m = window.__viserMutable;"
+    " if (!m || !m.scene || !m.backgroundMaterial) return; const mat = m.backgroundMaterial;"
+    " m.scene.traverse(o => { if (o.material === mat && !o.__podaBackground) { o.__podaBackground = true;"
+    " Object.defineProperty(o, 'visible', {configurable: true,"
+    " get: () => Boolean(mat.uniforms.enabled.value), set: () => {}}); } }); }, 250);</script>")
+#: what the studio puts at the start of every HTML page it serves
+SCRIPTS = ANTIALIAS_OFF + BACKGROUND_OFF
+
 Hook = Callable[[Any, Any], Any]
 
 
-def inject(html: bytes, script: str = ANTIALIAS_OFF) -> bytes:
+def inject(html: bytes, script: str = SCRIPTS) -> bytes:
     """`html` with `script` right after its `<head>` (unchanged when it has none)."""
     at = html.find(b"<head>")
     if at < 0:
@@ -47,7 +68,7 @@ def inject(html: bytes, script: str = ANTIALIAS_OFF) -> bytes:
 
 def rewritten(inner: Hook | None) -> Hook:
     """A websockets `process_request` hook: `inner`'s answer (viser's files; None lets a websocket
-    handshake go on), an HTML page with `ANTIALIAS_OFF` injected (gzip kept when it was)."""
+    handshake go on), an HTML page with `SCRIPTS` injected (gzip kept when it was)."""
     def process_request(connection: Any, request: Any) -> Any:
         response = inner(connection, request) if inner is not None else None
         if response is None or not str(response.headers.get("Content-Type", "")).startswith("text/html"):
