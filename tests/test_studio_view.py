@@ -49,6 +49,35 @@ def test_the_centre_of_mass_is_the_whole_figure_s_at_the_frame_s_angles(figure):
     assert np.linalg.norm(moved - want - body[:3, 3]) > 1e-4
 
 
+@pytest.mark.parametrize("name", ["poda_quadruped", "biped", "insect14", "mixed"])
+def test_the_view_s_kinematics_draw_the_chains_points_and_sections_of_the_figure_s_own_kinematics(name):
+    from poda_hw.limb.clearance import chain_points, link_segments
+    from poda_hw.studio.geometry import Kinematics
+    from tests.test_kernels import figure as kernels_figure  # "mixed": prismatic joints, a neck chain
+    fig = kernels_figure(name)
+    rng = np.random.default_rng(3)
+    kinematics = Kinematics(fig)
+    for _ in range(3):
+        q = fig.reference_q + rng.normal(0, 0.3, fig.n_joints)
+        body = np.eye(4)
+        rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        body[:3, :3] = rotation * np.sign(np.linalg.det(rotation))      # a rotation (det +1)
+        body[:3, 3] = rng.normal(size=3)
+        frame = Frame(0.0, 0, body, q, np.zeros((len(fig.legs), 3)), np.ones(len(fig.legs), bool),
+                      np.zeros(len(fig.legs)))
+        g = kinematics.geometry(frame)
+        in_root = fig.section_poses(q)
+        assert np.allclose(g.section_poses, [body @ in_root[s.name] for s in fig.sections], atol=1e-12)
+        want = []
+        for c in fig.chains:                             # the chains' DH polylines, in the world
+            pts, _ = chain_points(c, fig.q_of(q, c.name)[None])
+            P = body @ in_root[c.parent]
+            want.append((pts[0] @ P[:3, :3].T + P[:3, 3])[link_segments(c)])
+        assert g.links.shape == np.concatenate(want).shape
+        assert np.allclose(g.links, np.concatenate(want), atol=1e-12)
+        assert np.allclose(g.com, frame_geometry(fig, frame).com, atol=1e-12)
+
+
 @pytest.mark.slow
 def test_each_transferring_foot_lands_where_the_view_said_and_the_diagram_follows_the_schedule(figure, server):
     from poda_hw.studio.view import View

@@ -11,7 +11,7 @@ whole cells to stay under the body); each section a box of its `size_m`; every c
 thin cylinders; each foot a sphere of its radius (solid colour in support, pale in transfer); the
 footprints (where feet planted, the last MAX_FOOTPRINTS); the support polygon on the ground; the body
 path behind (the last MAX_TRAIL points, sent PATH_HZ times a second); the centre of mass (the whole
-figure's at the frame's joint angles, `geometry.frame_geometry`) as a dark ball and its projection on
+figure's at the frame's joint angles, `geometry.Kinematics`) as a dark ball and its projection on
 the ground as a dark disc; each leg in transfer's upcoming foothold — where it lands, from the
 engine's `Outlook` (locomotion/outlook.py) — as a magenta disc of its foot's radius on the ground.
 What this costs the page under SwiftShader, part by part: docs/studio.md, Benchmark. The camera
@@ -32,7 +32,7 @@ from ..figure.model import Figure
 from ..limb.clearance import link_segments
 from ..locomotion.engine import Frame
 from ..locomotion.outlook import Outlook
-from .geometry import frame_geometry, support_polygon
+from .geometry import Kinematics, support_polygon
 from .meshes import along, box, cylinder, sphere
 
 #: the footprints kept (planted feet, newest last) and the body path points kept
@@ -64,6 +64,7 @@ class View:
 
     def __init__(self, server: viser.ViserServer, figure: Figure):
         self.server, self.figure = server, figure
+        self.kinematics = Kinematics(figure)
         self.follow = False
         scene = server.scene
         scene.set_up_direction("+z")
@@ -144,7 +145,7 @@ class View:
         """Draw `frame`: the figure's poses, the ground marks, and the camera when it follows;
         `outlook` (the engine's newest) for the upcoming footholds. Three batched meshes move (the
         spheres' colours sent only when a foot's contact changed)."""
-        g = frame_geometry(self.figure, frame)
+        g = self.kinematics.geometry(frame)
         if outlook is not None and outlook is not self._outlook:
             self._learn(outlook)
         L, nl = len(g.feet), self.n_links
