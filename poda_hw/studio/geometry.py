@@ -48,7 +48,8 @@ class Kinematics:
         chains = figure.chains
         n_q = sum(c.n for c in chains)
         self.q_index = np.concatenate([np.arange(n_q)[figure.slices[c.name]] for c in chains]).astype(int)
-        self.a, self.alpha, self.d, self.theta = np.vstack([c.dh for c in chains]).T if chains else np.zeros((4, 0))
+        dh: np.ndarray = np.vstack([c.dh for c in chains]) if chains else np.zeros((0, 4))   # (J, 4)
+        self.a, self.alpha, self.d, self.theta = dh[:, 0], dh[:, 1], dh[:, 2], dh[:, 3]
         self.prismatic = np.concatenate([c.prismatic for c in chains]) if chains else np.zeros(0, bool)
         starts = np.cumsum([0] + [c.n for c in chains])
         placed, self.order = {figure.root.name}, []          # (chain, its first joint's row)
