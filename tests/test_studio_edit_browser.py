@@ -144,6 +144,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                 studio.panels.send("stop")
                 seen["stood"] = until(lambda: performer(studio).state().mode == "standing", 120)
                 (step,) = [e for e in studio.extras if isinstance(e, StepPanel)]
+                step.key.value = "3"                               # its handle the one drawn
                 page.wait_for_timeout(1000)                        # the handles' frame put at the stand
                 root = vtf.SO3(np.asarray(step.root.wxyz, float)).as_matrix()
                 key = np.asarray(step.root.position, float) + root @ np.asarray(step.handles[2].position, float)

@@ -29,7 +29,7 @@ from poda_hw.locomotion.path import parse_path  # noqa: E402
 from poda_hw.studio.document import FigureDocument  # noqa: E402
 from poda_hw.studio.editors import SPEED_KEYS, Editors  # noqa: E402
 from poda_hw.studio.panels import Panels  # noqa: E402
-from poda_hw.studio.step import StepPanel, walked_keys  # noqa: E402
+from poda_hw.studio.step import KEY_RGB, StepPanel, walked_keys  # noqa: E402
 from tests.test_drive import run_cli  # noqa: E402
 
 pytestmark = pytest.mark.studio
@@ -84,6 +84,14 @@ def test_the_key_handles_are_the_walked_step_in_the_leg_s_section_which_they_fol
     assert len(step.handles) == len(keys) == 5                          # the default step's five
     for h, k in zip(step.handles, keys):
         np.testing.assert_allclose(h.position, chain.reference_in_parent + k.foot_m, atol=1e-9)
+    assert step.key.value == "1" and [h.visible for h in step.handles] == [True, False, False, False, False]
+    step.key.value = "3"                                  # only the chosen key's handle is drawn
+    assert [h.visible for h in step.handles] == [False, False, True, False, False]
+    step.key.value = "1"
+    assert [h.visible for h in step.handles] == [True, False, False, False, False]
+    dots = step.curve.points[-5:]                # the keys, dark, at the end of the curve's cloud
+    np.testing.assert_allclose(dots, [chain.reference_in_parent + k.foot_m for k in keys], atol=2e-4)  # viser: float16
+    assert (step.curve.colors[-5:] == KEY_RGB).all() and (step.curve.colors[:-5] != KEY_RGB).any(axis=1).all()
     step.refresh()
     section = np.asarray(frame.body_in_world) @ engine.figure.section_poses(frame.q)["body"]
     np.testing.assert_allclose(world(step.root), section, atol=1e-6)

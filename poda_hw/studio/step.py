@@ -10,7 +10,10 @@ Support and Transfer Trajectories*) — each edit tried on the editors' document
 (half-way after the chosen one), `Delete key` (the chosen; two stay), and for the chosen key one box
 per joint: `Centre JOINT (deg)` (m for a prismatic joint) and `Gain JOINT (0–1)`.
 In the view, a handle per key position (`/editors/step/key/I`, moved in 3D) in the leg's section
-frame, which follows the walking figure; the leg drawn (blue) in IK at the key moved (`solve_ik`
+frame, which follows the walking figure — only the chosen key's drawn (`Key`; a handle is six draw
+calls, three arrows of a line and a cone each: the five keys' were 30 of the page's 67, and the
+editors' handles together cost SwiftShader's page ~5.5 ms of its ~33 a frame, docs/studio.md,
+Benchmark), the keys dark dots on the curve; the leg drawn (blue) in IK at the key moved (`solve_ik`
 from its reference posture, under the key's centre angles and gains, eq. 6) while it moves, and the
 step's Catmull-Rom curve through the keys (`locomotion.step.Step`). Let go, the leg's `step` is
 written: every key's `foot_m` (m, from the reference foot position in the section's axes) and those
@@ -48,6 +51,8 @@ KEY_HANDLE_M = 0.04
 CURVE_SAMPLES = 48
 GHOST_RGB = (40, 90, 230)
 CURVE_RGB = (40, 90, 230)
+#: the key positions on the curve (the chosen one's handle is drawn there too)
+KEY_RGB = (10, 25, 110)
 #: the group the Step panel's scene lives in, placed at the leg's section
 ROOT = "/editors/step"
 
@@ -142,8 +147,16 @@ class StepPanel:
         self._boxes(chain)
         self.key.options = options
         self.key.value = chosen
+        self._show_chosen()
         self._draw_curve(keys)
         self.pose_at(int(chosen) - 1, self.shown[int(chosen) - 1])
+
+    def _show_chosen(self) -> None:
+        """Only the chosen key's handle drawn (the others' stay where their keys are, undrawn)."""
+        chosen = int(self.key.value) - 1 if self.key.value in self.key.options else 0
+        for i, h in enumerate(self.handles):
+            if h.visible != (i == chosen):
+                h.visible = i == chosen
 
     def _leg_chosen(self) -> None:
         self.show()
@@ -152,6 +165,8 @@ class StepPanel:
     def _key_chosen(self) -> None:
         if self.key.value in self.key.options:
             i = int(self.key.value) - 1
+            with self._lock:
+                self._show_chosen()
             self._fill_boxes()
             self.pose_at(i, np.asarray(self.chain.reference_in_parent, float) + self.keys()[i].foot_m)
 
@@ -200,11 +215,14 @@ class StepPanel:
         return q, residual
 
     def _draw_curve(self, keys: list[KeyPosition]) -> None:
+        """The step's curve through `keys` (blue dots) and the keys on it (dark dots): one point cloud."""
         chain = self.chain
         step = Step(keys, chain.center, chain.gain)
         pts = step.curve.value(np.linspace(0.0, step.curve.u_max, CURVE_SAMPLES)) + chain.reference_in_parent
-        self.curve = self.server.scene.add_point_cloud(f"{ROOT}/curve", points=np.asarray(pts, float),
-                                                       colors=CURVE_RGB, point_size=0.25 * float(chain.foot_radius_m),
+        at = chain.reference_in_parent + np.array([k.foot_m for k in keys])
+        colors = np.vstack([np.tile(CURVE_RGB, (len(pts), 1)), np.tile(KEY_RGB, (len(at), 1))]).astype(np.uint8)
+        self.curve = self.server.scene.add_point_cloud(f"{ROOT}/curve", points=np.vstack([pts, at]).astype(float),
+                                                       colors=colors, point_size=0.25 * float(chain.foot_radius_m),
                                                        point_shape="circle")
 
     def _handle(self, i: int, at: np.ndarray) -> Any:
