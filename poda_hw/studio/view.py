@@ -37,9 +37,11 @@ from .meshes import along, box, cylinder, sphere
 
 #: the footprints kept (planted feet, newest last) and the body path points kept
 MAX_FOOTPRINTS = 400
-MAX_TRAIL = 2000
-#: the body path keeps a point every this far (m), and is sent to the page at most this often (1/s)
-TRAIL_STEP_M = 0.005
+MAX_TRAIL = 1000
+#: the body path keeps a point every this far (m), and is sent to the page at most this often (1/s):
+#: 10 m of path in 1000 dots (2000 dots 5 mm apart and the footprints cost SwiftShader's page
+#: ~6 ms of its ~33 a frame, docs/studio.md, Benchmark)
+TRAIL_STEP_M = 0.01
 PATH_HZ = 4.0
 #: the ground grid's dots each way (its cells are half the figure's largest section size), and their
 #: size in that size
