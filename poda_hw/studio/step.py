@@ -104,9 +104,10 @@ class StepPanel:
         self.dragging = False
         self._lock = threading.RLock()
         with server.gui.add_folder("Step") as self.folder:
-            server.gui.add_markdown("Key leg positions of a leg's step: drag a key's handle (m, in the leg's "
-                                    "section); the leg follows in IK. Let go, the walking figure takes the "
-                                    "step live, each leg at its next lift-off.")
+            server.gui.add_markdown("Key leg positions of a leg's step (dark dots on its curve): choose a key "
+                                    "(Key) and drag its handle (m, in the leg's section); the leg follows in "
+                                    "IK. Let go, the walking figure takes the step live, each leg at its next "
+                                    "lift-off.")
             self.leg: Any = server.gui.add_dropdown("Step leg", options=legs, initial_value=legs[0])
             self.key: Any = server.gui.add_dropdown("Key", options=["1"], initial_value="1")
             self.add_key = server.gui.add_button("Add key")
