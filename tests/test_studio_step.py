@@ -144,7 +144,8 @@ def test_a_key_s_centre_and_gain_boxes_write_the_key_or_are_refused(studio):
     gain = step.boxes[1]
     gain.value = 1.5
     assert lines[-1].startswith("refused: ") and "chain[0].step[0].gains: every gain must be in [0, 1]" in lines[-1]
-    assert gain.value == pytest.approx(0.2) and eds.document.figure.chain("front_left").step_keys[0].gains is None
+    keys = eds.document.figure.chain("front_left").step_keys   # None: the library's step, no key written yet
+    assert gain.value == pytest.approx(0.2) and (keys is None or keys[0].gains is None)
     step.boxes[0].value = 10.0                                        # Centre abduct (deg)
     assert lines[-1].endswith(": taken live")
     k = eds.document.figure.chain("front_left").step_keys[0]
@@ -157,7 +158,11 @@ def test_a_key_s_centre_and_gain_boxes_write_the_key_or_are_refused(studio):
     assert code == 0, err
     saved = load_figure(studio.path).chain("front_left").step_keys
     np.testing.assert_allclose(saved[0].centers, k.centers)
-    np.testing.assert_allclose(saved[2].foot_m, [0.0, 0.0, 0.040])
+    # every key as the page has it (one the drag test moved too, when it ran first on this server)
+    for in_file, in_page in zip(saved, eds.document.figure.chain("front_left").step_keys, strict=True):
+        assert (in_file.foot_m is None) == (in_page.foot_m is None)
+        if in_page.foot_m is not None:
+            np.testing.assert_allclose(in_file.foot_m, in_page.foot_m)
 
 
 def test_a_reference_position_edited_moves_the_key_handles_with_it(studio):
@@ -173,8 +178,21 @@ def test_a_reference_position_edited_moves_the_key_handles_with_it(studio):
     np.testing.assert_allclose(np.array([h.position for h in step.handles]), before, atol=1e-6)
 
 
+def front_keys_written(studio) -> None:
+    """front_left's keys written into the document (key 1 dragged 1 mm up and back), as the drag test
+    leaves them: a test that needs them does not depend on running after it (xdist splits files)."""
+    step, eds = studio.step, studio.editors
+    if eds.document.figure.chain("front_left").step_keys is None:
+        step.leg.value, step.key.value = "front_left", "1"
+        at = np.array(step.handles[0].position)
+        dragged(step.handles[0], at + [0.0, 0.0, 0.001])
+        dragged(step.handles[0], at)
+    assert eds.document.figure.chain("front_left").step_keys is not None
+
+
 def test_keys_added_and_deleted_and_the_last_two_kept(studio):
     step, eds, lines = studio.step, studio.editors, studio.lines
+    front_keys_written(studio)
     step.leg.value = "rear_left"                    # a copy of front_left: its keys inherited until written
     inherited = [k.foot_m for k in eds.document.figure.chain("rear_left").step_keys]
     step.key.value = "3"
@@ -196,6 +214,7 @@ def test_keys_added_and_deleted_and_the_last_two_kept(studio):
 
 def test_another_leg_chosen_shows_its_keys_in_its_section(studio):
     step, eds = studio.step, studio.editors
+    front_keys_written(studio)
     step.leg.value = "rear_right"           # a mirror of rear_left, a copy of front_left: its step mirrored
     chain = eds.document.figure.chain("rear_right")
     front = eds.document.figure.chain("front_left").step_keys
