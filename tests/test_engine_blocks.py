@@ -137,6 +137,32 @@ def test_a_refused_speed_keeps_the_walk_plan_and_the_frames():
         np.testing.assert_array_equal(a.step().q, b.step().q)
 
 
+#: commands the steady plan's check passes and the walk-through refuses (issue 18: a faster check keeps
+#: refusing them): (figure, keywords, frame, message). The PODA animal's longer period fails only in the
+#: body's cross-fade to the new bounce, over 8 s into the change: the walk-through must reach that far.
+WALKED_REFUSALS = [
+    ("servo_quadruped", dict(speed=0.0747), r"leg rear_right: 0\.\d mm out of reach 1\.63 s into the change"),
+    ("servo_quadruped", dict(turn_rate_dps=20.0), r"leg front_right: 0\.\d mm out of reach 2\.27 s into the change"),
+    ("poda_quadruped", dict(period=1.6), r"leg front_left: 2\.\d mm out of reach 8\.69 s into the change"),
+]
+
+
+@pytest.mark.parametrize("name,command,message", WALKED_REFUSALS,
+                         ids=[f"{c[0]}-{next(iter(c[1]))}" for c in WALKED_REFUSALS])
+def test_a_command_the_walk_through_refuses_is_refused_with_its_message_and_changes_nothing(name, command, message):
+    from poda_hw.errors import UnreachableError
+    fig = load_figure(name)
+    a, b = Engine(fig), Engine(fig)
+    for _ in range(70):
+        a.step(), b.step()
+    plan = a.plan
+    with pytest.raises(UnreachableError, match=message + ".*the feet planted for the walk so far cannot follow it"):
+        a.command(**command)
+    assert a.plan is plan
+    for _ in range(80):
+        np.testing.assert_array_equal(a.step().q, b.step().q)
+
+
 #: (figure, commands: (frame, keywords)): the second lands inside the first's kept walk-through
 KEPT = [("poda_quadruped", [(70, dict(turn_rate_dps=8.0)), (110, dict(speed=0.29))]),
         ("servo_quadruped", [(40, dict(speed=0.05)), (100, dict(period=2.2))])]

@@ -63,3 +63,21 @@ def test_the_copy_shares_the_figure_and_tables_not_the_state():
     assert snap.body.kernels is live.body.kernels
     assert snap.schedule is not live.schedule and snap.footholds is not live.footholds
     assert snap.q is not live.q and np.array_equal(snap.q, live.q)
+
+
+def test_the_copy_shares_the_values_no_frame_changes_and_they_are_read_only():
+    """The legs' cycles, states, changes and the block computed ahead are never changed once made: a
+    copy (the trial before every command) shares them instead of rebuilding hundreds of objects; their
+    arrays are read-only, so sharing cannot leak a write from one engine to the other."""
+    live = Engine(load_figure("insect14"))
+    frames(live, 70)                                 # mid-block: a block and its changes are held
+    snap = copy.deepcopy(live)
+    assert snap._block is live._block and snap._block.changes
+    assert all(a is b for a, b in zip(snap.footholds.states, live.footholds.states))
+    assert snap.schedule._cycles[0][-1] is live.schedule._cycles[0][-1]
+    assert snap.footholds.states is not live.footholds.states and snap.schedule._cycles is not live.schedule._cycles
+    for s in live.footholds.states:
+        arrays = [s.foot_w] if hasattr(s, "foot_w") else [s.foothold_w, s.transfer.A, s.transfer.B]
+        for a in arrays:
+            with pytest.raises(ValueError, match="read-only"):
+                a[0] = 0.0

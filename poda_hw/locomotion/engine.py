@@ -30,6 +30,7 @@ import numpy as np
 
 from ..compiled import body_kernels
 from ..compiled.leg_kernels import LegSolver
+from ..compiled.sharing import Immutable
 from ..config.bounds import MAX_RATE_HZ, MIN_FRAMES_PER_PERIOD, MIN_RATE_HZ
 from ..config.tomlpos import key_lines
 from ..errors import PodaError, UnreachableError
@@ -114,10 +115,11 @@ class Event:
 
 
 @dataclass(frozen=True)
-class _Block:
+class _Block(Immutable):
     """Frames k0 … k0 + n − 1 computed ahead, all read-only: body (n, 4, 4), q (n, N), feet (n, L, 3)
     in the world, support and residual (n, L), connector residuals {name: (n,)}, events by frame in
-    the block, and the legs' changes made for it, so a live command can undo those from its frame on."""
+    the block, and the legs' changes made for it, so a live command can undo those from its frame on.
+    Never changed once made: the engine's copies share it."""
 
     k0: int
     body: np.ndarray

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..compiled.body_kernels import EPS_S
+from ..compiled.sharing import Immutable
 from ..figure.model import Figure
 from ..limb.ik import axis_angle
 from .bend import ConnectorBend
@@ -25,14 +26,18 @@ from .step import Step, Transfer, transfers_at
 
 
 @dataclass(frozen=True)
-class Planted:
-    """A supporting leg: its foot stays at `foot_w` (3,) in the world (eq. 10)."""
+class Planted(Immutable):
+    """A supporting leg: its foot stays at `foot_w` (3,) in the world (eq. 10). Read-only: the legs'
+    states are shared by the engine's copies (as its changes are)."""
 
     foot_w: np.ndarray
 
+    def __post_init__(self) -> None:
+        self.foot_w.setflags(write=False)
+
 
 @dataclass(frozen=True)
-class Swinging:
+class Swinging(Immutable):
     """A leg in transfer: its foot follows `transfer` from lift-off frame `k_lift` to touchdown frame
     `k_touch`, toward `foothold_w` (3,), the world foothold planned at lift-off (eq. 11)."""
 
@@ -41,12 +46,15 @@ class Swinging:
     k_touch: int
     foothold_w: np.ndarray
 
+    def __post_init__(self) -> None:
+        self.foothold_w.setflags(write=False)
+
 
 LegState = Planted | Swinging
 
 
 @dataclass(frozen=True)
-class LegChange:
+class LegChange(Immutable):
     """Leg `leg` touched down or lifted off at frame `k`; `before` its state until then."""
 
     k: int

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..compiled import body_kernels as bk
 from ..compiled.body_kernels import EPS_S
+from ..compiled.sharing import Immutable
 from .gait import Gait
 
 #: the most a leg's fall is lengthened per cycle while it shifts phase (of a period)
@@ -39,8 +40,8 @@ SHIFT_CYCLES = 8
 
 
 @dataclass(frozen=True)
-class Cycle:
-    """One leg's cycle (s): mid-stance, lift-off, touchdown, next mid-stance."""
+class Cycle(Immutable):
+    """One leg's cycle (s): mid-stance, lift-off, touchdown, next mid-stance (never changed: copies share it)."""
 
     t_mid: float
     t_lift: float

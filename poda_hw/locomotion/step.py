@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled.sharing import Immutable
 from ..limb.ik import solve_ik
 from ..limb.kinematics import Chain
 from .gaitwalk import DEFAULT_LIFT
@@ -140,16 +141,20 @@ class Step:
         return Transfer(self, A, B, tangent(V0), tangent(V1))
 
 
-@dataclass
-class Transfer:
+@dataclass(frozen=True)
+class Transfer(Immutable):
     """One leg's transfer in flight: `at(φ)` for φ ∈ [0, 1] gives the horizontal foot position (2,) in
-    the section frame, the world height (m) and the progress λ."""
+    the section frame, the world height (m) and the progress λ. Read-only, its step too: copies share it."""
 
     step: Step
     A: np.ndarray
     B: np.ndarray
     M0: np.ndarray
     M1: np.ndarray
+
+    def __post_init__(self) -> None:
+        for a in (self.A, self.B, self.M0, self.M1):
+            a.setflags(write=False)
 
     def at(self, phi: float) -> tuple[np.ndarray, float, float]:
         H, height, lam = transfers_at([self], [np.array([phi], dtype=float)])
