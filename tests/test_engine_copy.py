@@ -75,7 +75,8 @@ def test_the_copy_shares_the_values_no_frame_changes_and_they_are_read_only():
     assert snap._block is live._block and snap._block.changes
     assert all(a is b for a, b in zip(snap.footholds.states, live.footholds.states))
     assert snap.schedule._cycles[0][-1] is live.schedule._cycles[0][-1]
-    assert snap.footholds.states is not live.footholds.states and snap.schedule._cycles is not live.schedule._cycles
+    assert snap.footholds.states is not live.footholds.states
+    assert all(a is not b for a, b in zip(snap.schedule._cycles, live.schedule._cycles))   # each leg's list its own
     for s in live.footholds.states:
         arrays = [s.foot_w] if hasattr(s, "foot_w") else [s.foothold_w, s.transfer.A, s.transfer.B]
         for a in arrays:

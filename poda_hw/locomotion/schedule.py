@@ -22,6 +22,7 @@ switch anchors the new gait's phases.
 from __future__ import annotations
 
 import bisect
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,16 @@ class Schedule:
         self._forgot = -np.inf                       # the time of the last forget_before that dropped
         for i in range(L):
             self._append(i, self._regular(gait, _first_mid(gait, i, anchor)))
+
+    def __deepcopy__(self, memo: dict) -> Schedule:
+        """A copy whose per-leg lists are its own: their items (cycles, times, gaits, a pending change's
+        (gait, time, anchor)) are never changed once made, nor is the kept window's arrays — shared."""
+        new = copy.copy(self)
+        memo[id(self)] = new
+        new._cycles, new._starts = [list(c) for c in self._cycles], [list(s) for s in self._starts]
+        new._gait, new._pending, new._anchor = list(self._gait), list(self._pending), list(self._anchor)
+        new._min_fall, new._hold_from = list(self._min_fall), list(self._hold_from)
+        return new
 
     # -- construction ------------------------------------------------------------------------
     @staticmethod
