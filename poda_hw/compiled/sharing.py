@@ -24,20 +24,6 @@ class SharesTables:
         return new
 
 
-class Immutable:
-    """Mixin for a value never changed once made (a frozen dataclass whose arrays are read-only): a copy,
-    deep or not, is the value itself. The engine's trial copies before a command hold hundreds of them
-    (the legs' cycles, states and changes, the block computed ahead)."""
-
-    __slots__ = ()
-
-    def __copy__(self) -> Any:
-        return self
-
-    def __deepcopy__(self, memo: dict) -> Any:
-        return self
-
-
 class Kernels(types.SimpleNamespace):
     """A back end's kernels by name (functions or numba dispatchers) and its `name`: copies share it."""
 

@@ -30,7 +30,6 @@ import numpy as np
 
 from ..compiled import body_kernels
 from ..compiled.leg_kernels import LegSolver
-from ..compiled.sharing import Immutable
 from ..config.bounds import MAX_RATE_HZ, MIN_FRAMES_PER_PERIOD, MIN_RATE_HZ
 from ..config.tomlpos import key_lines
 from ..errors import PodaError, UnreachableError
@@ -54,6 +53,7 @@ from .stance import StanceBody, braking_limit
 from .steer import Steer
 from .step import Step, default_keys
 from .sway import Sway, check_reach
+from .values import Immutable
 
 #: IK per frame: at most this many resolved-rate steps, stopping below the tolerance (m)
 IK_STEPS_PER_FRAME = 4

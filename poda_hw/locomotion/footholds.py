@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..compiled.body_kernels import EPS_S
-from ..compiled.sharing import Immutable
 from ..figure.model import Figure
 from ..limb.ik import axis_angle
 from .bend import ConnectorBend
@@ -23,6 +22,7 @@ from .body import BodyModel
 from .centred import CentredFootholds
 from .schedule import Schedule
 from .step import Step, Transfer, transfers_at
+from .values import Immutable
 
 
 @dataclass(frozen=True)

@@ -29,8 +29,8 @@ import numpy as np
 
 from ..compiled import body_kernels as bk
 from ..compiled.body_kernels import EPS_S
-from ..compiled.sharing import Immutable
 from .gait import Gait
+from .values import Immutable
 
 #: the most a leg's fall is lengthened per cycle while it shifts phase (of a period)
 MAX_SHIFT = 0.25

@@ -25,11 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..compiled.sharing import Immutable
 from ..limb.ik import solve_ik
 from ..limb.kinematics import Chain
 from .gaitwalk import DEFAULT_LIFT
 from .spline import ArcLength, Spline
+from .values import Immutable
 
 _SAMPLES = 257
 
