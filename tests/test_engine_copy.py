@@ -69,7 +69,7 @@ def test_the_copy_shares_the_values_no_frame_changes_and_they_are_read_only():
     """The legs' cycles, states, changes and the block computed ahead are never changed once made: a
     copy (the trial before every command) shares them instead of rebuilding hundreds of objects; their
     arrays are read-only, so sharing cannot leak a write from one engine to the other."""
-    live = Engine(load_figure("insect14"))
+    live = Engine(load_figure("hexapod"))
     frames(live, 70)                                 # mid-block: a block and its changes are held
     snap = copy.deepcopy(live)
     assert snap._block is live._block and snap._block.changes
