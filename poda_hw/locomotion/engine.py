@@ -53,6 +53,7 @@ from .stance import StanceBody, braking_limit
 from .steer import Steer
 from .step import Step, default_keys
 from .sway import Sway, check_reach
+from .values import Immutable
 
 #: IK per frame: at most this many resolved-rate steps, stopping below the tolerance (m)
 IK_STEPS_PER_FRAME = 4
@@ -114,10 +115,11 @@ class Event:
 
 
 @dataclass(frozen=True)
-class _Block:
+class _Block(Immutable):
     """Frames k0 … k0 + n − 1 computed ahead, all read-only: body (n, 4, 4), q (n, N), feet (n, L, 3)
     in the world, support and residual (n, L), connector residuals {name: (n,)}, events by frame in
-    the block, and the legs' changes made for it, so a live command can undo those from its frame on."""
+    the block, and the legs' changes made for it, so a live command can undo those from its frame on.
+    Never changed once made: the engine's copies share it."""
 
     k0: int
     body: np.ndarray

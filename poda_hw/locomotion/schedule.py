@@ -22,6 +22,7 @@ switch anchors the new gait's phases.
 from __future__ import annotations
 
 import bisect
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,7 @@ import numpy as np
 from ..compiled import body_kernels as bk
 from ..compiled.body_kernels import EPS_S
 from .gait import Gait
+from .values import Immutable
 
 #: the most a leg's fall is lengthened per cycle while it shifts phase (of a period)
 MAX_SHIFT = 0.25
@@ -39,8 +41,8 @@ SHIFT_CYCLES = 8
 
 
 @dataclass(frozen=True)
-class Cycle:
-    """One leg's cycle (s): mid-stance, lift-off, touchdown, next mid-stance."""
+class Cycle(Immutable):
+    """One leg's cycle (s): mid-stance, lift-off, touchdown, next mid-stance (never changed: copies share it)."""
 
     t_mid: float
     t_lift: float
@@ -96,6 +98,16 @@ class Schedule:
         self._forgot = -np.inf                       # the time of the last forget_before that dropped
         for i in range(L):
             self._append(i, self._regular(gait, _first_mid(gait, i, anchor)))
+
+    def __deepcopy__(self, memo: dict) -> Schedule:
+        """A copy whose per-leg lists are its own: their items (cycles, times, gaits, a pending change's
+        (gait, time, anchor)) are never changed once made, nor is the kept window's arrays — shared."""
+        new = copy.copy(self)
+        memo[id(self)] = new
+        new._cycles, new._starts = [list(c) for c in self._cycles], [list(s) for s in self._starts]
+        new._gait, new._pending, new._anchor = list(self._gait), list(self._pending), list(self._anchor)
+        new._min_fall, new._hold_from = list(self._min_fall), list(self._hold_from)
+        return new
 
     # -- construction ------------------------------------------------------------------------
     @staticmethod
