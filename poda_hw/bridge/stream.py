@@ -178,15 +178,20 @@ class StreamResult:
     close_faults: list[BusFault] = field(default_factory=list)
 
 
-def sleep_until(deadline: float, stop: Callable[[], bool] = lambda: False) -> bool:
+def sleep_until(deadline: float, stop: Callable[[], bool] = lambda: False,
+                woken: threading.Event | None = None) -> bool:
     """Sleep to an absolute perf_counter deadline, in steps of at most `POLL_S`; False as soon as
     `stop()` holds (checked before each step: a signal's handler only sets a flag, and the sleep it
-    interrupts resumes), True at the deadline."""
+    interrupts resumes), True at the deadline. `woken`: an event whose setting ends the step at once
+    (the sleep a wait on it: another thread's E-STOP is seen now, not at the step's end)."""
     while not stop():
         dt = deadline - time.perf_counter()
         if dt <= 0:
             return True
-        time.sleep(min(dt, POLL_S))
+        if woken is None:
+            time.sleep(min(dt, POLL_S))
+        else:
+            woken.wait(min(dt, POLL_S))
     return False
 
 
@@ -220,6 +225,10 @@ class Stream:
         self._opened: list[Driver] = []
         self._workers: list[BusWorker] = []
         self._closed = False
+        # each bus's transactions, one at a time: its worker's, the E-STOP's torque off, the close's
+        self._bus_locks = [threading.Lock() for _ in rig.buses]
+        self._cut = threading.Event()             # E-STOP: nothing more goes to any bus but torque off
+        self._estop: BaseException | None = None  # what the run raises once cut
         self._stop: SafeStop | None = None
         self._last_health_check = -1e9
         self._health_due = [False] * len(rig.buses)
@@ -291,11 +300,49 @@ class Stream:
             for w in self._workers:
                 w.thread.join(timeout=max(0.0, end - time.perf_counter()))
             if torque_off:
-                for b, drv in zip(self.rig.buses, self.drivers):
+                for b, drv, lock in zip(self.rig.buses, self.drivers, self._bus_locks):
                     if drv in self._opened:
-                        out.extend(self._close_driver(b.name, drv))
+                        with lock:
+                            out.extend(self._close_driver(b.name, drv))
             atexit.unregister(self._atexit)
         return out
+
+    def estop(self, error: BaseException) -> list[BusFault]:
+        """E-STOP, from any thread: from now on no goal goes to any bus, torque goes off on every bus
+        here and now (in the caller's thread, each bus's transaction in flight finished first: its
+        lock), and the run raises `error` (its clock's wait woken: at once). The run's end then closes
+        the stream as any (torque off again, confirmed, and the ports closed). Never raises; the faults
+        met turning torque off (the close tries again). Idempotent; after the close, nothing."""
+        if self._estop is None:
+            self._estop = error
+        self._cut.set()
+        faults: list[BusFault] = []
+        for b, drv, lock in zip(self.rig.buses, self.drivers, self._bus_locks):
+            with lock:
+                if self._closed or drv not in self._opened:
+                    continue
+                try:
+                    drv.torque(False)
+                except BusFault as f:
+                    faults.append(f)
+                except Exception as e:  # a driver bug must not keep the other buses' servos on
+                    faults.append(BusFault(b.name, None, "port", None, 0, f"driver failed turning torque off: {e!r}"))
+        return faults
+
+    def _cut_now(self) -> None:
+        """Raise the E-STOP's error once the stream was cut (`estop`)."""
+        if self._cut.is_set():
+            assert self._estop is not None
+            raise self._estop
+
+    def _guarded(self, b: int, fn: Callable[[], T]) -> Callable[[], T]:
+        """`fn` (a set-up write of the run: the start goal, torque on) under bus `b`'s lock, refused
+        once cut: an E-STOP during the set-up is never followed by torque on."""
+        def guarded() -> T:
+            with self._bus_locks[b]:
+                self._cut_now()
+                return fn()
+        return guarded
 
     def _close_driver(self, bus: str, drv: Driver) -> list[BusFault]:
         """`drv.close()` (torque off, retried by the driver); a driver that raises has every servo of
@@ -332,12 +379,12 @@ class Stream:
         # thread not yet under SCHED_FIFO could be starved past it before the first frame
         scheduling = realtime(o.realtime_priority)
         try:
-            for drv, p in zip(self.drivers, present):
-                self._setup(partial(drv.write_goal, p), "writing the start goal")  # torque on holds still
-            for drv in self.drivers:
-                self._setup(partial(drv.torque, True), "turning torque on")
-            self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority)
-                             for b, d in zip(self.rig.buses, self.drivers)]
+            for b, (drv, p) in enumerate(zip(self.drivers, present)):   # torque on holds still
+                self._setup(self._guarded(b, partial(drv.write_goal, p)), "writing the start goal")
+            for b, drv in enumerate(self.drivers):
+                self._setup(self._guarded(b, partial(drv.torque, True)), "turning torque on")
+            self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority, lock, self._cut)
+                             for b, d, lock in zip(self.rig.buses, self.drivers, self._bus_locks)]
             for w in self._workers:
                 w.thread.start()
             self._t0 = time.perf_counter() + self.period_s
@@ -433,7 +480,8 @@ class Stream:
         deadline = self._t0 + slot * self.period_s
         for drv, sl in zip(self.drivers, self._slices):  # the packets built in the slack, not at the slot
             drv.prepare_goal(command.goal[sl])
-        if not sleep_until(deadline, lambda: signals.signum is not None):
+        if not sleep_until(deadline, lambda: signals.signum is not None or self._cut.is_set(), self._cut):
+            self._cut_now()
             return False
         self._drain()
         if self._stop:
@@ -457,11 +505,13 @@ class Stream:
             self._health_due[b] = False
         for w in self._workers:
             if not self._wait(w.wait_written, signals):
+                self._cut_now()
                 if signals.signum is not None:
                     return False
                 self._stop = SafeStop(f"bus '{w.name}': the driver did not finish a write within "
                                       f"{o.hang_s:g} s (frame {index})")
                 return False
+        self._cut_now()          # cut meanwhile: what the workers had not begun was not sent
         self.safety.commit(command)
         self.telemetry.sent(goal)
         sent = max(w.sent_at for w in self._workers)

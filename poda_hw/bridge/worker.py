@@ -83,11 +83,17 @@ WorkerResult = Failed | Present | HealthRead | BusOk | Crashed
 
 class BusWorker:
     """One bus's thread: write the goal, then read feedback (and health), retrying within the budget.
-    Everything it learns goes to `results` (a deque the clock thread drains)."""
+    Everything it learns goes to `results` (a deque the clock thread drains). Each transaction holds
+    `lock` (the bus's: the stream's E-STOP takes it to turn torque off from another thread) and is
+    not begun once `cut` is set (an E-STOP: nothing more goes to the bus; the job ends as written,
+    with nothing read)."""
 
-    def __init__(self, name: str, driver: Driver, retries: int, priority: int = 0):
+    def __init__(self, name: str, driver: Driver, retries: int, priority: int = 0,
+                 lock: threading.Lock | None = None, cut: threading.Event | None = None):
         self.name, self.driver, self.retries = name, driver, int(retries)
         self.priority = int(priority)
+        self.lock = lock or threading.Lock()
+        self.cut = cut or threading.Event()
         self.results: collections.deque[WorkerResult] = collections.deque()
         self._go = threading.Event()
         self._written = threading.Event()
@@ -105,9 +111,14 @@ class BusWorker:
         return self._written.wait(timeout_s)
 
     def _attempt(self, job: Job, fn: Callable[[], T]) -> T | None:
+        """`fn()`, retried on transient faults within the job's budget (each failure in `results`);
+        None when it failed for good or the bus was cut (E-STOP) before it."""
         for attempt in range(self.retries + 1):
             try:
-                return fn()
+                with self.lock:
+                    if self.cut.is_set():
+                        return None
+                    return fn()
             except BusFault as f:
                 final = (f.kind not in TRANSIENT or attempt == self.retries
                          or time.perf_counter() > job.budget_end)

@@ -22,6 +22,7 @@ from ..drivers.base import BusFault
 from ..drivers.registry import load_driver
 from ..errors import PodaError
 from ..files import check_output
+from ..live.inbox import Inbox
 from ..live.performer import EStop, snapshot
 from ..locomotion.engine import Engine
 from ._drivers import make_drivers, port_overrides
@@ -186,7 +187,7 @@ def torque_after(close_faults: list[BusFault], hold: bool) -> str:
 
 def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None, signals: Signals,
                live: Callable[[], str] | None = None, telemetry: Telemetry | None = None,
-               emulated: dict | None = None) -> int:
+               emulated: dict | None = None, inbox: Inbox | None = None) -> int:
     """Stream `frames` to the rig's servos; print the summary; save the recording to --record (every
     exit path once a frame was sent: a run that sent nothing leaves an existing file as it was).
     The one shutdown path: whatever ends the stream (its end, a fault, a signal, an e-stop, an
@@ -195,7 +196,9 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
     of `poda drive`) exits as that signal. `live()`: the start of the status line; `telemetry`: where
     the stream keeps what it learns of each servo (the studio's servo panel); `emulated`: the emulated
     buses of --port emulated to serve the rig with (`make_drivers`), kept open for the caller (the studio
-    arms again on the same servos after an E-STOP) — without it they are made here and closed."""
+    arms again on the same servos after an E-STOP) — without it they are made here and closed. `inbox`:
+    the live inputs' (poda_hw.live.inbox), whose `estop` cuts torque through the stream at once, in the
+    input's own thread (`Stream.estop`), not when the frame loop next takes the inbox."""
     check_realtime(args.realtime)
     show, hz = _status_printer(live)
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
@@ -210,6 +213,8 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
     hold = False
     close_faults: list[BusFault] = []
     saved = None
+    if inbox is not None:
+        inbox.on_estop = lambda source: stream.estop(EStop(source))
     try:
         try:
             stream.open()
@@ -228,6 +233,8 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
                                          message=f"a controlled stop on {name}")
     finally:
         with shielded():
+            if inbox is not None:
+                inbox.on_estop = None
             hold = rig.on_fault == "hold" and result is not None and result.reason == "fault"
             close_faults = stream.close(torque_off=not hold)
             for em in () if keep else emulated.values():

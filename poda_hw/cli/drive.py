@@ -175,7 +175,7 @@ def perform(drive: Drive, args, signals: Signals,
         if drive.rig is not None:
             with twin_ports(drive.rig, args):
                 return stream_run(drive.rig, frames, args, drive.engine.rate_hz, drive.recorder, signals,
-                                  live=drive.status, **stream)
+                                  live=drive.status, inbox=drive.inbox, **stream)
         return run_engine(frames, drive.engine.rate_hz, drive.recorder, signals, drive.status, args,
                           EngineTwin(drive.engine.figure, drive.engine.dt) if args.twin else None)
 

@@ -3,6 +3,10 @@
 Inputs `put` valid commands and `reject` what they could not turn into one (a malformed OSC message,
 an unmapped key): rejections are counted by source and the latest few kept with their reason, and
 never reach the engine. The frame loop `take`s what arrived, in order, once per frame.
+
+An `estop` does not wait for the frame loop: `on_estop(source)`, when set (by the stream running:
+`Stream.estop`, torque off at once), is called by `put` in the putting thread before the command is
+left for the loop (which ends the run on it as well).
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from .commands import Command
@@ -40,8 +45,13 @@ class Inbox:
         self.rejected_counts: collections.Counter[str] = collections.Counter()
         self.dropped = 0
         self.received = 0
+        #: called with the source of each `estop` put, in the putting thread (None: nothing is)
+        self.on_estop: Callable[[str], object] | None = None
 
     def put(self, command: Command, source: str) -> None:
+        on_estop = self.on_estop
+        if command.kind == "estop" and on_estop is not None:
+            on_estop(source)
         with self._lock:
             if len(self._waiting) >= MAX_WAITING:
                 self._waiting.popleft()
