@@ -2,10 +2,12 @@
 putting thread (`Inbox.on_estop` → `Stream.estop`), not when the frame loop next takes the inbox — so
 a frame loop busy computing (or waiting for its slot) does not delay it; the run then ends raising the
 E-STOP, nothing sent after it, torque off and confirmed at the close. On the emulated Dynamixel bus,
-in process."""
+in process. The studio's E-STOP button puts it from viser's event loop itself (no hop to its thread
+pool)."""
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from dataclasses import dataclass
@@ -123,3 +125,27 @@ def test_an_inbox_without_on_estop_keeps_the_e_stop_for_the_frame_loop_alone():
     assert not called and [a.command.kind for a in inbox.take()] == ["estop", "stop"]
     inbox.put(Command.make("estop"), "keyboard")
     assert called == ["keyboard"] and [a.command.kind for a in inbox.take()] == ["estop"]
+
+
+def test_the_studio_s_e_stop_is_put_from_viser_s_event_loop_itself():
+    viser = pytest.importorskip("viser")
+    from poda_hw.studio.panels import Panels
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        inbox, seen = Inbox(), []
+
+        def cut(source: str) -> None:
+            try:
+                seen.append((source, asyncio.get_running_loop()))
+            except RuntimeError:           # no event loop in this thread: viser's pool, or the caller's
+                seen.append((source, None))
+        inbox.on_estop = cut
+        p = Panels(server, inbox, gaits=["walk"], postures=[], speed_mps=0.03, period_s=1.2, duty=0.75)
+        p.estop.value = True               # a click (the page's is awaited by the loop as it takes it)
+        end = time.monotonic() + 10
+        while not seen and time.monotonic() < end:
+            time.sleep(0.01)
+        assert len(seen) == 1 and seen[0][0] == "studio" and seen[0][1] is not None, seen
+        assert [a.command.kind for a in inbox.take()] == ["estop"]
+    finally:
+        server.stop()

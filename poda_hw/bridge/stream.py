@@ -40,6 +40,12 @@ start's target before torque goes on; every wait of the clock thread polls the s
 every `POLL_S`; `close()` is shielded from signals and retries torque off (the driver's), naming the
 servos it could not reach.
 
+E-STOP (`estop(error)`, from any thread: an input's, through the inbox): torque off at once in the
+caller's thread, not at the clock thread's next step. Each bus's transactions are one at a time under
+its lock (its worker's, the E-STOP's, the close's), so the E-STOP waits only for the transaction in
+flight; once cut, no worker begins another and torque on is refused, so nothing is sent after it. The
+clock thread's wait is woken and the run raises `error`; its close turns torque off again, confirmed.
+
 Faults: a failed transaction is retried while the frame's budget lasts (`retries`, and only before the
 next slot is due); every failure is counted (`FaultLog`); a persistent or serious one ends the run
 with a `SafeStop` message (poda_hw.bridge.faults). A present position more than `track_ticks` from the goal
@@ -55,6 +61,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 from typing import TYPE_CHECKING, Protocol, TypeVar
@@ -300,12 +307,23 @@ class Stream:
             for w in self._workers:
                 w.thread.join(timeout=max(0.0, end - time.perf_counter()))
             if torque_off:
-                for b, drv, lock in zip(self.rig.buses, self.drivers, self._bus_locks):
+                for b, drv in enumerate(self.drivers):
                     if drv in self._opened:
-                        with lock:
-                            out.extend(self._close_driver(b.name, drv))
+                        with self._bus(b):
+                            out.extend(self._close_driver(self.rig.buses[b].name, drv))
             atexit.unregister(self._atexit)
         return out
+
+    @contextmanager
+    def _bus(self, b: int) -> Iterator[None]:
+        """Bus `b` to oneself (its lock), waited for at most `hang_s`: past that its worker is hung in
+        a transaction, and torque off is tried regardless (as a close always did)."""
+        got = self._bus_locks[b].acquire(timeout=self.options.hang_s)
+        try:
+            yield
+        finally:
+            if got:
+                self._bus_locks[b].release()
 
     def estop(self, error: BaseException) -> list[BusFault]:
         """E-STOP, from any thread: from now on no goal goes to any bus, torque goes off on every bus
@@ -317,8 +335,8 @@ class Stream:
             self._estop = error
         self._cut.set()
         faults: list[BusFault] = []
-        for b, drv, lock in zip(self.rig.buses, self.drivers, self._bus_locks):
-            with lock:
+        for b, drv in enumerate(self.drivers):
+            with self._bus(b):
                 if self._closed or drv not in self._opened:
                     continue
                 try:
@@ -326,7 +344,8 @@ class Stream:
                 except BusFault as f:
                     faults.append(f)
                 except Exception as e:  # a driver bug must not keep the other buses' servos on
-                    faults.append(BusFault(b.name, None, "port", None, 0, f"driver failed turning torque off: {e!r}"))
+                    faults.append(BusFault(self.rig.buses[b].name, None, "port", None, 0,
+                                           f"driver failed turning torque off: {e!r}"))
         return faults
 
     def _cut_now(self) -> None:
@@ -580,6 +599,7 @@ class Stream:
                             self.log.lateness)
 
     def _finish(self, reason: str, signals: Signals) -> StreamResult:
+        self._cut_now()
         if reason == "fault":
             return self._result("fault", str(self._stop), EXIT_FAULT)
         if signals.signum is not None:

@@ -46,7 +46,7 @@ class Panels:
         self._last: dict[str, Any] = {}         # each control's value last sent, by label
         gui = server.gui
         self.estop = gui.add_button("E-STOP", color="red")
-        self.estop.on_click(self._click("estop"))
+        self.estop.on_click(self.estop_clicked)
         self.message = gui.add_markdown("ready")
         self.status = gui.add_markdown("")
         with gui.add_folder("Drive"):
@@ -84,7 +84,10 @@ class Panels:
     def _key(self, label: str, hotkey: Any, action: str) -> Any:
         """A command-palette entry with its hotkey doing `action` (drivepad.KEYS)."""
         handle = self.server.gui.add_command(label, hotkey=hotkey)
-        handle.on_trigger(lambda _: self.key(action))
+        if action == "estop":              # as the button: in viser's event loop
+            handle.on_trigger(self.estop_clicked)
+        else:
+            handle.on_trigger(lambda _: self.key(action))
         return handle
 
     def key(self, action: str) -> None:
@@ -121,6 +124,13 @@ class Panels:
             return
         _set(self.pad, pad_value(self.speed.value, self.turn.value))
         self.pad_view.content = pad_html(self.speed.max, MAX_TURN_DPS, self.speed.value, self.turn.value)
+
+    async def estop_clicked(self, _: Any) -> None:
+        """E-STOP clicked: run in viser's event loop itself, as the click's message is taken (a plain
+        callback waits for a thread of viser's pool: under load that hop alone took up to 100 ms); the
+        `estop` put in the inbox turns torque off here, through the running stream (`Inbox.on_estop`),
+        holding the loop only for the torque-off writes."""
+        self.send("estop")
 
     def _click(self, kind: str, named: bool = False) -> Callable[[Any], None]:
         """A click's callback: send `kind` (with the button's name, for a group)."""
