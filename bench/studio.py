@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .browser import Browser
 from .studio_trace import Trace, breakdown
 
-CHROMIUM = "/usr/bin/chromium"
 #: the tests' browser, its page composited in software: SwiftShader's GL compositing cost the page
 #: ~25 ms a frame even with nothing drawn (an empty page 43 frames/s, 60 without; docs/studio.md)
 ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -69,6 +69,9 @@ _DRAWN_RATE = ("s => new Promise(done => { const info = window.__viserTestpoints
                " if (performance.now() - t0 < s * 1000) requestAnimationFrame(f); else { const dt ="
                " (performance.now() - t0) / 1000; done([n / dt, (info.frame - f0) / dt]); } }"
                " requestAnimationFrame(f); })")
+#: the page notes each key pressed (Date.now(), ms: the system clock, as time.time())
+_STAMP_KEYS = ("() => document.addEventListener('keydown', () => { window.podaPressedMs = Date.now(); },"
+               " {capture: true})")
 
 
 def _cpu_s(pids: list[int]) -> float:
@@ -83,29 +86,11 @@ def _cpu_s(pids: list[int]) -> float:
     return total / os.sysconf("SC_CLK_TCK")
 
 
-def _descendants(root: int) -> list[int]:
-    """The processes under `root` (the browser Playwright started, its renderer and GPU processes)."""
-    children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            children.setdefault(parent, []).append(int(entry.name))
-    out, todo = [], list(children.get(root, []))
-    while todo:
-        pid = todo.pop()
-        out.append(pid)
-        todo += children.get(pid, [])
-    return out
-
-
 def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: int, window_s: float,
             dpr: float | None, ended: threading.Event, niced: bool = False) -> None:
-    """The page's side (a thread: the CLI keeps the main thread for its signals); `niced`: the browser
-    under nice 10."""
-    from playwright.sync_api import sync_playwright
+    """The page's side (a thread: the CLI keeps the main thread for its signals), the browser driven in
+    a process of its own (bench/browser.py: Playwright's client not in the studio's process, nor its
+    GIL); `niced`: the browser under nice 10."""
     t_end = time.monotonic() + 300
     while not studios and time.monotonic() < t_end:
         time.sleep(0.1)
@@ -113,27 +98,22 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
     while not drawn and time.monotonic() < t_end:   # the browser's start-up not at the stream's (a rig's watchdog)
         time.sleep(0.1)
     time.sleep(1.0)
-    with sync_playwright() as pw, tempfile.TemporaryDirectory() as tmp:
-        executable = CHROMIUM
-        if niced:      # a rig's stream beside it: the browser's start-up starved the frame source a second
-            executable = os.path.join(tmp, "chromium")
-            Path(executable).write_text(f'#!/bin/sh\nexec nice -n 10 {CHROMIUM} "$@"\n')
-            os.chmod(executable, 0o755)
-        browser = pw.chromium.launch(executable_path=executable, args=ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1100, "height": 640})
+    # niced: a rig's stream beside it (the browser's start-up starved the frame source a second)
+    try:
+        with Browser(ARGS, (1100, 640), nice=10 if niced else 0) as page:
             seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
             page.goto(studio.url + ("" if dpr is None else ("&" if "?" in studio.url else "?") + f"fixedDpr={dpr}"))
-            page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
+            page.wait_button("E-STOP", 120_000)
             page.wait_for_timeout(4000)                       # its shaders compiled
             seen["t_measured"] = time.time()
-            pids = _descendants(os.getpid())
+            pids = page.browser_pids()
             n0, t0, c0 = studio.view.frames_drawn, time.perf_counter(), _cpu_s(pids)
             seen["page_fps"], seen["drawn_fps"] = page.evaluate(_DRAWN_RATE, window_s)
             elapsed_s = time.perf_counter() - t0
             seen["view_fps"] = (studio.view.frames_drawn - n0) / elapsed_s
             seen["cpu_ms_per_drawn"] = (_cpu_s(pids) - c0) / max(seen["drawn_fps"] * elapsed_s, 1) * 1e3
-            page.mouse.click(300, 320)                         # the focus on the view, out of any field
+            page.mouse_click(300, 320)                         # the focus on the view, out of any field
+            page.evaluate(_STAMP_KEYS)
             # a scene node of no size below the ground, moved as the view moves its meshes (one atomic
             # message, flushed): seen moved by the page's three.js object after the frame that drew it
             node = studio.server.scene.add_frame("/bench/delivery", show_axes=False, position=(0.0, 0.0, -1.0))
@@ -142,17 +122,16 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                 marker = f"bench delivery {i}"
                 t_said = time.time()
                 studio.say(marker)
-                t_seen = page.wait_for_function("s => document.body.innerText.includes(s) && Date.now()", arg=marker,
-                                                polling="raf", timeout=60_000).json_value() / 1000.0
+                t_seen = page.wait_for_function("s => document.body.innerText.includes(s) && Date.now()",
+                                                marker) / 1000.0
                 page.wait_for_timeout(200)
                 t_moved = time.time()
                 with studio.server.atomic():
                     node.position = (float(i + 1), 0.0, -1.0)
-                t_shown = page.wait_for_function(_MOVED, arg=i + 1, polling="raf",
-                                                 timeout=60_000).json_value() / 1000.0
+                t_shown = page.wait_for_function(_MOVED, i + 1) / 1000.0
                 n_before = len(commands)
-                t_press = time.time()
-                page.keyboard.press("ArrowUp" if i % 2 == 0 else "ArrowDown")
+                page.press("ArrowUp" if i % 2 == 0 else "ArrowDown")
+                t_press = page.evaluate("window.podaPressedMs") / 1000.0    # the page's clock: no pipe in it
                 t_taken = k = None
                 while time.time() < t_press + 30:
                     if len(commands) > n_before:
@@ -169,11 +148,10 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
                                  "view_s": t_drawn - t_taken})
                 page.wait_for_timeout(1500)
             seen["rows"] = rows
-            page.get_by_role("button", name="E-STOP").click(no_wait_after=True)
-        finally:
-            browser.close()
-            if not ended.is_set():                   # the run's end (after E-STOP the studio keeps the page)
-                os.kill(os.getpid(), signal.SIGTERM)
+            page.click_button("E-STOP")
+    finally:
+        if not ended.is_set():                   # the run's end (after E-STOP the studio keeps the page)
+            os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _press_direct(seen: dict, studios: list, commands: deque, drawn: deque, changes: int,

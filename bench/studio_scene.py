@@ -16,7 +16,8 @@ import os
 import threading
 import time
 
-from .studio import ARGS, CHROMIUM, _cpu_s, _descendants
+from .browser import CHROMIUM, _descendants
+from .studio import ARGS, _cpu_s
 
 #: [frames drawn per s] over s seconds, the page asked to draw at every animation frame
 _FORCED = ("s => new Promise(done => { const info = window.__viserTestpoints.rendererInfo.render;"
