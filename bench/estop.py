@@ -195,6 +195,9 @@ def _click(page: Browser, studios: list, stamps: _Stamps, clicks: int, rows: lis
                 break
             t_click, t_posted = (t / 1000.0 if t else None for t in
                                  page.evaluate("[window.podaClickedMs, window.podaPostedMs]"))
+            if stamps.at["torque_off"] < t_click:
+                failed.append("torque went off before the click: the stream had stopped itself")
+                break
             rows.append({step: stamps.at[step] - t_click for step in STEPS if step in stamps.at}
                         | ({"posted": t_posted - t_click} if t_posted else {}))
             if not _until(lambda: "disarmed" in studios[0].status(), 10):

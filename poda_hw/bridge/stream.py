@@ -44,7 +44,8 @@ E-STOP (`estop(error)`, from any thread: an input's, through the inbox): torque 
 caller's thread, not at the clock thread's next step. Each bus's transactions are one at a time under
 its lock (its worker's, the E-STOP's, the close's), so the E-STOP waits only for the transaction in
 flight; once cut, no worker begins another and torque on is refused, so nothing is sent after it. The
-clock thread's wait is woken and the run raises `error`; its close turns torque off again, confirmed.
+clock thread sees it at its slot (torque is off already) and the run raises `error`; its close turns
+torque off again, confirmed.
 
 Faults: a failed transaction is retried while the frame's budget lasts (`retries`, and only before the
 next slot is due); every failure is counted (`FaultLog`); a persistent or serious one ends the run
@@ -185,20 +186,15 @@ class StreamResult:
     close_faults: list[BusFault] = field(default_factory=list)
 
 
-def sleep_until(deadline: float, stop: Callable[[], bool] = lambda: False,
-                woken: threading.Event | None = None) -> bool:
+def sleep_until(deadline: float, stop: Callable[[], bool] = lambda: False) -> bool:
     """Sleep to an absolute perf_counter deadline, in steps of at most `POLL_S`; False as soon as
     `stop()` holds (checked before each step: a signal's handler only sets a flag, and the sleep it
-    interrupts resumes), True at the deadline. `woken`: an event whose setting ends the step at once
-    (the sleep a wait on it: another thread's E-STOP is seen now, not at the step's end)."""
+    interrupts resumes), True at the deadline."""
     while not stop():
         dt = deadline - time.perf_counter()
         if dt <= 0:
             return True
-        if woken is None:
-            time.sleep(min(dt, POLL_S))
-        else:
-            woken.wait(min(dt, POLL_S))
+        time.sleep(min(dt, POLL_S))
     return False
 
 
@@ -328,7 +324,7 @@ class Stream:
     def estop(self, error: BaseException) -> list[BusFault]:
         """E-STOP, from any thread: from now on no goal goes to any bus, torque goes off on every bus
         here and now (in the caller's thread, each bus's transaction in flight finished first: its
-        lock), and the run raises `error` (its clock's wait woken: at once). The run's end then closes
+        lock), and the run raises `error` (at its clock's next step). The run's end then closes
         the stream as any (torque off again, confirmed, and the ports closed). Never raises; the faults
         met turning torque off (the close tries again). Idempotent; after the close, nothing."""
         if self._estop is None:
@@ -499,7 +495,7 @@ class Stream:
         deadline = self._t0 + slot * self.period_s
         for drv, sl in zip(self.drivers, self._slices):  # the packets built in the slack, not at the slot
             drv.prepare_goal(command.goal[sl])
-        if not sleep_until(deadline, lambda: signals.signum is not None or self._cut.is_set(), self._cut):
+        if not sleep_until(deadline, lambda: signals.signum is not None or self._cut.is_set()):
             self._cut_now()
             return False
         self._drain()
