@@ -40,6 +40,13 @@ start's target before torque goes on; every wait of the clock thread polls the s
 every `POLL_S`; `close()` is shielded from signals and retries torque off (the driver's), naming the
 servos it could not reach.
 
+E-STOP (`estop(error)`, from any thread: an input's, through the inbox): torque off at once in the
+caller's thread, not at the clock thread's next step. Each bus's transactions are one at a time under
+its lock (its worker's, the E-STOP's, the close's), so the E-STOP waits only for the transaction in
+flight; once cut, no worker begins another and torque on is refused, so nothing is sent after it. The
+clock thread sees it at its slot (torque is off already) and the run raises `error`; its close turns
+torque off again, confirmed.
+
 Faults: a failed transaction is retried while the frame's budget lasts (`retries`, and only before the
 next slot is due); every failure is counted (`FaultLog`); a persistent or serious one ends the run
 with a `SafeStop` message (poda_hw.bridge.faults). A present position more than `track_ticks` from the goal
@@ -55,6 +62,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 from typing import TYPE_CHECKING, Protocol, TypeVar
@@ -220,6 +228,10 @@ class Stream:
         self._opened: list[Driver] = []
         self._workers: list[BusWorker] = []
         self._closed = False
+        # each bus's transactions, one at a time: its worker's, the E-STOP's torque off, the close's
+        self._bus_locks = [threading.Lock() for _ in rig.buses]
+        self._cut = threading.Event()             # E-STOP: nothing more goes to any bus but torque off
+        self._estop: BaseException | None = None  # what the run raises once cut
         self._stop: SafeStop | None = None
         self._last_health_check = -1e9
         self._health_due = [False] * len(rig.buses)
@@ -291,11 +303,61 @@ class Stream:
             for w in self._workers:
                 w.thread.join(timeout=max(0.0, end - time.perf_counter()))
             if torque_off:
-                for b, drv in zip(self.rig.buses, self.drivers):
+                for b, drv in enumerate(self.drivers):
                     if drv in self._opened:
-                        out.extend(self._close_driver(b.name, drv))
+                        with self._bus(b):
+                            out.extend(self._close_driver(self.rig.buses[b].name, drv))
             atexit.unregister(self._atexit)
         return out
+
+    @contextmanager
+    def _bus(self, b: int) -> Iterator[None]:
+        """Bus `b` to oneself (its lock), waited for at most `hang_s`: past that its worker is hung in
+        a transaction, and torque off is tried regardless (as a close always did)."""
+        got = self._bus_locks[b].acquire(timeout=self.options.hang_s)
+        try:
+            yield
+        finally:
+            if got:
+                self._bus_locks[b].release()
+
+    def estop(self, error: BaseException) -> list[BusFault]:
+        """E-STOP, from any thread: from now on no goal goes to any bus, torque goes off on every bus
+        here and now (in the caller's thread, each bus's transaction in flight finished first: its
+        lock), and the run raises `error` (at its clock's next step). The run's end then closes
+        the stream as any (torque off again, confirmed, and the ports closed). Never raises; the faults
+        met turning torque off (the close tries again). Idempotent; after the close, nothing."""
+        if self._estop is None:
+            self._estop = error
+        self._cut.set()
+        faults: list[BusFault] = []
+        for b, drv in enumerate(self.drivers):
+            with self._bus(b):
+                if self._closed or drv not in self._opened:
+                    continue
+                try:
+                    drv.torque(False)
+                except BusFault as f:
+                    faults.append(f)
+                except Exception as e:  # a driver bug must not keep the other buses' servos on
+                    faults.append(BusFault(self.rig.buses[b].name, None, "port", None, 0,
+                                           f"driver failed turning torque off: {e!r}"))
+        return faults
+
+    def _cut_now(self) -> None:
+        """Raise the E-STOP's error once the stream was cut (`estop`)."""
+        if self._cut.is_set():
+            assert self._estop is not None
+            raise self._estop
+
+    def _guarded(self, b: int, fn: Callable[[], T]) -> Callable[[], T]:
+        """`fn` (a set-up write of the run: the start goal, torque on) under bus `b`'s lock, refused
+        once cut: an E-STOP during the set-up is never followed by torque on."""
+        def guarded() -> T:
+            with self._bus_locks[b]:
+                self._cut_now()
+                return fn()
+        return guarded
 
     def _close_driver(self, bus: str, drv: Driver) -> list[BusFault]:
         """`drv.close()` (torque off, retried by the driver); a driver that raises has every servo of
@@ -334,12 +396,12 @@ class Stream:
         # thread not yet under SCHED_FIFO could be starved past it before the first frame
         scheduling = realtime(o.realtime_priority)
         try:
-            for drv, p in zip(self.drivers, present):
-                self._setup(partial(drv.write_goal, p), "writing the start goal")  # torque on holds still
-            for drv in self.drivers:
-                self._setup(partial(drv.torque, True), "turning torque on")
-            self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority)
-                             for b, d in zip(self.rig.buses, self.drivers)]
+            for b, (drv, p) in enumerate(zip(self.drivers, present)):   # torque on holds still
+                self._setup(self._guarded(b, partial(drv.write_goal, p)), "writing the start goal")
+            for b, drv in enumerate(self.drivers):
+                self._setup(self._guarded(b, partial(drv.torque, True)), "turning torque on")
+            self._workers = [BusWorker(b.name, d, o.retries, o.realtime_priority, lock, self._cut)
+                             for b, d, lock in zip(self.rig.buses, self.drivers, self._bus_locks)]
             for w in self._workers:
                 w.thread.start()
             self._t0 = time.perf_counter() + self.period_s
@@ -435,7 +497,8 @@ class Stream:
         deadline = self._t0 + slot * self.period_s
         for drv, sl in zip(self.drivers, self._slices):  # the packets built in the slack, not at the slot
             drv.prepare_goal(command.goal[sl])
-        if not sleep_until(deadline, lambda: signals.signum is not None):
+        if not sleep_until(deadline, lambda: signals.signum is not None or self._cut.is_set()):
+            self._cut_now()
             return False
         self._drain()
         if self._stop:
@@ -459,11 +522,13 @@ class Stream:
             self._health_due[b] = False
         for w in self._workers:
             if not self._wait(w.wait_written, signals):
+                self._cut_now()
                 if signals.signum is not None:
                     return False
                 self._stop = SafeStop(f"bus '{w.name}': the driver did not finish a write within "
                                       f"{o.hang_s:g} s (frame {index})")
                 return False
+        self._cut_now()          # cut meanwhile: what the workers had not begun was not sent
         self.safety.commit(command)
         self.telemetry.sent(goal)
         sent = max(w.sent_at for w in self._workers)
@@ -532,6 +597,7 @@ class Stream:
                             self.log.lateness)
 
     def _finish(self, reason: str, signals: Signals) -> StreamResult:
+        self._cut_now()
         if reason == "fault":
             return self._result("fault", str(self._stop), EXIT_FAULT)
         if signals.signum is not None:
