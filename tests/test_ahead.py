@@ -54,6 +54,7 @@ def test_the_child_ends_when_the_consumer_does():
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_a_show_with_posture_cues_plays_on_the_emulated_rig(tmp_path):
     show = tmp_path / "sit.toml"
     show.write_text('figure = "servo_quadruped"\nseconds = 7.0\nrate_hz = 100.0\n'

@@ -133,6 +133,7 @@ def test_the_emulators_own_fd_does_not_keep_the_first_client_out():
 @pytest.mark.parametrize("rig_name", [pytest.param("dxl_quadruped", marks=pytest.mark.dynamixel),
                                       pytest.param("ax_hexapod", marks=pytest.mark.dynamixel),
                                       pytest.param("sts_quadruped", marks=pytest.mark.feetech)])
+@pytest.mark.realtime
 def test_an_overload_on_a_servo_holding_still_stops_the_run_naming_it(rig_name):
     rig = load_rig(rig_name)
     servo = rig.buses[0].servos[2]
@@ -186,6 +187,7 @@ def late_bus(protocol: str, model: str, faults: str):
 
 
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_a_late_reply_is_not_taken_for_the_next_ping():
     # servo 1's second status (identify's firmware read) comes 6 ms late, after its ~4 ms window, and
     # so does the third (the next identify's ping): the stale firmware status came first in that

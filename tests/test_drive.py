@@ -173,6 +173,7 @@ def drive_with_sigints(monkeypatch, tmp_path, gaps_s: list[float]) -> tuple[int,
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_ctrl_c_is_a_controlled_stop_the_feet_planted_before_torque_off(monkeypatch, tmp_path):
     code, err, watch, sent = drive_with_sigints(monkeypatch, tmp_path, [])
     assert code == 130, err
@@ -198,6 +199,7 @@ def test_ctrl_c_is_a_controlled_stop_the_feet_planted_before_torque_off(monkeypa
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_a_second_ctrl_c_turns_torque_off_at_once(monkeypatch, tmp_path):
     code, err, watch, sent = drive_with_sigints(monkeypatch, tmp_path, [0.5])
     assert code == 130, err
@@ -246,6 +248,7 @@ def osc(address: str, *args: float | str) -> bytes:
 @pytest.mark.slow
 @pytest.mark.live
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_an_osc_session_steers_the_puppet_on_the_emulated_bus(monkeypatch, tmp_path):
     """`poda drive --input osc:127.0.0.1:0` on the emulated bus: speed, period and stop sent over UDP each
     take effect (the commands table, from osc, in order), the bus holds the last goal recorded, and
@@ -313,6 +316,7 @@ SESSION = [(1.0, "/poda/start", ()), (1.0, "/poda/speed", (0.03,)), (1.5, "/poda
 @pytest.mark.slow
 @pytest.mark.live
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_command(monkeypatch, tmp_path):
     """issue 14's "done when": `poda drive servo_quadruped --rig dxl_quadruped --port emulated --input osc`
     follows a session a separate OSC client sends (start, speed, turn, gait, sit, stand, stop). Each
@@ -375,6 +379,7 @@ def twin_moved(err: str) -> tuple[float, float]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rig", [[], ["--rig", "dxl_quadruped", "--port", "emulated"]], ids=["engine", "emulated-bus"])
+@pytest.mark.realtime
 def test_the_twin_walks_with_the_drive(rig):
     """`poda drive --twin`: without a rig the engine's frames drive a MuJoCo model of the figure; with
     the emulated rig its physics moves the emulated servos (in a process of their own, on ptys) and

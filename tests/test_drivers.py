@@ -317,6 +317,7 @@ def test_over_a_pty(rig_name, protocol):
 
 
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_over_a_pty_replies_that_come_later_are_waited_for_not_missed():
     # statuses held back 3 ms and spaced by their wire time: the port waits in select() for the
     # missing bytes up to the SDK's packet timeout, so every one of them is read

@@ -35,6 +35,7 @@ def sts_pty():
 
 @pytest.mark.slow  # ListServos pings ids 0-253, each absent one a timeout: ~13 s
 @pytest.mark.feetech
+@pytest.mark.realtime
 def test_python_st3215_lists_moves_defines_the_middle_and_rotates(sts_pty):
     st3215 = _client("st3215")
     bus, path = sts_pty
@@ -113,6 +114,7 @@ def test_pypot_scans_an_ax12a_bus_and_sync_writes_goals():
 
 
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_the_robotis_read_write_example_sequence_over_the_pty():
     """The DynamixelSDK protocol 2.0 read_write example, call for call (e-manual, "Read Write" Python
     tutorial): open the port, set the baud, Torque Enable 1, then for each goal write Goal Position and read

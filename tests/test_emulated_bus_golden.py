@@ -41,6 +41,7 @@ def test_crc_check_value():
     assert crc16(b"123456789") == 0xFEE8
 
 
+@pytest.mark.realtime
 def test_p2_emanual_examples(pty_bus):
     bus, port = pty_bus("2.0", {1: "XM430-W210", 2: "XM430-W210"})
     ph = dxl.PacketHandler(2.0)

@@ -63,6 +63,7 @@ def loaded(bus) -> list[bool]:
     return [s.torque_enabled for s in bus.servos]
 
 
+@pytest.mark.realtime
 def test_streamed_goals_are_the_rigs_conversion_and_torque_ends_off(rig):
     bus, drivers = on_bus(rig, capture=100_000)
     run = frames(rig, 1.6)
@@ -84,6 +85,7 @@ def test_streamed_goals_are_the_rigs_conversion_and_torque_ends_off(rig):
     assert [bus.servo(i).present_ticks for i in ids] == list(expected[-1].values())
 
 
+@pytest.mark.realtime
 def test_sigint_ends_the_stream_with_every_servo_unloaded(rig):
     bus, drivers = on_bus(rig)
     streaming: list[bool] = []

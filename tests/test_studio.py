@@ -58,6 +58,7 @@ class Opened:
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_the_studio_s_controls_steer_the_engine_and_the_bus_and_e_stop_cuts_torque(monkeypatch, tmp_path):
     watch = BusWatch(monkeypatch)
     opened = Opened(monkeypatch)

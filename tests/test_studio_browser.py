@@ -44,7 +44,7 @@ NEW_PERIOD_S = 2.0
 BROWSER_ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                 "--disable-gpu-compositing"]   # the page composited in software (faster here)
 
-pytestmark = [pytest.mark.studio, pytest.mark.dynamixel, pytest.mark.slow,
+pytestmark = [pytest.mark.studio, pytest.mark.dynamixel, pytest.mark.slow, pytest.mark.realtime,
               pytest.mark.skipif(not CHROMIUM.exists(),
                                  reason="no /usr/bin/chromium: the browser tests need Debian's chromium "
                                         "(apt-get install chromium; .ci/run installs it as root); playwright's "

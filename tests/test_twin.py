@@ -149,6 +149,7 @@ def test_mujoco_driver_is_a_plugin_that_simulates_the_rig():
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_a_demo_whose_stream_ends_early_says_so_and_exits_non_zero(tmp_path, capsys, stream_clock, monkeypatch):
     """A servo that vanishes mid-walk ends the demo's stream (a fault): the demo still writes what was
     streamed, says how far it got, and exits with the stream's fault status (it exited 0 before)."""
@@ -177,6 +178,7 @@ def test_emulate_twin_refuses_another_figure(capsys):
 
 @pytest.mark.slow
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_demo_streams_through_the_sdk_and_pty_to_the_twin_and_writes_its_files(tmp_path, capsys, stream_clock):
     """`poda demo` (what `make demo` runs), shortened: the recording, gait plot, video and summary."""
     import json

@@ -32,6 +32,7 @@ def streamed(tmp_path, mp, figure: str, *flags: str) -> tuple:
 @pytest.mark.dynamixel
 @pytest.mark.parametrize("flags", [["--kinematic"], ["--mass", "3", "--max-force", "4"],
                                    ["--gravity", "9.5", "--vertical-force", "2.5"]])
+@pytest.mark.realtime
 def test_the_rig_gets_the_walk_every_flag_asks_for(tmp_path, monkeypatch, stream_clock, flags):
     rig, plain = streamed(tmp_path, monkeypatch, "servo_quadruped", *flags)
     assert rig.settings["stream"]["skipped"] == 0 and len(rig) == len(plain) == 40
@@ -42,6 +43,7 @@ def test_the_rig_gets_the_walk_every_flag_asks_for(tmp_path, monkeypatch, stream
 
 
 @pytest.mark.dynamixel
+@pytest.mark.realtime
 def test_the_named_figure_file_is_the_one_walked(tmp_path, monkeypatch, stream_clock):
     text = resolve_figure("servo_quadruped").read_text()
     assert "period_s = 2.5" in text
