@@ -84,7 +84,9 @@ def layer(name: str) -> str:
     return ".".join(parts[1:3]) if parts[1] == "figure" and len(parts) > 2 else parts[1]
 
 
-GRAPH = {n: imports_of(n, p, set(modules())) for n, p in modules().items()}
+#: module name → its source file, found once (GRAPH and the tests below read it)
+MODULES = modules()
+GRAPH = {n: imports_of(n, p, set(MODULES)) for n, p in MODULES.items()}
 
 
 @pytest.mark.parametrize("name", sorted(GRAPH))
@@ -147,11 +149,11 @@ def third_party_imports(path: Path) -> set[str]:
 @pytest.mark.parametrize("name", sorted(n for n in GRAPH if layer(n) in ENGINE_LAYERS))
 def test_the_engine_imports_numpy_alone(name):
     allowed = {"numpy", "numba"} if name == "poda_hw.compiled.backend" else {"numpy"}
-    extra = third_party_imports(modules()[name]) - allowed
+    extra = third_party_imports(MODULES[name]) - allowed
     assert not extra, f"{name} imports {sorted(extra)}: the engine depends on numpy (numba in compiled/backend.py)"
 
 
 def test_mujoco_is_imported_only_by_sim_and_the_cli():
-    wrong = sorted(n for n, p in modules().items() if "mujoco" in third_party_imports(p)
+    wrong = sorted(n for n, p in MODULES.items() if "mujoco" in third_party_imports(p)
                    and layer(n) not in ("sim", "cli"))
     assert not wrong, f"{wrong} import mujoco"
