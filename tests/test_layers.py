@@ -3,6 +3,7 @@ knows nothing of sim/ or the locomotion code, and no module imports itself round
 inside functions count; `if TYPE_CHECKING:` blocks do not)."""
 
 import ast
+import functools
 import sys
 from pathlib import Path
 
@@ -84,15 +85,21 @@ def layer(name: str) -> str:
     return ".".join(parts[1:3]) if parts[1] == "figure" and len(parts) > 2 else parts[1]
 
 
-#: module name → its source file, found once (GRAPH and the tests below read it)
+#: module name → its source file, found once (import_graph() and the tests below read it)
 MODULES = modules()
-GRAPH = {n: imports_of(n, p, set(MODULES)) for n, p in MODULES.items()}
 
 
-@pytest.mark.parametrize("name", sorted(GRAPH))
+@functools.cache
+def import_graph() -> dict[str, set[str]]:
+    """Module → the poda_hw modules it imports; parsed at the first test that asks (not at collection,
+    in every worker)."""
+    return {n: imports_of(n, p, set(MODULES)) for n, p in MODULES.items()}
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
 def test_a_module_imports_only_the_layers_below_it(name):
     here = layer(name)
-    wrong = sorted(m for m in GRAPH[name] if layer(m) != here and layer(m) not in ALLOWED[here])
+    wrong = sorted(m for m in import_graph()[name] if layer(m) != here and layer(m) not in ALLOWED[here])
     assert not wrong, f"{name} ({here}) imports {wrong}; {here} may import {sorted(ALLOWED[here])}"
 
 
@@ -120,15 +127,15 @@ def find_circle(graph: dict[str, set[str]]) -> list[str] | None:
 
 
 def test_no_import_circle():
-    circle = find_circle(GRAPH)
+    circle = find_circle(import_graph())
     assert circle is None, "import circle: " + " → ".join(circle or [])
 
 
 def test_the_circle_check_finds_a_circle_and_reads_real_imports():
     assert find_circle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
     assert find_circle({"a": {"b"}, "b": {"c"}, "d": {"a", "c"}}) is None
-    assert "poda_hw.locomotion.gait" in GRAPH["poda_hw.locomotion.engine"]
-    assert "poda_hw.locomotion.engine" in GRAPH["poda_hw"]
+    assert "poda_hw.locomotion.gait" in import_graph()["poda_hw.locomotion.engine"]
+    assert "poda_hw.locomotion.engine" in import_graph()["poda_hw"]
 
 
 #: the engine's layers run on numpy alone (numba only through compiled/backend.py)
@@ -146,7 +153,7 @@ def third_party_imports(path: Path) -> set[str]:
     return {n for n in names if n != "poda_hw" and n not in sys.stdlib_module_names}
 
 
-@pytest.mark.parametrize("name", sorted(n for n in GRAPH if layer(n) in ENGINE_LAYERS))
+@pytest.mark.parametrize("name", sorted(n for n in MODULES if layer(n) in ENGINE_LAYERS))
 def test_the_engine_imports_numpy_alone(name):
     allowed = {"numpy", "numba"} if name == "poda_hw.compiled.backend" else {"numpy"}
     extra = third_party_imports(MODULES[name]) - allowed
