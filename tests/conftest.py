@@ -8,7 +8,6 @@ package is missing, and `-m "not sim"` deselects it; a file that imports an extr
 
 from __future__ import annotations
 
-import fcntl
 import functools
 import io
 import os
@@ -65,22 +64,6 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     for marker in EXTRAS:
         if item.get_closest_marker(marker) is not None:
             needs(marker)
-
-
-@pytest.fixture(autouse=True)
-def one_realtime_test_at_a_time(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
-    """A test marked `realtime` (it streams against the wall clock, or times a reaction) holds a lock
-    file shared by this run's xdist workers from its first fixture to its last teardown: two of them never
-    share the two CPUs (`--dist worksteal` has no xdist_group; the other worker goes on with the rest).
-    The lock lives in the run's own temporary directory, so another checkout's run does not wait for it."""
-    if request.node.get_closest_marker("realtime") is None:
-        yield
-        return
-    base = tmp_path_factory.getbasetemp()
-    run_dir = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
-    with open(run_dir / "realtime.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        yield
 
 
 # -- figures and engine recordings ---------------------------------------------------------------------
