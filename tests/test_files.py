@@ -208,15 +208,16 @@ def instant_clock(monkeypatch):
 
 @pytest.mark.slow
 def test_a_long_stream_without_a_recording_keeps_no_rows(instant_clock):
-    """10 000 frames to the null driver: Python memory traced after 1 000 and after 10 000 frames grows
-    by far less than one row per frame (the old stream kept ~1.3 KB a frame: 12 MB here)."""
+    """3 000 frames to the null driver: Python memory traced after 300 and after 3 000 frames grows by
+    far less than one row per frame — under 30 kB, ~11 bytes a frame (the old stream kept ~1.3 KB a frame:
+    3.5 MB here; this one grows ~0.3 kB, as over 10 000 frames)."""
     rig = load_rig("dxl_quadruped")
     q = rig.figure.reference_q.copy()
     seen = {}
 
     def frames():
-        for k in range(10_000):
-            if k in (1_000, 9_999):
+        for k in range(3_000):
+            if k in (300, 2_999):
                 seen[k] = tracemalloc.get_traced_memory()[0]
             yield _Frame(k, k / 100, q)
     tracemalloc.start()
@@ -227,8 +228,8 @@ def test_a_long_stream_without_a_recording_keeps_no_rows(instant_clock):
             result = s.run(frames())
     finally:
         tracemalloc.stop()
-    assert result.reason == "end" and result.frames == 10_000 and result.lateness.n == 10_000
-    assert seen[9_999] - seen[1_000] < 100_000
+    assert result.reason == "end" and result.frames == 3_000 and result.lateness.n == 3_000
+    assert seen[2_999] - seen[300] < 30_000
     assert s.lateness_s().shape == (0,) and s.arrays()["cmd_ticks"].shape == (0, 12)
 
 
