@@ -21,8 +21,11 @@ venv: $(STAMP)
 
 # worksteal: each worker starts on its own contiguous half (a module's fixtures built once per worker) and an
 # idle worker takes tests from the end of the other's queue, so one long file no longer ends the run alone
+# with bytecode written (a PYTHONDONTWRITEBYTECODE in the environment is dropped for the run; __pycache__ is
+# ignored by git): each worker, and each `poda` or python the tests start, then loads the tests' rewritten
+# asserts and poda_hw's modules compiled once instead of compiling every source again
 test: lint
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 --dist worksteal
+	PYTHONDONTWRITEBYTECODE= MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 --dist worksteal
 
 # ruff over the repository, mypy over poda_hw/ (both configured in pyproject.toml)
 lint: $(STAMP)
