@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cold_start, engine_fps, osc_latency, previews, setup, studio
+from . import cold_start, engine_fps, jsonout, osc_latency, previews, setup, studio
 
 SECTIONS = ("engine", "setup", "cold", "live", "ik", "stream", "memory", "previews", "studio")
 
@@ -263,7 +263,7 @@ def main(argv=None) -> int:
     results["kept"] = sorted(kept)
     text = markdown(results)
     results["markdown"] = text
-    out.write_text(json.dumps(results, indent=1, default=float) + "\n")
+    out.write_text(jsonout.dumps(results))
     print()
     print(text)
     print(f"(written to {out}; {results['elapsed_s']:.0f} s)")

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import jsonout
 from .browser import Browser
 
 ARGS = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -274,7 +275,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
     results["studio_estop" + (f"_burners{args.burners}" if args.burners else "")] = r
-    out.write_text(json.dumps(results, indent=1, default=float) + "\n")
+    out.write_text(jsonout.dumps(results))
     return 0
 
 

@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import jsonout
 from .browser import Browser
 from .studio_trace import Trace, breakdown
 
@@ -319,7 +320,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
     results["studio" + ("_rig" if args.rig else "") + ("_no_page" if args.no_page else "")] = r
-    out.write_text(json.dumps(results, indent=1, default=float) + "\n")   # as python -m bench writes it
+    out.write_text(jsonout.dumps(results))   # as python -m bench writes it
     return 0
 
 

@@ -140,3 +140,20 @@ def test_the_gait_trace_times_a_pairs_touchdowns_from_the_planned_one():
     assert onsets(touch[:, 1]).tolist() == [9, 16]
     assert pair_splits(planned, touch, [(0, 1)]) == [3.0]
     assert pair_splits(planned, np.zeros_like(touch), [(0, 1)]) == []   # no landing: nothing to time
+
+
+def test_results_json_is_strict_json_a_figure_not_measured_null():
+    import json
+
+    import numpy as np
+
+    from bench import jsonout
+    text = jsonout.dumps({"a": float("nan"), "b": [np.float64("inf"), np.float32(1.5), np.int64(3)],
+                          "c": {"d": np.array([1.0, np.nan])}, "e": "x"})
+
+    def refuse(name):
+        raise ValueError(name)
+    assert json.loads(text, parse_constant=refuse) == {"a": None, "b": [None, 1.5, 3], "c": {"d": [1.0, None]},
+                                                       "e": "x"}
+    shipped = (Path(jsonout.__file__).with_name("results.json")).read_text()
+    json.loads(shipped, parse_constant=refuse)       # the committed results hold no NaN
