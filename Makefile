@@ -15,7 +15,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # the numba kernels compiled and cached once here (`poda warm`, poda_hw/cli/warm.py), not at the first walk;
-# a later `make venv` after a kernel edit compiles the changed sources' kernels again
+# a later `make venv` after a kernel edit compiles the changed sources' kernels again (cached: ~3 s). `test` and
+# `demo` start with it: on a fresh clone the suite's two workers otherwise each compiled the kernels they met
+# (the first `make test` took 11 min 23 s of pytest against 8 min 56 s for the next)
 venv: $(STAMP)
 	$(BIN)/poda warm
 
@@ -24,7 +26,7 @@ venv: $(STAMP)
 # with bytecode written (a PYTHONDONTWRITEBYTECODE in the environment is dropped for the run; __pycache__ is
 # ignored by git): each worker, and each `poda` or python the tests start, then loads the tests' rewritten
 # asserts and poda_hw's modules compiled once instead of compiling every source again
-test: lint
+test: venv lint
 	PYTHONDONTWRITEBYTECODE= MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 --dist worksteal
 
 # ruff over the repository, mypy over poda_hw/ (both configured in pyproject.toml)
@@ -32,7 +34,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
-demo: $(STAMP)
+demo: venv
 	MUJOCO_GL=egl $(BIN)/poda demo --out out
 
 # the peers are optional: if one will not install, the bench runs without it (listed as skipped)
