@@ -72,7 +72,7 @@ class SerialDevice(ABC):
         looked, blind = self._watch
         if looked is not None and t - looked > BLIND_S:
             blind += t - looked - BLIND_S
-        self._watch = (max(t, looked or t), blind)
+        self._watch = (t if looked is None else max(t, looked), blind)
 
     def unwatched(self) -> None:
         """No thread serves the wire any more: device time follows the wall clock again (blind time kept)."""
