@@ -102,6 +102,12 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
     # niced: a rig's stream beside it (the browser's start-up starved the frame source a second)
     try:
         with Browser(ARGS, (1100, 640), nice=10 if niced else 0) as page:
+            # beside a rig's real-time stream, this thread (its calls hold the studio's interpreter lock
+            # a moment) real-time as the page's own threads are (cli/_session.py), once the browser's
+            # process is made (it would inherit it)
+            from poda_hw.bridge.scheduling import realtime
+            from poda_hw.cli._session import PAGE_PRIORITY
+            realtime(PAGE_PRIORITY if niced else 0)
             seen["blank_fps"] = page.evaluate(_RAF_RATE, 2.0)    # what the browser draws of an empty page
             page.goto(studio.url + ("" if dpr is None else ("&" if "?" in studio.url else "?") + f"fixedDpr={dpr}"))
             page.wait_button("E-STOP", 120_000)
@@ -156,10 +162,13 @@ def _browse(seen: dict, studios: list, commands: deque, drawn: deque, changes: i
 
 
 def _press_direct(seen: dict, studios: list, commands: deque, drawn: deque, changes: int,
-                  ended: threading.Event) -> None:
+                  ended: threading.Event, rig: bool = False) -> None:
     """No page: each press a `speed` command put in the studio's inbox as its panel puts it (source
     `studio`), 1.5 s apart — the performer's path alone, no browser in the process."""
+    from poda_hw.bridge.scheduling import realtime
+    from poda_hw.cli._session import PAGE_PRIORITY
     from poda_hw.live.commands import Command
+    realtime(PAGE_PRIORITY if rig else 0)      # as the page's threads are beside a rig's stream
     t_end = time.monotonic() + 300
     while not (studios and drawn) and time.monotonic() < t_end:
         time.sleep(0.1)
@@ -228,7 +237,8 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     server.Studio, recording.Recorder.add_command = Watched, heard
     thread = (threading.Thread(target=_browse, args=(seen, studios, commands, drawn, changes, window_s, dpr, ended,
                                                      rig is not None), daemon=True) if page else
-              threading.Thread(target=_press_direct, args=(seen, studios, commands, drawn, changes, ended),
+              threading.Thread(target=_press_direct, args=(seen, studios, commands, drawn, changes, ended,
+                                                              rig is not None),
                                daemon=True))
     thread.start()
     try:
@@ -259,6 +269,11 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     gaps = dict(p50=float(np.median(handed)), p99=float(np.percentile(handed, 99)), max=float(handed.max()),
                 over_60=int((handed > 60).sum()), frames=len(t_handed),
                 after_press_max=float(np.median(after_press)) if after_press else float("nan")) if len(handed) else {}
+    # the whole run's gaps over 80 ms (the browser's start and the page's connection included): (s since
+    # the second frame, ms) — the first is taken before the soft start, the second after its ramp (the
+    # "1025 ms gap as the page connected" of session 10 was that ramp)
+    every = np.array([t for t, step, _ in events if step == "handed"])[1:]
+    gaps["long"] = [(float(t - every[0]), float(g)) for t, g in zip(every[1:], np.diff(every) * 1e3) if g > 80]
     gaps["ahead_waits_s"] = [float(rest[1]) for _, step, rest in events if step == "ahead_wait"]
     steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
              for key in STEPS if any(key in r["steps"] for r in rows)}

@@ -7,13 +7,16 @@ MuJoCo run holds the GIL for seconds: in a thread it would stall the page and th
 The child is spawned (not forked: the studio's process runs viser's threads and the stream's), builds
 the engine from the flags as `poda preview` does (a rig's servos as the actuators where --rig is
 given) and walks PHYSICS_S of it (`sim.preview.physics_preview`), telling its progress every
-PROGRESS_EVERY frames through a queue.
+PROGRESS_EVERY frames through a queue, under the ordinary scheduling (its seconds of MuJoCo never
+real-time).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing
+import os
 import queue
 from dataclasses import dataclass
 
@@ -50,7 +53,11 @@ def present_args(args: argparse.Namespace, state: EngineState, figure: Figure) -
 
 
 def _preview(args: argparse.Namespace, seconds: float, told) -> None:
-    """The child: the preview of `args`, its progress and report (or error) put on `told`."""
+    """The child: the preview of `args`, its progress and report (or error) put on `told`; under the
+    ordinary scheduling (a page thread beside a real-time stream spawns it real-time: cli/_session.py)."""
+    if hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     try:
         from ..bridge.rig import load_rig
         from ..figure.loader import load_figure

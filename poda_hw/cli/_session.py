@@ -13,6 +13,16 @@ set) and the seconds left of --seconds; a pre-flight refusal says its line in th
 disarmed. Ctrl-C and SIGTERM end the run, armed or not (torque off). The recording (--record) holds the
 first arming: the later ones record nothing (said at Arm).
 
+With a rig streaming under --realtime (PRIORITY ≥ 3: the stream's clock and bus threads at it, the frame
+source's child one below), the page's threads run real-time too, at `PAGE_PRIORITY` (`page_priority`):
+the studio is made — viser's event loop, the callbacks' pool it starts, the display thread — by a thread
+under SCHED_FIFO, whose scheduling they inherit. Every thread of the process takes the interpreter lock
+the stream's threads need, and a page thread the machine's ordinary load preempted while it held the
+lock held the stream: the bus watchdog (100 ms) tripped within seconds of the walk at load 5-10
+(docs/studio.md, "The stream beside the page"). Real-time, a page thread holding the lock runs until
+it gives it up (within the switch interval) whatever else the machine runs; below the stream's, it
+never delays a send.
+
 With a rig the page also has the servo panel (the stream's `Telemetry`); Physics runs the physics
 preview of the present settings in a process of its own (`PhysicsJob`).
 """
@@ -24,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..bridge.scheduling import realtime, restore_scheduling
 from ..bridge.shutdown import Signals, exit_code
 from ..bridge.telemetry import Telemetry
 from ..errors import PodaError
@@ -35,6 +46,16 @@ from .drive import Drive, gait_names, perform, prepare, stopping_line
 
 #: how often (s) a disarmed run looks at the signals and the clock while it waits for Arm
 ARM_POLL_S = 0.1
+#: the SCHED_FIFO priority of the page's threads beside a real-time stream (the lowest: below the
+#: stream's and its frame source's)
+PAGE_PRIORITY = 1
+
+
+def page_priority(args, rig) -> int:
+    """The page's threads' real-time priority for a run of `args` on `rig` (None: no rig): PAGE_PRIORITY
+    when a rig streams under --realtime with room below it for the frame source's child (≥ 3), else 0
+    (not real-time)."""
+    return PAGE_PRIORITY if rig is not None and args.realtime >= PAGE_PRIORITY + 2 else 0
 
 
 class _Now:
@@ -85,12 +106,16 @@ def session(args, signals: Signals, studio_class, token: str | None = None) -> i
     if telemetry is not None:
         extras.append(lambda s: ServoPanel(s.server, telemetry.rows))
     host, port = args.http
-    studio = studio_class(engine.figure, drive.inbox, now.status, gaits=gait_names(engine.figure),
-                          postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
-                          period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port, extras=extras,
-                          document=FigureDocument.load(engine.figure.source), gait=lambda: now.state().gait,
-                          unsaved=_unsaved(engine.figure.source), outlook=now.outlook, token=token,
-                          timing=lambda: (now.state().period_s, now.state().duty))
+    scheduling = realtime(page_priority(args, drive.rig))     # inherited by the threads the studio starts
+    try:
+        studio = studio_class(engine.figure, drive.inbox, now.status, gaits=gait_names(engine.figure),
+                              postures=list(engine.figure.postures), speed_mps=engine.gait.speed_mps,
+                              period_s=engine.gait.period_s, duty=engine.gait.duty, host=host, port=port,
+                              extras=extras, document=FigureDocument.load(engine.figure.source),
+                              gait=lambda: now.state().gait, unsaved=_unsaved(engine.figure.source),
+                              outlook=now.outlook, token=token, timing=lambda: (now.state().period_s, now.state().duty))
+    finally:
+        restore_scheduling(scheduling)
     arm = arms[0]
     stream = {"telemetry": telemetry, "emulated": emulated} if drive.rig is not None else {}
     end_at = time.perf_counter() + args.seconds if args.seconds and math.isfinite(args.seconds) else math.inf
