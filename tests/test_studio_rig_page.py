@@ -1,7 +1,8 @@
 """`poda studio` with a rig on the emulated Dynamixel bus (the shipped 100 ms bus watchdog, --realtime 10)
 while a page connects and reconnects: the servo stream keeps its clock. A client in a process of its
 own loads the page and opens viser's websocket (the whole scene sent to it each time) four times during
-the walk; the run ends when its --seconds run out (exit 0: a tripped watchdog stops it as a fault),
+the walk, four CPU burners (nice 0) beside it — the machine's ordinary load, heavier; the run ends when
+its --seconds run out (exit 0: a tripped watchdog stops it as a fault),
 no frame was sent later than the watchdog, and the servos, on the emulator's side, heard an instruction
 at least every 100 ms from torque on to the end."""
 
@@ -10,6 +11,8 @@ from __future__ import annotations
 import io
 import multiprocessing
 import re
+import subprocess
+import sys
 import threading
 import time
 import urllib.request
@@ -33,6 +36,9 @@ pytestmark = [pytest.mark.studio, pytest.mark.dynamixel, pytest.mark.slow, pytes
 WATCHDOG_S = 0.1
 CONNECTS = 4
 HOLD_S = 0.8
+#: CPU burners run while the page connects: each waits for a byte on its stdin, then spins
+BURNERS = 4
+BURN = "import sys; sys.stdin.read(1)\nwhile True: pass"
 
 
 def _page(conn, version: str) -> None:
@@ -89,6 +95,7 @@ def test_a_page_connecting_during_a_walk_does_not_starve_the_servo_stream(monkey
     mine, theirs = ctx.Pipe()
     client = ctx.Process(target=_page, args=(theirs, viser.__version__), daemon=True)
     client.start()
+    burners = [subprocess.Popen([sys.executable, "-c", BURN], stdin=subprocess.PIPE) for _ in range(BURNERS)]
     seen: dict = {}
 
     def browse() -> None:
@@ -96,6 +103,9 @@ def test_a_page_connecting_during_a_walk_does_not_starve_the_servo_stream(monkey
             return
         seen["on"] = time.perf_counter()
         time.sleep(0.5)
+        for b in burners:
+            b.stdin.write(b"!")
+            b.stdin.flush()
         mine.send(opened.studios[0].url)
         if mine.poll(60):
             seen["got"] = mine.recv()
@@ -109,6 +119,9 @@ def test_a_page_connecting_during_a_walk_does_not_starve_the_servo_stream(monkey
         t.join(10)
         client.kill()
         client.join(5)
+        for b in burners:
+            b.kill()
+            b.wait(5)
     assert code == 0, err                                   # no watchdog trip (a fault: exit 3)
     assert len(seen.get("got", [])) == CONNECTS and min(seen["got"]) > 10_000, (seen, err)   # the scene sent each time
     late = re.search(r"lateness: p50 [\d.]+ ms, p99 [\d.]+ ms, max ([\d.]+) ms", out)   # the stream's summary
