@@ -16,9 +16,11 @@ after the click, the page's Date.now(), to the ms):
 - `close`: the stream's close entered;
 - `torque_off`: the first torque-off write taken by an emulated servo (its register write).
 
-`--burners N`: N CPU burners (`python3 -c 'while 1: pass'`, nice 0) run meanwhile.
+`--burners N`: N CPU burners (`python3 -c 'while 1: pass'`, nice 0) run meanwhile; `--realtime P`: the
+stream under --realtime P, and so (P ≥ 3) the page's threads real-time too (cli/_session.py).
 
-    python -m bench.estop [--clicks 20] [--burners 2] [--out bench/results.json]   # writes "studio_estop[_burnersN]"
+    python -m bench.estop [--clicks 20] [--burners 2] [--realtime 10] [--out bench/results.json]
+    # writes "studio_estop[_burnersN][_realtimeP]"
 """
 
 from __future__ import annotations
@@ -177,9 +179,11 @@ def _hook(stamps: _Stamps, watched: list) -> list:
 
 
 def _click(page: Browser, studios: list, stamps: _Stamps, clicks: int, rows: list, ended: threading.Event,
-           failed: list) -> None:
+           failed: list, priority: int = 0) -> None:
     """The page's side, in a thread (the CLI keeps the main thread for its signals); what stopped it
-    early in `failed`."""
+    early in `failed`; `priority` > 0: real-time as the page's own threads are then (cli/_session.py)."""
+    from poda_hw.bridge.scheduling import realtime
+    realtime(priority)
     try:
         if not _until(lambda: studios and stamps.torque_on.is_set(), 300):
             return
@@ -216,9 +220,11 @@ def _click(page: Browser, studios: list, stamps: _Stamps, clicks: int, rows: lis
             os.kill(os.getpid(), signal.SIGTERM)       # the run's end (after E-STOP it keeps the page)
 
 
-def run(clicks: int = 20, burners: int = 0) -> dict:
+def run(clicks: int = 20, burners: int = 0, priority: int = 0) -> dict:
+    """`priority` > 0: the studio's stream under --realtime at it (and so its page's threads)."""
     from poda_hw.bridge.rig import resolve_rig
     from poda_hw.cli import main as poda
+    from poda_hw.cli._session import page_priority
     stamps, studios, rows, failed = _Stamps(), [], [], []
     ended = threading.Event()
     undo = _hook(stamps, studios)
@@ -228,14 +234,16 @@ def run(clicks: int = 20, burners: int = 0) -> dict:
         with tempfile.TemporaryDirectory() as tmp, Browser(ARGS, (960, 600)) as page:
             rig = Path(tmp) / "dxl_quadruped.toml"       # the browser test's: a 1 s bus watchdog
             rig.write_text(resolve_rig("dxl_quadruped").read_text().replace("watchdog_ms = 100", "watchdog_ms = 1000"))
-            thread = threading.Thread(target=_click, args=(page, studios, stamps, clicks, rows, ended, failed),
+            thread = threading.Thread(target=_click, args=(page, studios, stamps, clicks, rows, ended, failed,
+                                                                 page_priority(argparse.Namespace(realtime=priority),
+                                                                               True)),
                                       daemon=True)
             thread.start()
             try:
                 with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
                     code = poda(["studio", "servo_quadruped", "--rig", str(rig), "--port", "emulated", "--period",
                                  "2.5", "--rate", "25", "--soft-start", "0.2", "--preflight", "1", "--http",
-                                 "127.0.0.1:0", "--seconds", "900"])
+                                 "127.0.0.1:0", "--seconds", "900", "--realtime", str(priority)])
             finally:
                 ended.set()
             thread.join(30)
@@ -248,7 +256,7 @@ def run(clicks: int = 20, burners: int = 0) -> dict:
     took = np.array([r["torque_off"] for r in rows])
     steps = {step: float(np.median([r[step] for r in rows if step in r])) for step in STEPS
              if any(step in r for r in rows)}
-    return dict(clicks=len(rows), burners=burners, exit=code, failed=failed,
+    return dict(clicks=len(rows), burners=burners, realtime=priority, exit=code, failed=failed,
                 stderr_tail=err.getvalue().splitlines()[-5:],
                 median_s=float(np.median(took)) if len(took) else float("nan"),
                 max_s=float(took.max()) if len(took) else float("nan"),
@@ -268,13 +276,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.estop", description=__doc__)
     ap.add_argument("--clicks", type=int, default=20)
     ap.add_argument("--burners", type=int, default=0)
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+                    help="the stream under --realtime PRIORITY (and the page's threads real-time: ≥ 3)")
     ap.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = ap.parse_args(argv)
-    r = run(args.clicks, args.burners)
+    r = run(args.clicks, args.burners, args.realtime)
     print("\n".join(table(r)))
     out = Path(args.out)
     results = json.loads(out.read_text()) if out.exists() else {}
-    results["studio_estop" + (f"_burners{args.burners}" if args.burners else "")] = r
+    results["studio_estop" + (f"_burners{args.burners}" if args.burners else "")
+            + (f"_realtime{args.realtime}" if args.realtime else "")] = r
     out.write_text(jsonout.dumps(results))
     return 0
 

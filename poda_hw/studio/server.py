@@ -7,9 +7,10 @@ the frames the frame loop hands out.
     studio.close()
 
 The frame loop only keeps the latest frame (`tap`: one reference assigned and an event set, no copy);
-a display thread draws each new one as soon as it comes (at most DISPLAY_HZ a second: a change is
-sent to the page within a few ms of its frame, not up to a display period later), the gait diagram
-(gaitdiagram.py) at DIAGRAM_HZ and the status line, so the page never holds up the stream.
+a display thread draws each new one as soon as it comes (at most DISPLAY_HZ a second; the first frame
+of a change — the frame source's `applied` count grew with it — at once, not at the display's next
+slot), sends it to the page at once (viser's window of up to 1/60 s flushed), and draws the gait
+diagram (gaitdiagram.py) at DIAGRAM_HZ and the status line, so the page never holds up the stream.
 """
 
 from __future__ import annotations
@@ -84,6 +85,7 @@ class Studio:
         self.latest: Frame | None = None
         self._closed = threading.Event()
         self._new = threading.Event()            # a frame came (set by `tap`, or `close`)
+        self._changed = False                    # it is a change's first frame: drawn without waiting
         self._thread = threading.Thread(target=self._display, name="studio-display", daemon=True)
         self._thread.start()
 
@@ -94,8 +96,14 @@ class Studio:
         return f"http://{host}:{self.port}" + (f"/?token={self.token}" if self.token is not None else "")
 
     def tap(self, frames: Iterable[Frame]) -> Iterator[Frame]:
-        """`frames`, each kept as the latest for the display on its way through."""
+        """`frames`, each kept as the latest for the display on its way through; one that came with
+        more commands applied than the one before (`frames.applied`: the live frame source's count, as
+        of that frame) is drawn at once."""
+        applied = getattr(frames, "applied", None)
         for frame in frames:
+            now = getattr(frames, "applied", None)
+            if now != applied:
+                applied, self._changed = now, True
             self.latest = frame
             self._new.set()
             yield frame
@@ -117,14 +125,16 @@ class Studio:
         while not self._closed.is_set():
             self._new.wait(period_s)
             self._new.clear()                    # before `latest` is read: a frame after it sets it again
-            if self._closed.wait(max(0.0, last_drawn + period_s - time.monotonic())):
+            if self._closed.wait(0.0 if self._changed else max(0.0, last_drawn + period_s - time.monotonic())):
                 break
+            self._changed = False
             frame = self.latest
             self.view.follow = bool(self.panels.follow.value)
             outlook = self.outlook()
             if frame is not None and frame is not drawn:
                 last_drawn = time.monotonic()
                 self.view.update(frame, outlook)
+                self.server.flush()              # sent now, not at viser's next window (up to 1/60 s)
                 drawn = frame
             now = time.monotonic()
             if frame is not None and outlook is not None and now >= next_diagram:
