@@ -86,8 +86,14 @@ class Panels:
         handle = self.server.gui.add_command(label, hotkey=hotkey)
         if action == "estop":              # as the button: in viser's event loop
             handle.on_trigger(self.estop_clicked)
-        else:
-            handle.on_trigger(lambda _: self.key(action))
+            return handle
+
+        async def pressed(_: Any) -> None:
+            """In viser's event loop too, as the key's message is taken: a plain callback waits for a
+            thread of viser's pool (E-STOP's measured hop: up to 100 ms under load); the slider's
+            own callbacks, run by its value set, put the command in the inbox from here."""
+            self.key(action)
+        handle.on_trigger(pressed)
         return handle
 
     def key(self, action: str) -> None:
