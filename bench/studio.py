@@ -269,11 +269,13 @@ def run(figure: str = "poda_quadruped", changes: int = 5, window_s: float = 5.0,
     gaps = dict(p50=float(np.median(handed)), p99=float(np.percentile(handed, 99)), max=float(handed.max()),
                 over_60=int((handed > 60).sum()), frames=len(t_handed),
                 after_press_max=float(np.median(after_press)) if after_press else float("nan")) if len(handed) else {}
-    # the whole run's gaps over 80 ms (the browser's start and the page's connection included): (s since
-    # the second frame, ms) — the first is taken before the soft start, the second after its ramp (the
-    # "1025 ms gap as the page connected" of session 10 was that ramp)
+    # the whole run's gaps over 80 ms (the browser's start and the page's connection included: s since
+    # the second frame, ms), counted and the longest kept — the first frame is taken before the soft
+    # start, the second after its ramp (the "1025 ms gap as the page connected" of session 10 was it)
     every = np.array([t for t, step, _ in events if step == "handed"])[1:]
-    gaps["long"] = [(float(t - every[0]), float(g)) for t, g in zip(every[1:], np.diff(every) * 1e3) if g > 80]
+    long = [(float(t - every[0]), float(g)) for t, g in zip(every[1:], np.diff(every) * 1e3) if g > 80]
+    gaps["over_80_all"] = len(long)
+    gaps["longest"] = sorted(long, key=lambda tg: -tg[1])[:8]      # (s, ms), the eight longest
     gaps["ahead_waits_s"] = [float(rest[1]) for _, step, rest in events if step == "ahead_wait"]
     steps = {key: float(np.median([r["steps"][key] for r in rows if key in r["steps"]]))
              for key in STEPS if any(key in r["steps"] for r in rows)}
