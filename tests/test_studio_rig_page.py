@@ -9,13 +9,12 @@ at least every 100 ms from torque on to the end."""
 from __future__ import annotations
 
 import io
-import multiprocessing
+import json
 import re
 import subprocess
 import sys
 import threading
 import time
-import urllib.request
 from contextlib import redirect_stderr, redirect_stdout
 
 import pytest
@@ -41,25 +40,29 @@ BURNERS = 4
 BURN = "import sys; sys.stdin.read(1)\nwhile True: pass"
 
 
-def _page(conn, version: str) -> None:
-    """The client (a spawned process): given the page's address, load it and hold viser's websocket
-    open HOLD_S, CONNECTS times; answer with the bytes received each time."""
-    from websockets.sync.client import connect
-    url = conn.recv()
-    got = []
-    for _ in range(CONNECTS):
-        urllib.request.urlopen(url, timeout=60).read()
-        n = 0
-        with connect(url.replace("http://", "ws://"), subprotocols=[f"viser-v{version}"], max_size=None,
-                     open_timeout=60) as ws:
-            end = time.monotonic() + HOLD_S
-            while time.monotonic() < end:
-                try:
-                    n += len(ws.recv(timeout=0.05))
-                except TimeoutError:
-                    pass
-        got.append(n)
-    conn.send(got)
+#: the client (a process of its own, started before the stream, only websockets imported): given the
+#: page's address on its stdin, it loads the page and holds viser's websocket open HOLD_S, CONNECTS
+#: times, then prints the bytes received each time
+PAGE = """
+import json, sys, time, urllib.request
+from websockets.sync.client import connect
+version, connects, hold_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+url = sys.stdin.readline().strip()
+got = []
+for _ in range(connects):
+    urllib.request.urlopen(url, timeout=60).read()
+    n = 0
+    with connect(url.replace("http://", "ws://"), subprotocols=["viser-v" + version], max_size=None,
+                 open_timeout=60) as ws:
+        end = time.monotonic() + hold_s
+        while time.monotonic() < end:
+            try:
+                n += len(ws.recv(timeout=0.05))
+            except TimeoutError:
+                pass
+    got.append(n)
+print(json.dumps(got), flush=True)
+"""
 
 
 def _run(argv: list[str]) -> tuple[int, str, str]:
@@ -91,10 +94,9 @@ def test_a_page_connecting_during_a_walk_does_not_starve_the_servo_stream(monkey
         servo.heard = timed
         return bus
     monkeypatch.setattr(drivers_cli, "emulated_bus", keep)
-    ctx = multiprocessing.get_context("spawn")   # made before the stream: nothing forks beside it
-    mine, theirs = ctx.Pipe()
-    client = ctx.Process(target=_page, args=(theirs, viser.__version__), daemon=True)
-    client.start()
+    # made before the stream: nothing starts beside it
+    client = subprocess.Popen([sys.executable, "-c", PAGE, viser.__version__, str(CONNECTS), str(HOLD_S)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     burners = [subprocess.Popen([sys.executable, "-c", BURN], stdin=subprocess.PIPE) for _ in range(BURNERS)]
     seen: dict = {}
 
@@ -106,19 +108,19 @@ def test_a_page_connecting_during_a_walk_does_not_starve_the_servo_stream(monkey
         for b in burners:
             b.stdin.write(b"!")
             b.stdin.flush()
-        mine.send(opened.studios[0].url)
-        if mine.poll(60):
-            seen["got"] = mine.recv()
+        client.stdin.write(opened.studios[0].url + "\n")
+        client.stdin.flush()
+        seen["got"] = json.loads(client.stdout.readline() or "[]")
     t = threading.Thread(target=browse, daemon=True)
     t.start()
     try:
         code, err, out = _run(["studio", "servo_quadruped", "--rig", "dxl_quadruped", "--port", "emulated",
                              "--realtime", "10", "--rate", "50", "--soft-start", "0.2", "--preflight", "1",
-                             "--http", "127.0.0.1:0", "--seconds", "7"])
+                             "--http", "127.0.0.1:0", "--seconds", "8"])
     finally:
         t.join(10)
         client.kill()
-        client.join(5)
+        client.wait(5)
         for b in burners:
             b.kill()
             b.wait(5)
