@@ -4,6 +4,7 @@ exit path."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import sys
 from collections.abc import Callable
@@ -34,6 +35,11 @@ EXIT_ESTOP = 4
 MAX_RAMP_S = 60.0
 #: the most retries of a transaction within a frame (each costs a reply timeout)
 MAX_RETRIES = 10
+#: the SCHED_FIFO priority of a rig's clock and bus threads when --realtime is not given, taken where
+#: the system permits it: in process, the emulated bus, the studio's page and the frame source's work
+#: share the interpreter lock with the stream, and under load a 100 ms bus watchdog trips without it
+#: (docs/bridge.md)
+AUTO_REALTIME = 10
 
 
 def add_rig_flags(p, rig_required: bool) -> None:
@@ -58,10 +64,20 @@ def add_rig_flags(p, rig_required: bool) -> None:
     p.add_argument("--silent-frames", type=integer(1, 1_000_000), default=5, metavar="N",
                    help="stop safely after a servo gives no valid status for N frames in a row (default 5)")
     p.add_argument("--force", action="store_true", help="stream even if the pre-flight speed check fails")
-    p.add_argument("--realtime", type=int, default=0, metavar="PRIORITY",
+    p.add_argument("--realtime", type=int, default=AUTO_REALTIME, action=_Asked, metavar="PRIORITY",
                    help="run the clock and bus threads real-time (SCHED_FIFO at PRIORITY, 1-99; Linux, where "
-                        "permitted: root or CAP_SYS_NICE) so other load cannot delay a frame (default 0: off)")
-    p.set_defaults(check=check_rig_flags)
+                        f"permitted: root or CAP_SYS_NICE) so other load cannot delay a frame (default "
+                        f"{AUTO_REALTIME} where permitted, else normal priority without a word; 0: off)")
+    p.set_defaults(check=check_rig_flags, realtime_asked=False)
+
+
+class _Asked(argparse.Action):
+    """--realtime given on the command line (`realtime_asked`): a priority the system does not permit is
+    then said; the default's is taken where permitted, silently."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        setattr(namespace, self.dest, values)
+        namespace.realtime_asked = True
 
 
 def check_rig_flags(args) -> None:
@@ -142,13 +158,14 @@ def _status_printer(live: Callable[[], str] | None = None):
     return show, (4.0 if tty else 0.2)
 
 
-def check_realtime(priority: int) -> None:
-    """--realtime: 0 (off) or a SCHED_FIFO priority 1-99; says so when the system does not permit it."""
+def check_realtime(priority: int, asked: bool = True) -> None:
+    """--realtime: 0 (off) or a SCHED_FIFO priority 1-99; says so when the system does not permit a
+    priority `asked` for (the default's is taken where permitted, silently)."""
     if not 0 <= priority <= 99:
         raise PodaError(f"--realtime {priority}: a real-time priority is 1-99 (0: off)")
     before = realtime(priority)
     restore_scheduling(before)
-    if priority and before is None:
+    if priority and before is None and asked:
         print(f"--realtime {priority}: real-time scheduling is not permitted here (it needs Linux and root or "
               f"CAP_SYS_NICE); running at normal priority", file=sys.stderr)
 
@@ -199,7 +216,7 @@ def stream_run(rig: Rig, frames, args, rate_hz: float, recorder: Recorder | None
     arms again on the same servos after an E-STOP) — without it they are made here and closed. `inbox`:
     the live inputs' (poda_hw.live.inbox), whose `estop` cuts torque through the stream at once, in the
     input's own thread (`Stream.estop`), not when the frame loop next takes the inbox."""
-    check_realtime(args.realtime)
+    check_realtime(args.realtime, args.realtime_asked)
     show, hz = _status_printer(live)
     opts = StreamOptions(rate_hz=rate_hz, soft_start_s=args.soft_start, soft_stop_s=args.soft_stop,
                          feedback_every=args.feedback_every, health_every_s=args.health_every,
