@@ -75,6 +75,10 @@ CAP_STEPS = 5
 #: STEER_MARGIN_M more
 AHEAD_PERIODS = 5
 STEER_MARGIN_M = 0.05
+#: a steered path's window is made reaching this many times that far (at a command and when it regrows),
+#: so that it regrows once every so much travel, not in a command's walk-through (which would then keep
+#: only the blocks before the regrowth, and a copy of the trial)
+WINDOW_OF_AHEAD = 2.0
 #: a joint's speed limit when neither the caller nor the rig says (rad/s): about half a hobby servo's
 #: no-load speed (an XL430-W250 turns 5.97 rad/s at 11.1 V)
 DEFAULT_JOINT_SPEED_RAD_S = 3.0
@@ -83,6 +87,9 @@ DEFAULT_JOINT_SPEED_RAD_S = 3.0
 #: Not for a steered path (its window regrows before a block) nor flat soles (`Soles.hold` differs
 #: by ~1e-8 rad with where its blocks start)
 PROBE_BLOCK_FRAMES = 1024
+#: a change whose body is this near its straight path, moving and facing along it (m, m/s, rad), has a walk
+#: that repeats itself after each leg's next cycle (`Engine._straight_from`): far under the IK's tolerance
+STRAIGHT_TOL = 1e-9
 #: the most recent events kept in `Engine.events` (`Engine.event_counts` counts them all)
 MAX_EVENTS = 10_000
 
@@ -688,11 +695,8 @@ class Engine:
         at the end of its blocks and the blocks — the trial itself, or, when the steered path is
         regrown on the way, a copy of it taken just before (the blocks up to there); None when the
         first block already needs the path regrown."""
-        old_p, new_p = self.gait.period_s, c.plan.gait.period_s
-        span_s = max((c.faded_s - self.index * self.dt + new_p if c.retimed else 1.25 * new_p) + 1.25 * old_p,
-                     watch_s)
         k = self.index
-        end = k + int(math.ceil(span_s * self.rate_hz))
+        end = max(self._probe_end(trial, c), k + int(math.ceil(watch_s * self.rate_hz)))
         floor = self.foot_radius - UNREACHABLE_M
         blocks: list[_Block] = []
         kept: tuple[Engine, list[_Block]] | None = None
@@ -722,6 +726,79 @@ class Engine:
             self._judge_probe(c, frames, b.residual[j0:j1], b.feet[j0:j1], floor, watch, b.k0 + j0)
             trial.index, trial.q = b.k0 + j1, b.q[j1 - 1]
         return (trial, blocks) if keeping and blocks else kept
+
+    def _probe_end(self, trial: Engine, c: _Change) -> int:
+        """The frame a change's walk-through ends before (docs/performance.md, "How long a command's
+        walk-through must be"). A gait or period change: its cross-fade, a period of the new rhythm and
+        1.25 of the old. A change on a straight path with the body on it, facing along it and not
+        turning (`_straight_from`): from frame k_s, when its velocity has reached the new walk's, until
+        each leg has finished the support it is in (or lands for) and a whole cycle after it — its
+        second lift-off at or after k_s on the schedule (eq. 9, kept by such a change) — and the
+        sway's kernel past that: every later cycle of the walk repeats one checked. Any other change
+        (a turn, a curved path, the yaw still settling): 1.25 periods of the old plan and 1.25 of the
+        new, as before — the yaw settles geometrically there, and a turn's steady swing can first fail
+        in a leg's second cycle under it."""
+        k, rate = self.index, self.rate_hz
+        old_p, new_p = self.gait.period_s, c.plan.gait.period_s
+        if c.retimed:
+            return k + int(math.ceil((c.faded_s - k * self.dt + new_p + 1.25 * old_p) * rate))
+        bound = k + int(math.ceil((1.25 * new_p + 1.25 * old_p) * rate))
+        k_s = self._straight_from(trial, c, bound - k)
+        if k_s is None or k_s >= bound:
+            return bound
+        ks = np.arange(k_s - 1, bound + 1)
+        support = trial.schedule.support_block(ks * self.dt)                  # (n, L)
+        lifts = support[:-1] & ~support[1:]                                    # lift-off at ks[j + 1]
+        end = k_s
+        for i in range(len(self.legs)):
+            at = np.flatnonzero(lifts[:, i])
+            if len(at) < 2:
+                return bound
+            end = max(end, int(ks[at[1] + 1]) + 1)
+        return min(end + int(math.ceil(trial.sway.settle_s() * rate)), bound)
+
+    def _straight_from(self, trial: Engine, c: _Change, n: int) -> int | None:
+        """For a change whose walk repeats itself once the body's velocity has settled: the frame k_s by
+        which it has (the frame of the change for the kinematic body). Such a change walks a straight
+        path (curvature 0 wherever it goes), its body on it to STRAIGHT_TOL, moving along it and facing
+        along it, its yaw not moving over the next period (every leg's committed turn 0): the desired
+        yaw is the path's heading from then on, so every later commitment is 0 too (the paper's σ̈
+        equation) and the yaw stays; the cross-track term stays 0; the desired velocity is the path's
+        speed along it, reached after the frames whose force caps (eq. 14, Σ F_max / m of the
+        supporting legs, less the surge's share) add up to the velocity error — the acceleration is
+        the error per frame under the cap (eq. 15), so from there the velocity is the path's plus the
+        legs' surge, a function of the gait's phase. Its speed is one along the path, and an open
+        path's end (where the body brakes to stop there) is beyond where `n` frames could take it.
+        None when the change is not one of those (a stance, a posture, `n` frames not enough)."""
+        k, body = self.index, trial.body
+        if c.plan.max_curvature_per_m != 0.0 or (c.steer is not None and c.steer.curvature_per_m != 0.0) \
+                or trial._pending is not None or trial._move is not None:
+            return None
+        path, s = c.plan.path, float(body.progress(k, 1)[0])
+        if isinstance(body, KinematicBody):      # the path exactly, at its speed: to its end if open
+            far = path.closed or path.length_m - s > 2.0 * float(path.speed(s)) * n * self.dt
+            return k if far and path.speed_keys is None else None
+        if not isinstance(body, DynamicBody):
+            return None
+        h, sp = float(path.heading(s)), float(path.speed(s))
+        tangent = np.array([math.cos(h), math.sin(h)])
+        off = body.pose(k)[:2, 3] - np.asarray(path.position(s), float)
+        v = body.velocity(k)
+        period = int(math.ceil(max(self.gait.period_s, c.plan.gait.period_s) * self.rate_hz)) + 1
+        yaw = np.arctan2(*body.poses(k, period)[:, [1, 0], 0].T)
+        across = lambda d: abs(float(tangent[0] * d[1] - tangent[1] * d[0]))  # noqa: E731  (m, m/s)
+        if across(off) > STRAIGHT_TOL or across(v) > STRAIGHT_TOL \
+                or float(np.max(np.abs((yaw - h + math.pi) % (2 * math.pi) - math.pi))) > STRAIGHT_TOL:
+            return None
+        sup = trial.schedule.support_block((k + np.arange(n)) * self.dt)
+        cap = (sup.astype(float) @ body.f_max) / body.mass * (1.0 - body.dyn.surge_fraction) * self.dt
+        keys = path.speed_keys
+        if (keys is not None and np.ptp(keys[:, 1]) != 0.0) or (not path.closed and path.length_m - s <= (
+                abs(float(tangent @ v)) + sp) * n * self.dt + sp * sp / (0.5 * float(np.sum(body.f_max)) / body.mass)):
+            return None               # the speed changes along the path, or the body would brake for its end
+        error = abs(float(tangent @ v) - sp) + 1e-12
+        reached = np.flatnonzero(np.cumsum(cap) >= error)
+        return k + int(reached[0]) + 1 if len(reached) else None
 
     def _judge_probe(self, c: _Change, frames: list[Frame] | None, residual: np.ndarray, feet: np.ndarray,
                      floor: np.ndarray, watch: Callable[[Frame], None] | None, k0: int | None = None) -> None:
@@ -814,7 +891,8 @@ class Engine:
             v = g.speed_mps
             s_k = float(self.body.progress(k, 1)[0])
             steer = Steer(plan.path.position(s_k), float(plan.path.heading(s_k)), v, turn_rate_dps,
-                          self._ahead_m(max(v, plan.gait.speed_mps), g.period_s), plan.path.kernels.name)
+                          WINDOW_OF_AHEAD * self._ahead_m(max(v, plan.gait.speed_mps), g.period_s),
+                          plan.path.kernels.name)
             walk = steer.path
             kmax = max(abs(steer.curvature_per_m), steer.max_curvature_per_m)
         if walk.speed_keys is None and steer is None:
@@ -896,7 +974,8 @@ class Engine:
         st = self._steer
         if st is None or not self._regrow_due(k):
             return
-        s_new = st.regrow(float(self.body.progress(k, 1)[0]), 2.0 * self._ahead_m(st.speed_mps, self.gait.period_s))
+        s_new = st.regrow(float(self.body.progress(k, 1)[0]),
+                          WINDOW_OF_AHEAD * self._ahead_m(st.speed_mps, self.gait.period_s))
         self.plan = self.plan.with_(path=st.path)
         self.body.restart(k, st.path, s_new)
         self.bend.rewind(k)

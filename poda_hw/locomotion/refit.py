@@ -12,7 +12,8 @@ from the next frame on, so every lift-off from then on adapts the new step
 (`Step.adapt`, eq. 11's foothold unchanged), while a transfer in flight keeps the step it began with
 (its `Transfer` holds it). The change is checked as a gait change is: the plan's steady check
 (`WalkPlan.check`: the top of each step in reach under the body's bounce, the feet's speed), then the
-engine's walk-through on a copy (reach, IK residual, ground) over 2.5 periods, every
+engine's walk-through on a copy (reach, IK residual, ground) as long as `Engine._probe_end` says —
+2.5 periods, or on a straight path with the body settled on it every leg's next two lift-offs —, every
 leg's next transfer and landing; the walk-through's frames are kept as the engine's next ones, as a
 command's are.
 

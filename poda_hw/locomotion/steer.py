@@ -61,7 +61,7 @@ class Steer:
         self.spacing_m = MAX_SPACING_M if k == 0 else min(MAX_SPACING_M, 2 * math.pi / POINTS_PER_TURN / k)
         self.backend = backend
         self.j0 = -1
-        self.path = self._window(-1, self._count(ahead_m))
+        self._set_window(-1, self._count(ahead_m))
 
     def points(self, j: np.ndarray) -> np.ndarray:
         """(m, 2) the arc's control points P_j = arc(j Δ) for indices j (m,) (closed form: no drift)."""
@@ -77,10 +77,13 @@ class Steer:
     def _count(self, ahead_m: float) -> int:
         return int(math.ceil(ahead_m / self.spacing_m)) + END_POINTS + 3
 
-    def _window(self, j0: int, n: int) -> BodyPath:
+    def _set_window(self, j0: int, n: int) -> None:
+        """The window of control points j0 … j0 + n − 1 as `path`, and the progress along it where its
+        last END_POINTS points begin (`remaining_m`, asked before every block: kept, not integrated again)."""
         pts = self.points(np.arange(j0, j0 + n))
-        return BodyPath(Spline(pts, "catmull_rom"), speed_mps=self.speed_mps, name="steer",
-                        backend=self.backend)
+        self.path = BodyPath(Spline(pts, "catmull_rom"), speed_mps=self.speed_mps, name="steer",
+                             backend=self.backend)
+        self._end_m = float(self.path.arc.s(self.path.spline.u_max - END_POINTS))
 
     @property
     def max_curvature_per_m(self) -> float:
@@ -97,8 +100,7 @@ class Steer:
 
     def remaining_m(self, progress_m: float) -> float:
         """How far the window reaches beyond `progress_m` before its last END_POINTS points."""
-        end = float(self.path.arc.s(self.path.spline.u_max - END_POINTS))
-        return end - progress_m
+        return self._end_m - progress_m
 
     def regrow(self, progress_m: float, ahead_m: float) -> float:
         """A new window from one segment behind the body (at `progress_m` on the current one) reaching
@@ -109,5 +111,5 @@ class Steer:
         behind = max(i - 1, 0)
         into = progress_m - float(old.s(float(i)))           # along segment i
         self.j0 += behind
-        self.path = self._window(self.j0, self._count(ahead_m + self.spacing_m * 2))
+        self._set_window(self.j0, self._count(ahead_m + self.spacing_m * 2))
         return float(self.path.arc.s(float(i - behind))) + into
