@@ -37,6 +37,19 @@ def test_a_regrown_window_is_the_same_curve_with_the_points_behind_dropped():
     assert st.j0 > 0 and st.remaining_m(s_new) >= 0.5
 
 
+@pytest.mark.parametrize("turn_dps", [25.0, -40.0, 0.0])
+def test_a_window_s_arclength_table_is_the_one_integrated_for_it(turn_dps):
+    """A window's table is moved from the window of as many points at the origin (`steer._ARCS`): it equals
+    the table integrated for the window itself, at the command and after regrowing."""
+    from poda_hw.locomotion.spline import ArcLength
+    st = Steer([1.3, -0.4], 0.7, 0.08, turn_dps, ahead_m=1.5)
+    for _ in range(3):
+        fresh = ArcLength(st.path.spline)
+        assert st.path.arc.spline is st.path.spline
+        assert np.abs(st.path.arc.s_table - fresh.s_table).max() <= 1e-12
+        st.regrow(0.6 * st.path.length_m, 1.5)
+
+
 def _record(eng, seconds):
     body, feet, contact, residual = [], [], [], []
     for f in eng.run(seconds):

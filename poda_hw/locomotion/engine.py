@@ -84,8 +84,8 @@ WINDOW_OF_AHEAD = 2.0
 DEFAULT_JOINT_SPEED_RAD_S = 3.0
 #: a command's walk-through on a fixed path is computed in blocks of up to this many frames (a block's
 #: fixed cost, ~1 ms in Python, spread over more frames; the frames do not depend on the block size).
-#: Not for a steered path (its window regrows before a block) nor flat soles (`Soles.hold` differs
-#: by ~1e-8 rad with where its blocks start)
+#: Not for flat soles (`Soles.hold` differs by ~1e-8 rad with where its blocks start), nor for a steered
+#: path whose window would regrow within the block (it regrows before a block: `step`'s blocks there)
 PROBE_BLOCK_FRAMES = 1024
 #: a change whose body is this near its straight path, moving and facing along it (m, m/s, rad), has a walk
 #: that repeats itself after each leg's next cycle (`Engine._straight_from`): far under the IK's tolerance
@@ -688,8 +688,9 @@ class Engine:
         cycle on the new one (or the cross-fade of a new gait): refuse it (UnreachableError) when a
         foot leaves the legs' reach (IK residual above UNREACHABLE_M) or goes below the ground on the
         way — the feet planted for the old walk are carried by the new one, which the steady plan's
-        check does not see. The frames are checked a block at a time, as `step` would hand them out; on a
-        fixed path without flat soles the blocks are as long as the walk-through (up to PROBE_BLOCK_FRAMES).
+        check does not see. The frames are checked a block at a time, as `step` would hand them out; without
+        flat soles the blocks are as long as the walk-through (up to PROBE_BLOCK_FRAMES), but where a
+        steered path's window regrows. Its length: `_probe_end`.
 
         What of the walk-through this engine can keep (not posing, no aimed chain moving): the engine
         at the end of its blocks and the blocks — the trial itself, or, when the steered path is
@@ -714,8 +715,10 @@ class Engine:
                     if blocks:
                         kept = (copy.deepcopy(trial, trial._copy_memo()), blocks)
                 trial._steer_ahead(k1)                 # (nothing forgotten: a later command may rewind)
-                n = trial.block_frames if trial._steer is not None or trial.soles.active else \
+                n = trial.block_frames if trial.soles.active else \
                     min(max(trial.block_frames, end - k1), PROBE_BLOCK_FRAMES)
+                if n > trial.block_frames and trial._regrow_due(k1 + n - 1):
+                    n = trial.block_frames              # the steered window regrows on the way: where `step` would
                 b = trial._block = trial._compute_block(k1, n)
                 if keeping:
                     blocks.append(b)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import PodaError
 from .path import BodyPath
-from .spline import Spline
+from .spline import ArcLength, Spline
 
 #: the tightest turn steered (m): a smaller radius is turning in place, which the body cannot do
 #: (its yaw follows its motion)
@@ -37,6 +37,11 @@ MAX_SPACING_M = 0.05
 #: control points the window keeps beyond what the predictions reach (the open end's reflected
 #: phantom changes its last segment, and the dynamic body starts braking near an open end)
 END_POINTS = 6
+#: the arclength tables of windows by (curvature, spacing, points): every window of an arc is a rigid
+#: motion of the one from the origin heading +x with as many points (P_{j0+m} = P_{j0} + R(κ j0 Δ) arc(m Δ)),
+#: so its table is that one's (`ArcLength.moved`), not integrated again; emptied when this full
+_ARCS: dict[tuple[float, float, int], ArcLength] = {}
+ARC_CACHE_SIZE = 64
 
 
 class Steer:
@@ -65,14 +70,17 @@ class Steer:
 
     def points(self, j: np.ndarray) -> np.ndarray:
         """(m, 2) the arc's control points P_j = arc(j Δ) for indices j (m,) (closed form: no drift)."""
+        along, side = self._arc(j).T
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        return self.origin + np.c_[c * along - s * side, s * along + c * side]
+
+    def _arc(self, j: np.ndarray) -> np.ndarray:
+        """(m, 2) arc(j Δ) from the origin heading +x for indices j (m,)."""
         sigma = np.asarray(j, dtype=float) * self.spacing_m
         k = self.curvature_per_m
         if k == 0.0:
-            along, side = sigma, np.zeros_like(sigma)
-        else:
-            along, side = np.sin(k * sigma) / k, (1.0 - np.cos(k * sigma)) / k
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        return self.origin + np.c_[c * along - s * side, s * along + c * side]
+            return np.c_[sigma, np.zeros_like(sigma)]
+        return np.c_[np.sin(k * sigma) / k, (1.0 - np.cos(k * sigma)) / k]
 
     def _count(self, ahead_m: float) -> int:
         return int(math.ceil(ahead_m / self.spacing_m)) + END_POINTS + 3
@@ -80,9 +88,14 @@ class Steer:
     def _set_window(self, j0: int, n: int) -> None:
         """The window of control points j0 … j0 + n − 1 as `path`, and the progress along it where its
         last END_POINTS points begin (`remaining_m`, asked before every block: kept, not integrated again)."""
-        pts = self.points(np.arange(j0, j0 + n))
-        self.path = BodyPath(Spline(pts, "catmull_rom"), speed_mps=self.speed_mps, name="steer",
-                             backend=self.backend)
+        key = (self.curvature_per_m, self.spacing_m, n)
+        if key not in _ARCS:
+            if len(_ARCS) >= ARC_CACHE_SIZE:
+                _ARCS.clear()
+            _ARCS[key] = ArcLength(Spline(self._arc(np.arange(n)), "catmull_rom"))
+        spline = Spline(self.points(np.arange(j0, j0 + n)), "catmull_rom")
+        self.path = BodyPath(spline, speed_mps=self.speed_mps, name="steer", backend=self.backend,
+                             arc=_ARCS[key].moved(spline))
         self._end_m = float(self.path.arc.s(self.path.spline.u_max - END_POINTS))
 
     @property
