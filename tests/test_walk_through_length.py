@@ -2,12 +2,13 @@
 docs/performance.md, "How long a command's walk-through must be").
 
 A change on a straight path with the body on it, facing along it and not turning — a speed, a straight
-path, a refit there — is walked through until every leg has finished the support it is in and a whole
-cycle after it, from when the body's velocity has settled: its walk repeats itself from there. Any other
-change keeps the length it had (1.25 periods of the old plan and 1.25 of the new; a gait or period change
-its cross-fade, a new period and 1.25 old). The shortened walk-through must refuse what the full one
-refused: commands the code before refused (the list below, with its messages), and, on long walks of
-random commands, every command both checks judge.
+path, a refit there — is walked through until every leg has finished the support it is in, the transfer
+from it, a support on a foothold planned under the new walk and the transfer from that one (the landing
+after its second lift-off), from when the body's velocity has settled: its walk repeats itself from
+there. Any other change keeps the length it had (1.25 periods of the old plan and 1.25 of the new; a
+gait or period change its cross-fade, a new period and 1.25 old). The shortened walk-through must
+refuse what the full one refused: commands the code before refused (the list below, with its
+messages), and, on long walks of random commands, every command both checks judge.
 """
 
 from __future__ import annotations
@@ -66,21 +67,23 @@ def _walked(name: str, frames: int) -> Engine:
     return eng
 
 
-def _lift_offs(eng: Engine, k: int) -> list[list[int]]:
-    """Each leg's lift-off frames at or after k in the blocks the engine has computed ahead."""
-    out: list[list[int]] = [[] for _ in eng.legs]
+def _changes(eng: Engine, k: int) -> list[list[tuple[int, str]]]:
+    """Each leg's lift-offs and touchdowns at or after frame k in the blocks the engine has computed
+    ahead: (frame, "lift" or "touch"), in order."""
+    out: list[list[tuple[int, str]]] = [[] for _ in eng.legs]
     blocks = ([eng._block] if eng._block is not None else []) + eng._queued
     for b in blocks:
         for change in b.changes:
-            if change.k >= k and isinstance(change.before, Planted):
-                out[change.leg].append(change.k)
+            if change.k >= k:
+                out[change.leg].append((change.k, "lift" if isinstance(change.before, Planted) else "touch"))
     return out
 
 
 @pytest.mark.parametrize("name", ["servo_quadruped", "poda_quadruped", "insect14"])
-def test_a_speed_on_a_straight_path_is_walked_through_two_lift_offs_of_every_leg_not_more(name, monkeypatch):
-    """The kept walk-through (the engine's next blocks) holds every leg's second lift-off after the
-    command — its support finished and a whole cycle after it — and ends before the full length."""
+def test_a_speed_on_a_straight_path_is_walked_through_to_every_leg_s_second_landing_not_more(name, monkeypatch):
+    """The kept walk-through (the engine's next blocks) holds, for every leg, the touchdown after its
+    second lift-off after the command — the support it was in finished, a transfer, a support on a
+    foothold planned under the new walk and the transfer from it — ends there, and before the full length."""
     eng = _walked(name, 40)
     k = eng.index
     ends: list[int] = []
@@ -88,10 +91,12 @@ def test_a_speed_on_a_straight_path_is_walked_through_two_lift_offs_of_every_leg
     monkeypatch.setattr(Engine, "_probe_end", lambda self, trial, c: ends.append(own(self, trial, c)) or ends[-1])
     eng.command(speed=0.8 * eng.gait.speed_mps)
     end = ends[0]
-    lifts = _lift_offs(eng, k)
-    assert all(len([j for j in ks if j < end]) >= 2 for ks in lifts), (end, lifts)
-    assert max(sorted(ks)[1] for ks in lifts) == end - 1          # the last second lift-off is its last frame
-    assert end - k < 0.85 * (full_end(eng, eng, _Span(eng)) - k)
+    landed = []
+    for leg in _changes(eng, k):
+        lifts = [j for j, what in leg if what == "lift"]
+        landed.append(next(j for j, what in leg if what == "touch" and j > lifts[1]))
+    assert max(landed) == end - 1, (end, landed)                    # the last such landing is its last frame
+    assert end < full_end(eng, eng, _Span(eng))
 
 
 class _Span:

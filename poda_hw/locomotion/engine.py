@@ -735,9 +735,10 @@ class Engine:
         walk-through must be"). A gait or period change: its cross-fade, a period of the new rhythm and
         1.25 of the old. A change on a straight path with the body on it, facing along it and not
         turning (`_straight_from`): from frame k_s, when its velocity has reached the new walk's, until
-        each leg has finished the support it is in (or lands for) and a whole cycle after it — its
-        second lift-off at or after k_s on the schedule (eq. 9, kept by such a change) — and the
-        sway's kernel past that: every later cycle of the walk repeats one checked. Any other change
+        each leg has finished the support it is in (or lands for), the transfer from it, a support on
+        a foothold planned after k_s and a transfer from that one — the touchdown after its second
+        lift-off at or after k_s on the schedule (eq. 9, kept by such a change) — and the sway's
+        kernel past that: every later support and transfer repeats one checked. Any other change
         (a turn, a curved path, the yaw still settling): 1.25 periods of the old plan and 1.25 of the
         new, as before — the yaw settles geometrically there, and a turn's steady swing can first fail
         in a leg's second cycle under it."""
@@ -752,12 +753,15 @@ class Engine:
         ks = np.arange(k_s - 1, bound + 1)
         support = trial.schedule.support_block(ks * self.dt)                  # (n, L)
         lifts = support[:-1] & ~support[1:]                                    # lift-off at ks[j + 1]
+        touches = ~support[:-1] & support[1:]                                  # touchdown at ks[j + 1]
         end = k_s
         for i in range(len(self.legs)):
-            at = np.flatnonzero(lifts[:, i])
-            if len(at) < 2:
+            second = np.flatnonzero(lifts[:, i])[1:2]
+            landing = np.flatnonzero(touches[:, i] & (np.arange(len(ks) - 1) > second[0]))[:1] if len(second) \
+                else second
+            if not len(landing):
                 return bound
-            end = max(end, int(ks[at[1] + 1]) + 1)
+            end = max(end, int(ks[landing[0] + 1]) + 1)
         return min(end + int(math.ceil(trial.sway.settle_s() * rate)), bound)
 
     def _straight_from(self, trial: Engine, c: _Change, n: int) -> int | None:

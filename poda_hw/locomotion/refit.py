@@ -13,9 +13,9 @@ from the next frame on, so every lift-off from then on adapts the new step
 (its `Transfer` holds it). The change is checked as a gait change is: the plan's steady check
 (`WalkPlan.check`: the top of each step in reach under the body's bounce, the feet's speed), then the
 engine's walk-through on a copy (reach, IK residual, ground) as long as `Engine._probe_end` says —
-2.5 periods, or on a straight path with the body settled on it every leg's next two lift-offs —, every
-leg's next transfer and landing; the walk-through's frames are kept as the engine's next ones, as a
-command's are.
+2.5 periods, or on a straight path with the body settled on it until every leg lands after its next
+two lift-offs —, every leg's next transfer and landing; the walk-through's frames are kept as the
+engine's next ones, as a command's are.
 
 New dynamics swap the body model's horizontal parameters at the next frame (`DynamicBody.set_forces`:
 its position, velocity, yaw and turn rate there kept, so the motion is continuous and only its
