@@ -774,13 +774,14 @@ class Engine:
         speed along it, reached after the frames whose force caps (eq. 14, Σ F_max / m of the
         supporting legs, less the surge's share) add up to the velocity error — the acceleration is
         the error per frame under the cap (eq. 15), so from there the velocity is the path's plus the
-        legs' surge, a function of the gait's phase. Its speed is one along the path, and an open
+        legs' surge, a function of the gait's phase. No gait change's cross-fade is under way (the
+        bounce, eq. 12–13, is then the schedule's own). Its speed is one along the path, and an open
         path's end (where the body brakes to stop there) is beyond where `n` frames could take it.
         None when the change is not one of those (a stance, a posture, `n` frames not enough)."""
         k, body = self.index, trial.body
         if c.plan.max_curvature_per_m != 0.0 or (c.steer is not None and c.steer.curvature_per_m != 0.0) \
-                or trial._pending is not None or trial._move is not None:
-            return None
+                or trial._pending is not None or trial._move is not None or self.changed_until_s > k * self.dt:
+            return None                        # (a gait change's bounce still cross-fading: not periodic yet)
         path, s = c.plan.path, float(body.progress(k, 1)[0])
         if isinstance(body, KinematicBody):      # the path exactly, at its speed: to its end if open
             far = path.closed or path.length_m - s > 2.0 * float(path.speed(s)) * n * self.dt
