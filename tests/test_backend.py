@@ -30,13 +30,22 @@ def test_no_numba_switch_selects_every_fallback_and_never_imports_numba():
 
 @pytest.mark.skipif(not backend.HAVE_NUMBA, reason="numba not installed")
 @pytest.mark.slow
-def test_the_kernels_load_without_numbas_blas_probe_and_scipy_linalg_imports_after():
-    """A new process's first engine frame does not import scipy.linalg (numba's BLAS probe, 0.2 s: issue
-    18's cold start); scipy.linalg still imports afterwards."""
-    code = ("import sys; from poda_hw import Engine, load_figure; Engine(load_figure('servo_quadruped')).step(); "
-            "print('scipy.linalg' in sys.modules); import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
-    assert done.stdout.split() == ["False", "5.0"]
+def test_the_kernels_load_without_numbas_set_up_and_scipy_linalg_imports_after():
+    """A new process's first engine frame, its kernels loaded from the install's cache, does not import
+    scipy.linalg (numba's BLAS probe, 0.2 s: issue 18's cold start) nor set numba's compiler up (its
+    registries: numba.np.arraymath, 0.23 s); numba still compiles a new function after, and scipy.linalg
+    still imports."""
+    code = ("import sys; from poda_hw import Engine, load_figure; from poda_hw.compiled import leg_kernels; "
+            "Engine(load_figure('servo_quadruped')).step(); "
+            "print(sum(leg_kernels.nb_track_block.stats.cache_hits.values()) > 0, "
+            "'scipy.linalg' in sys.modules, 'numba.np.arraymath' in sys.modules); "
+            "import numba; print(numba.njit(lambda x: 2 * x)(21)); "
+            "import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PODA_HW_NO_NUMBA")}
+    subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, check=True, timeout=600)  # fills it
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                          timeout=300)
+    assert done.stdout.split() == ["True", "False", "False", "42", "5.0"]
 
 
 def test_only_the_backend_imports_numba():

@@ -7,9 +7,11 @@
 - `use_numba(name)`: every back-end choice of poda_hw (the solvers', the body kernels') — None (numba
   when `HAVE_NUMBA`), "numba" (refused without it) or "numpy"; compiles the kernels when numba.
 - `compile_kernels()`: imports every module of `poda_hw.compiled` (so every kernel is marked), wraps
-  each kernel in `numba.njit(cache=True, nogil=True)` and puts the dispatcher wherever a module of the
+  each kernel in `numba.njit(nogil=True)`, cached on disk, and puts the dispatcher wherever a module of the
   package held the Python function, so kernels call each other compiled, across modules too; numba's
-  typing is set up without its BLAS probe (`_typing_without_blas`: scipy.linalg not imported).
+  typing is set up without its BLAS probe (`_typing_without_blas`: scipy.linalg not imported), numba is
+  imported without scipy (`_import_numba`), and a cached kernel loads without numba's compiler set-up
+  (`_machine_code_cache`): a later run's first frame pays for neither (issue 18).
 
 The on-disk cache. numba checks a cached kernel against its own source file only, not against the
 functions it calls from other modules, nor the module constants it froze in (`ik.DAMPING_EPS`): an edit
@@ -115,6 +117,45 @@ def _typing_without_blas() -> None:
         del sys.modules["scipy.linalg"]
 
 
+def _import_numba() -> Any:
+    """numba, imported with scipy hidden if nothing has imported it: numba's import only checks scipy's
+    version (~20 ms of CPU of a later run's first frame, issue 18), and no kernel uses scipy. scipy
+    imports as usual afterwards (its one other use in numba, `numba.np.linalg`, imports it when called)."""
+    if "scipy" in sys.modules or "numba" in sys.modules:
+        import numba
+        return numba
+    sys.modules["scipy"] = None  # type: ignore[assignment]  # an import of it raises ImportError
+    try:
+        import numba
+    finally:
+        del sys.modules["scipy"]
+    return numba
+
+
+def _machine_code_cache(numba: Any) -> type:
+    """numba's on-disk cache of a kernel (`FunctionCache`), with its load set up for machine code only.
+
+    numba's load refreshes its whole compiler first (`target_context.refresh()`: every typing and
+    lowering registry, ~0.23 s of CPU, a fifth of a later run's time to its first frame, issue 18), though
+    a cached kernel is linked machine code that no registry is consulted for. This load sets up the one
+    part of it the machine code needs, numba's runtime (NRT: its allocator's symbols), and leaves the rest
+    to a compile, which refreshes both contexts itself (numba's `CompilerBase`). On a miss it first sets
+    the typing up without the BLAS probe (`_typing_without_blas`), as the compile that follows would
+    otherwise import scipy.linalg."""
+    from numba.core.caching import FunctionCache
+    from numba.core.runtime import rtsys
+
+    class MachineCodeCache(FunctionCache):
+        def load_overload(self, sig, target_context):
+            rtsys.initialize(target_context)
+            with self._guard_against_spurious_io_errors():
+                loaded = self._load_overload(sig, target_context)
+            if loaded is None:
+                _typing_without_blas()
+            return loaded
+    return MachineCodeCache
+
+
 def compile_kernels() -> None:
     """Replace every kernel of `poda_hw.compiled` by its numba dispatcher (once; see module doc)."""
     global _compiled
@@ -124,16 +165,18 @@ def compile_kernels() -> None:
         raise RuntimeError("numba is not installed (or PODA_HW_NO_NUMBA=1)")
     for info in pkgutil.iter_modules([str(_PACKAGE)]):
         importlib.import_module(f"{__package__}.{info.name}")
-    import numba
-    _typing_without_blas()
+    numba = _import_numba()
+    cache = _machine_code_cache(numba)
     config = cast(Any, numba.config)        # its settings are made at run time, unseen by mypy
     previous = config.CACHE_DIR
     config.CACHE_DIR = str(directory := cache_dir(previous))
     if sys.stderr is not None and sys.stderr.isatty() and next(directory.rglob("*.nbi"), None) is None:
         print(COMPILING.format(directory=directory), file=sys.stderr, flush=True)
     try:
-        dispatchers = {id(f): numba.njit(cache=True, nogil=True, inline="always" if inline else "never")(f)
+        dispatchers = {id(f): numba.njit(nogil=True, inline="always" if inline else "never")(f)
                        for f, inline in _marked}
+        for d in dispatchers.values():
+            d._cache = cache(d.py_func)     # numba's `enable_caching` (cache=True), with the cache above
     finally:
         config.CACHE_DIR = previous
     for module in [m for name, m in sys.modules.items() if name.startswith(f"{__package__}.")]:
