@@ -69,6 +69,17 @@ def test_insect_blocks_equal_frames():
 
 
 @pytest.mark.parametrize("make", [dynamic, kinematic])
+def test_prefetched_poses_equal_the_frames_one_at_a_time(make):
+    """`prefetch` (the footholds' start computes the poses before frame 0 at once) stores what `pose`
+    computes frame by frame, in any order, repeats and frames ≥ 0 among them."""
+    one, other = make(), make()
+    ks = [-3, -250, 5, -3, -1, -120, 0]
+    other.prefetch(ks)
+    np.testing.assert_allclose(np.stack([other.pose(k) for k in ks]), np.stack([one.pose(k) for k in ks]),
+                               rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("make", [dynamic, kinematic])
 def test_poses_is_a_fresh_array(make):
     body = make()
     P = body.poses(10, 5)

@@ -94,7 +94,8 @@ class BodyModel(ABC):
     """What the engine asks of a body model (`KinematicBody`, `dynamics.DynamicBody`), and what both
     share: `pose(k)` and `poses(k0, n)` from the stored poses of frames ≥ 0 (`_poses`, filled at least
     CHUNK at a time from `_new_poses`) and, for frames before 0, `_pose_at_negative(k)` kept in
-    `_before`; `progress(k0, n)` from `_progress_rows`; `vertical_range` from `section_heights`; `retime`."""
+    `_before` (`prefetch` computes many at once, `_poses_at_negative`); `progress(k0, n)` from
+    `_progress_rows`; `vertical_range` from `section_heights`; `retime`."""
 
     path: BodyPath
     _poses: FrameStore
@@ -118,6 +119,20 @@ class BodyModel(ABC):
     @abstractmethod
     def _pose_at_negative(self, k: int) -> np.ndarray:
         """(4, 4) the pose at frame k < 0 (as if the figure had always walked)."""
+
+    def _poses_at_negative(self, ks: np.ndarray) -> np.ndarray:
+        """(n, 4, 4) `_pose_at_negative` at frames ks (n,) < 0 (a model computing them at once overrides it)."""
+        return np.array([self._pose_at_negative(int(k)) for k in ks]).reshape(len(ks), 4, 4)
+
+    def prefetch(self, ks) -> None:
+        """Compute and store the poses of frames ks (any order, repeats) at once: those before 0 not stored
+        yet in one `_poses_at_negative`, the others up to the last (`pose` then finds them all)."""
+        ks = [int(k) for k in ks]
+        new = sorted({k for k in ks if k < 0} - self._before.keys())
+        if new:
+            self._before.update(zip(new, self._poses_at_negative(np.array(new))))
+        if any(k >= 0 for k in ks):
+            self._ensure_poses(max(ks) + 1)
 
     @abstractmethod
     def _progress_rows(self, k0: int, k1: int) -> np.ndarray:

@@ -329,8 +329,12 @@ class DynamicBody(BodyModel):
         return out
 
     def _pose_at_negative(self, k: int) -> np.ndarray:
-        x, y = np.asarray(self.path.position(0.0), float)      # at rest at the start, stepping in place
-        return self._assemble(np.array([[x, y]]), [self.yaw(k)], np.array([k * self.dt]))[0]
+        return self._poses_at_negative(np.array([k]))[0]
+
+    def _poses_at_negative(self, ks: np.ndarray) -> np.ndarray:
+        p = np.asarray(self.path.position(0.0), float)        # at rest at the start, stepping in place
+        n = len(ks)
+        return self._assemble(np.tile(p, (n, 1)), np.full(n, self.yaw(-1)), np.asarray(ks) * self.dt)
 
     def forget_before(self, k: int) -> None:
         for store in (self._poses, self._yaws, self._trans):

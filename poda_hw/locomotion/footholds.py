@@ -123,11 +123,12 @@ class FootholdPlanner:
             k += 1
         return k
 
-    def _last_change(self, k: int, i: int, to_support: bool) -> int:
-        """Last frame ≤ k where leg i's support state became `to_support`."""
+    def _last_change(self, k: int, i: int, to_support: bool, support: np.ndarray) -> int:
+        """Last frame ≤ k (≤ 0) where leg i's support state became `to_support`, read from `support`
+        (m, L) bool, the legs' support at frames 0, −1, −2, … (reaching k − the leg's horizon)."""
         n = self._horizon(i)
         ks = k - np.arange(n + 1)
-        sup = self.schedule.leg_support(i, ks * self.dt)
+        sup = support[-k:n + 1 - k, i]
         hit = np.nonzero((sup[:-1] == to_support) & (sup[1:] != to_support))[0]
         return int(ks[hit[0]]) if len(hit) else k - n
 
@@ -135,11 +136,15 @@ class FootholdPlanner:
     def _section_pose(self, k: int, i: int) -> np.ndarray:
         return self.body.pose(k) @ self.bend.offset(k, self.legs[i].parent)
 
+    def _mid_stance_after(self, i: int, k_touch: int) -> float:
+        """f1 (a fractional frame): leg i's next mid-stance after its touchdown at frame k_touch."""
+        return self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt
+
     def _foothold(self, i: int, k_touch: int) -> np.ndarray:
         """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground,
         moved with the centre of mass on a bend (`centred`)."""
         c = self.legs[i]
-        f1 = self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt      # the next mid-stance
+        f1 = self._mid_stance_after(i, k_touch)
         T = pose_between(self.body, f1)
         S = self.bend.offset(int(round(f1)), c.parent)
         p = T[:2, :3] @ (S[:3, :3] @ c.reference_in_parent + S[:3, 3]) + T[:2, 3]
@@ -171,17 +176,27 @@ class FootholdPlanner:
 
     def start(self) -> None:
         """Frame 0 mid-stride, as if the figure had always walked: planted feet where their last
-        placement put them, swinging feet on their way."""
+        placement put them, swinging feet on their way. Every leg's last changes are read from one
+        support table, and the body's poses before frame 0 that the footholds and lift-offs use are
+        computed at once (`BodyModel.prefetch`)."""
+        L = len(self.legs)
         support = self.schedule.in_support(0.0)
+        reach = max(self._horizon(i) for i in range(L))
+        table = self.schedule.support_block(-np.arange(2 * reach + 2) * self.dt)    # frames 0, −1, …
+        placed, lifts = [], []            # the frame each leg's foot was placed at; a swinging leg's lift-off
+        for i in range(L):
+            k_lift = None if support[i] else self._last_change(0, i, False, table)
+            placed.append(self._last_change(0, i, True, table) if k_lift is None else
+                          self._last_change(k_lift - 1, i, True, table))
+            lifts.append(k_lift)
+        mids = [self._mid_stance_after(i, k) for i, k in enumerate(placed)]
+        self.body.prefetch([math.floor(f) + d for f in mids for d in (0, 1)]
+                           + [k + d for k in lifts if k is not None for d in (0, 1)])
         self.states = []
-        for i in range(len(self.legs)):
-            k_touch = self._last_change(0, i, True)
-            if support[i]:
-                self.states.append(Planted(self._foothold(i, k_touch)))
-            else:
-                k_lift = self._last_change(0, i, False)
-                prev_touch = self._last_change(k_lift - 1, i, True)
-                self.states.append(self._lift_off(i, k_lift, self._foothold(i, prev_touch)))
+        for i in range(L):
+            hold = self._foothold(i, placed[i])
+            k_lift = lifts[i]
+            self.states.append(Planted(hold) if k_lift is None else self._lift_off(i, k_lift, hold))
 
     def advance(self, k0: int, support: np.ndarray) -> tuple[Segments, list[LegChange], list[tuple[int, int]]]:
         """Touchdowns and lift-offs in frame order over the block of frames k0 … with the gait's

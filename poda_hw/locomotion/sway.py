@@ -158,12 +158,14 @@ class Sway:
 def check_reach(engine: Engine) -> None:
     """Refuse (UnreachableError, naming the leg, the gain and how far) a sway that carries a foot out of
     its leg's reach, before the first frame: a copy of the engine walks 1.25 gait periods (the sway is
-    periodic with the gait) and every frame's IK residual must stay within UNREACHABLE_M. Nothing to do
-    when the sway is off."""
+    periodic with the gait) and every frame's IK residual must stay within UNREACHABLE_M. The copy
+    computes them as one block (the same frames, to rounding: a block's fixed cost paid once, ~2 ms of
+    the biped's set-up). Nothing to do when the sway is off."""
     if not any(g for _, g in engine.sway.gains):
         return
     trial = copy.deepcopy(engine)
-    for _ in range(int(math.ceil(1.25 * engine.gait.period_s * engine.rate_hz))):
+    trial.block_frames = frames = int(math.ceil(1.25 * engine.gait.period_s * engine.rate_hz))
+    for _ in range(frames):
         f = trial.step()
         i = int(np.argmax(f.residual_m))
         if f.residual_m[i] > UNREACHABLE_M:
