@@ -99,6 +99,13 @@ class Step:
     instead of computing them again (`leg_steps`).
     """
 
+    curve: Spline
+    arclength_m: float
+    _lam: np.ndarray
+    _height: np.ndarray
+    _lateral: np.ndarray
+    _key_lam: np.ndarray
+
     def __init__(self, keys: list[KeyPosition], centers, gains, like: Step | None = None):
         if len(keys) < 2:
             raise ValueError("a step needs at least two key positions")
