@@ -34,19 +34,23 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(self.prog, message.removeprefix("argument "))
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of `only` (one of COMMANDS): a command line naming its
+    command first imports that command's module alone (`poda walk` does not load the rig, studio or
+    driver modules: ~0.1 s of a later run's time to its first frame, issue 18)."""
     parser = Parser(
         prog="poda",
         description="PODA legged-figure animation (Girard & Maciejewski 1985), streamed to servo puppets.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(f"{__name__}.{name.replace('-', '_')}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     try:
         args = parser.parse_args(argv)
     except UsageError as e:
