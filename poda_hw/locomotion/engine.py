@@ -255,7 +255,7 @@ class Engine:
         self.connector_residual_m = {name: 0.0 for name in self.bend.connector_names}
         #: the body's sway over the supporting feet (poda_hw.locomotion.sway), its gain the gait's
         self.sway = Sway(figure, self.schedule, self.bend, self.dt, self.height_m, figure.sway.of(self.gait.name),
-                         self.dynamics.gravity_mps2)
+                         self.dynamics.gravity_mps2, self.footholds.centred.masses)
         #: the legs with flat soles, held level (poda_hw.locomotion.soles)
         self.soles = Soles(figure, self._solver)
         self.q = figure.reference_q.copy()

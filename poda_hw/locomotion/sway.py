@@ -66,16 +66,17 @@ def section_masses(figure: Figure) -> dict[str, tuple[float, np.ndarray]]:
 
 class Sway:
     """The sway of `figure` walking on `schedule`, its sections placed by `bend`, at `dt_s` a frame,
-    standing with its root at `height_m`: `offsets(k0, n)` (n, 2) in the root's horizontal axes."""
+    standing with its root at `height_m`: `offsets(k0, n)` (n, 2) in the root's horizontal axes.
+    `masses`: the figure's `section_masses`, when the caller has them."""
 
     def __init__(self, figure: Figure, schedule: Schedule, bend: ConnectorBend, dt_s: float, height_m: float,
-                 gain: float, gravity_mps2: float = 9.81):
+                 gain: float, gravity_mps2: float = 9.81, masses: dict[str, tuple[float, np.ndarray]] | None = None):
         self.figure, self.schedule, self.bend, self.dt = figure, schedule, bend, float(dt_s)
         #: (first frame, gain) in frame order: a live gait change takes its gait's gain from its frame,
         #: and the kernel smooths the change (`set_gain`)
         self.gains: list[tuple[float, float]] = [(-math.inf, float(gain))]
         self.legs = figure.legs
-        self.masses = section_masses(figure)
+        self.masses = section_masses(figure) if masses is None else masses
         self.total_kg = sum(m for m, _ in self.masses.values())
         com = self._com(0, 1)[0] if self.total_kg > 0 else np.zeros(3)
         #: the cart-table model's time constant T = √(h/g) (s), h the centre of mass's height
@@ -157,20 +158,23 @@ class Sway:
 
 def check_reach(engine: Engine) -> None:
     """Refuse (UnreachableError, naming the leg, the gain and how far) a sway that carries a foot out of
-    its leg's reach, before the first frame: a copy of the engine walks 1.25 gait periods (the sway is
-    periodic with the gait) and every frame's IK residual must stay within UNREACHABLE_M. The copy
-    computes them as one block (the same frames, to rounding: a block's fixed cost paid once, ~2 ms of
-    the biped's set-up). Nothing to do when the sway is off."""
+    its leg's reach, before the first frame: a copy of the engine computes the frames of 1.25 gait
+    periods (the sway is periodic with the gait) and every frame's IK residual must stay within
+    UNREACHABLE_M. The copy computes them as one block (the same frames, to rounding: a block's fixed
+    cost paid once) without holding the soles level (their task is in the null space of the feet's
+    positions, after the block's IK: within a block it changes no residual) — ~4 ms of the biped's
+    set-up. Nothing to do when the sway is off."""
     if not any(g for _, g in engine.sway.gains):
         return
     trial = copy.deepcopy(engine)
-    trial.block_frames = frames = int(math.ceil(1.25 * engine.gait.period_s * engine.rate_hz))
-    for _ in range(frames):
-        f = trial.step()
-        i = int(np.argmax(f.residual_m))
-        if f.residual_m[i] > UNREACHABLE_M:
-            d = trial.sway.offsets(f.index, 1)[0]
-            raise UnreachableError(
-                f"leg {engine.legs[i].name}: {f.residual_m[i] * 1000:.1f} mm out of reach at {f.t:.2f} s with "
-                f"the body swayed {np.hypot(*d) * 1000:.0f} mm (sway gain {trial.sway.gains[-1][1]:g} for gait "
-                f"{engine.gait.name}, the figure's [sway]): lower the gain")
+    trial.soles.active = False
+    block = trial._compute_block(trial.index, int(math.ceil(1.25 * engine.gait.period_s * engine.rate_hz)))
+    bad = np.flatnonzero(block.residual.max(axis=1) > UNREACHABLE_M)
+    if len(bad):
+        j = int(bad[0])
+        i, k = int(np.argmax(block.residual[j])), block.k0 + j
+        d = trial.sway.offsets(k, 1)[0]
+        raise UnreachableError(
+            f"leg {engine.legs[i].name}: {block.residual[j, i] * 1000:.1f} mm out of reach at {k * engine.dt:.2f} s "
+            f"with the body swayed {np.hypot(*d) * 1000:.0f} mm (sway gain {trial.sway.gains[-1][1]:g} for gait "
+            f"{engine.gait.name}, the figure's [sway]): lower the gain")
