@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from poda_hw import load_figure
-from poda_hw.locomotion.step import KeyPosition, Step, default_keys, leg_steps, pose_key
+from poda_hw.locomotion import step as step_module
+from poda_hw.locomotion.step import KeyPosition, Step, default_keys, pose_key
 
 
 def test_pose_key_moves_the_foot_with_ik_and_records_it_relative_to_the_reference():
@@ -69,23 +70,26 @@ def test_transfers_at_many_legs_equal_each_transfer_alone_and_end_equals_phase_o
         assert abs(he - tr.at(1.0)[1]) <= 1e-12
 
 
-def test_legs_with_the_same_keys_share_one_step_shape_and_keep_their_own_centres():
-    """`leg_steps` computes a curve once per set of key foot positions (the engine's set-up: insect14's 14
-    legs on one default step); each leg's step is the one it would have alone, with its own centres."""
+def test_steps_with_the_same_keys_share_one_shape_and_keep_their_own_centres(monkeypatch):
+    """A step's curve and tables are computed once per set of key foot positions (the engine's set-up:
+    insect14's 14 legs on one default step, and every engine made again); each step is the one it would
+    be alone, with its own centres, and the shared arrays are read-only."""
     n = 3
     keys = default_keys(0.06, 0.02)
     raised = [KeyPosition(np.array([0.0, 0.0, 0.03])) if i == 2 else k for i, k in enumerate(keys)]
     own = [KeyPosition(k.foot_m, np.full(n, 0.4), np.ones(n)) for k in keys]
-    centers = [np.zeros(n), np.full(n, 0.1), np.full(n, 0.2), np.full(n, 0.3)]
-    steps = leg_steps([keys, keys, raised, own], centers, [np.ones(n)] * 4)
+    sets, centers = [keys, keys, raised, own], [np.zeros(n), np.full(n, 0.1), np.full(n, 0.2), np.full(n, 0.3)]
+    steps = [Step(k, c, np.ones(n)) for k, c in zip(sets, centers)]
     assert steps[1]._height is steps[0]._height and steps[3].curve is steps[0].curve
     assert steps[2]._height is not steps[0]._height
-    for step, k, c in zip(steps, [keys, keys, raised, own], centers):
-        alone = Step(k, c, np.ones(n))
+    with pytest.raises(ValueError):
+        steps[0]._height[0] = 1.0
+    monkeypatch.setattr(step_module, "_TABLES", {})
+    lam = np.linspace(0, 1, 7)
+    for step, k, c in zip(steps, sets, centers):
+        alone = Step(k, c, np.ones(n))                              # computed afresh
+        assert alone._height is not step._height and alone.arclength_m == step.arclength_m
         assert np.array_equal(step._height, alone._height) and np.array_equal(step._lateral, alone._lateral)
-        lam = np.linspace(0, 1, 7)
         assert all(np.array_equal(a, b) for a, b in zip(step.centers_gains(lam), alone.centers_gains(lam)))
     np.testing.assert_allclose(steps[1].centers_gains(0.5)[0], 0.1)
     np.testing.assert_allclose(steps[3].centers_gains(0.5)[0], 0.4)
-    with pytest.raises(ValueError, match="same foot positions"):
-        Step(raised, centers[0], np.ones(n), like=steps[0])

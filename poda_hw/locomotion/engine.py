@@ -51,7 +51,7 @@ from .schedule import Schedule
 from .soles import Soles
 from .stance import StanceBody, braking_limit
 from .steer import Steer
-from .step import Step, default_keys, leg_steps
+from .step import Step, default_keys
 from .sway import Sway, check_reach
 from .values import Immutable
 
@@ -337,8 +337,8 @@ class Engine:
                 break
             stroke_m = fits
         lift = (own.step_lift or DEFAULT_LIFT, own.step_land or DEFAULT_LIFT)
-        steps = leg_steps([c.step_keys or default_keys(stroke_m, step_height_m, *lift) for c in self.legs],
-                          [c.center for c in self.legs], [c.gain for c in self.legs])
+        steps = tuple(Step(c.step_keys or default_keys(stroke_m, step_height_m, *lift), c.center, c.gain)
+                      for c in self.legs)
         plan = WalkPlan(g, walk, stroke_m, step_height_m, kmax, steps)
         self._check(plan, body, 0)
         return plan, schedule, body

@@ -67,10 +67,21 @@ def default_keys(stroke_m: float, height_m: float, lift: float = DEFAULT_LIFT,
     return [KeyPosition(np.array(p, dtype=float)) for p in pts]
 
 
+#: the tables of the step shapes made in this process, by their key foot positions' bytes (K × 3 float64):
+#: every leg of a figure on the default step, and every engine made again with the same stroke and step
+#: height (a studio change, a refit, `Engine(figure)` in live work), shares one. Emptied when this full.
+_TABLES: dict[bytes, tuple] = {}
+TABLES_CACHE_SIZE = 256
+
+
 def _tables(pts: np.ndarray) -> tuple[Spline, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A step's geometry from its key foot positions pts (K, 3): the Catmull-Rom curve, its arclength
     (m), and tabulated against progress λ (S,): λ, the height above the chord h(λ) and the sideways
-    offset l(λ) (S,), and the keys' λ (K,) — read-only arrays, shared by the steps with the same keys."""
+    offset l(λ) (S,), and the keys' λ (K,) — read-only arrays, shared by the steps with the same keys
+    (`_TABLES`)."""
+    key = pts.tobytes()
+    if key in _TABLES:
+        return _TABLES[key]
     curve = Spline(pts, "catmull_rom")
     arclength_m = float(ArcLength(curve).length)
     u = np.linspace(0.0, curve.u_max, _SAMPLES)
@@ -86,17 +97,19 @@ def _tables(pts: np.ndarray) -> tuple[Spline, float, np.ndarray, np.ndarray, np.
     height = xyz[:, 2] - base_z                             # (S,) above the chord
     lateral = rel @ perp                                    # (S,) left of the chord
     key_lam = np.interp(curve.knots_u(), u, lam)
-    for a in (lam, height, lateral, key_lam):
+    for a in (curve.points, curve.coeffs, lam, height, lateral, key_lam):
         a.setflags(write=False)
-    return curve, arclength_m, lam, height, lateral, key_lam
+    if len(_TABLES) >= TABLES_CACHE_SIZE:
+        _TABLES.clear()
+    _TABLES[key] = tables = (curve, arclength_m, lam, height, lateral, key_lam)
+    return tables
 
 
 class Step:
     """The generic transfer trajectory of one leg (see module doc).
 
     `keys` at least 2 KeyPositions; `centers`, `gains` (n,) the leg's own, used where a key gives none.
-    `like`: a step with its keys at the same foot positions, whose curve and tables this one shares
-    instead of computing them again (`leg_steps`).
+    The curve and its tables are shared by every step with its keys at the same foot positions.
     """
 
     curve: Spline
@@ -106,16 +119,12 @@ class Step:
     _lateral: np.ndarray
     _key_lam: np.ndarray
 
-    def __init__(self, keys: list[KeyPosition], centers, gains, like: Step | None = None):
+    def __init__(self, keys: list[KeyPosition], centers, gains):
         if len(keys) < 2:
             raise ValueError("a step needs at least two key positions")
         self.keys = list(keys)
         pts = np.array([k.foot_m for k in keys], dtype=float)
-        if like is not None and not np.array_equal(pts, like.curve.points):
-            raise ValueError("a step shares the tables of a step with its keys at the same foot positions only")
-        tables = _tables(pts) if like is None else \
-            (like.curve, like.arclength_m, like._lam, like._height, like._lateral, like._key_lam)
-        self.curve, self.arclength_m, self._lam, self._height, self._lateral, self._key_lam = tables
+        self.curve, self.arclength_m, self._lam, self._height, self._lateral, self._key_lam = _tables(pts)
         n = len(centers)
         self._key_centers = np.array([centers if k.centers is None else k.centers for k in keys]).reshape(-1, n)
         self._key_gains = np.array([gains if k.gains is None else k.gains for k in keys]).reshape(-1, n)
@@ -159,19 +168,6 @@ class Step:
             n = float(np.linalg.norm(M))
             return M if n <= cap else M * (cap / n)
         return Transfer(self, A, B, tangent(V0), tangent(V1))
-
-
-def leg_steps(keys: list[list[KeyPosition]], centers: list[np.ndarray], gains: list[np.ndarray]) -> tuple[Step, ...]:
-    """A Step per leg i from keys[i], centers[i], gains[i] (n_i,): the legs whose keys are at the same
-    foot positions (the default step of every leg) share one curve and its tables, computed once."""
-    made: dict[bytes, Step] = {}
-    steps = []
-    for k, c, g in zip(keys, centers, gains):
-        pts = np.array([key.foot_m for key in k], dtype=float)
-        like = made.get(key := pts.tobytes())
-        steps.append(step := Step(k, c, g, like))
-        made.setdefault(key, step)
-    return tuple(steps)
 
 
 @dataclass(frozen=True)
