@@ -11,7 +11,9 @@ animal against pinocchio, roboticstoolbox, ikpy and batched NumPy (bench/ik_step
 highest sustainable rate on the emulated bus against the wire limit (bench/stream_rate.py); memory
 over 10⁶ frames, and with live commands (bench/memory.py); physics previews per second as `poda tune`
 runs them, on 1 and 2 processes (bench/previews.py, issue 15). The peers are the optional extra `bench`
-(pip install '.[bench]'); a peer that is not installed is listed as skipped.
+(pip install '.[bench]'); a peer that is not installed is listed as skipped. A section that fails (on a
+loaded machine the live section's emulated bus can trip its watchdog) is named with its error and the others
+run on; the file is written (the section's last result kept, if it had one) and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -195,7 +197,43 @@ def markdown(results: dict) -> str:
     header = [f"# poda_hw benchmarks — Python {m['python']}, NumPy {m['numpy']}, {m['cpus']} CPUs, "
               f"load average {m['load_average'][0]:.1f} at the start, numba {'on' if m['numba'] else 'off'}, "
               f"{results['repeats']} repeats (medians)", ""]
+    failed = [f"- {section}: {why}" for section, why in results.get("failed", {}).items()]
+    if failed:
+        header += ["## Failed sections (their results, if any, kept from the last run)", ""] + failed + [""]
     return "\n".join(header + ["## Targets", ""] + _targets(results) + [""] + tables)
+
+
+def _runs(args, repeats: int) -> dict:
+    """Each section's heading and its run (a function of no arguments returning its results), in order."""
+    quick = args.quick
+
+    def ik():
+        from . import ik_step
+        return ik_step.run(repeats, 0.02 if quick else 0.1)
+
+    def stream():
+        from . import stream_rate
+        return stream_rate.run(seconds=0.7 if quick else 1.5, repeats=1 if quick else 3)
+
+    def memory():
+        from . import memory
+        return memory.run(args.frames or (100_000 if quick else 1_000_000),
+                          args.engine_seconds or (5.0 if quick else 60.0),
+                          args.live_frames or (10_000 if quick else 100_000))
+
+    return {"engine": ("engine frames per CPU second (public API):",
+                       lambda: engine_fps.run(repeats, 256 if quick else 1024)),
+            "setup": ("engine set-up, live commands, the studio's change, deep copy:",
+                      lambda: setup.run(5 if quick else 15)),
+            "cold": ("cold start:", lambda: cold_start.run(1 if quick else 3, cold=not quick)),
+            "live": ("live latency, OSC message to the servos' goals:",
+                     lambda: osc_latency.run(8 if quick else 20, realtime=10)),       # SCHED_FIFO: load
+            "ik": ("leg IK step, PODA animal:", ik), "stream": ("stream rate on the emulated bus:", stream),
+            "memory": ("memory over a long run:", memory),
+            "previews": ("physics previews per second (poda tune's):",
+                         lambda: previews.run(repeats=1 if quick else 3, count=2 if quick else 4)),
+            "studio": ("the studio in the headless browser:",
+                       lambda: studio.run(changes=3 if quick else 5, window_s=3.0 if quick else 5.0))}
 
 
 def main(argv=None) -> int:
@@ -226,48 +264,29 @@ def main(argv=None) -> int:
         kept = {k: v for k, v in old.items()
                 if k not in only and k not in ("machine", "repeats", "elapsed_s", "kept", "markdown")}
     t0 = time.perf_counter()
-    if "engine" in only:
-        print("engine frames per CPU second (public API):", flush=True)
-        results["engine"] = engine_fps.run(repeats, 256 if args.quick else 1024)
-    if "setup" in only:
-        print("engine set-up, live commands, the studio's change, deep copy:", flush=True)
-        results["setup"] = setup.run(5 if args.quick else 15)
-    if "cold" in only:
-        print("cold start:", flush=True)
-        results["cold"] = cold_start.run(1 if args.quick else 3, cold=not args.quick)
-    if "live" in only:
-        print("live latency, OSC message to the servos' goals:", flush=True)
-        results["live"] = osc_latency.run(8 if args.quick else 20, realtime=10)   # SCHED_FIFO: load
-    if "ik" in only:
-        from . import ik_step
-        print("leg IK step, PODA animal:", flush=True)
-        results["ik"] = ik_step.run(repeats, 0.02 if args.quick else 0.1)
-    if "stream" in only:
-        from . import stream_rate
-        print("stream rate on the emulated bus:", flush=True)
-        results["stream"] = stream_rate.run(seconds=0.7 if args.quick else 1.5, repeats=1 if args.quick else 3)
-    if "memory" in only:
-        from . import memory
-        print("memory over a long run:", flush=True)
-        frames = args.frames or (100_000 if args.quick else 1_000_000)
-        results["memory"] = memory.run(frames, args.engine_seconds or (5.0 if args.quick else 60.0),
-                                       args.live_frames or (10_000 if args.quick else 100_000))
-    if "previews" in only:
-        print("physics previews per second (poda tune's):", flush=True)
-        results["previews"] = previews.run(repeats=1 if args.quick else 3, count=2 if args.quick else 4)
-    if "studio" in only:
-        print("the studio in the headless browser:", flush=True)
-        results["studio"] = studio.run(changes=3 if args.quick else 5, window_s=3.0 if args.quick else 5.0)
+    failed = {}
+    for section, (title, run) in _runs(args, repeats).items():
+        if section not in only:
+            continue
+        print(title, flush=True)
+        try:
+            results[section] = run()
+        except Exception as e:                 # one section's failure (a loaded machine's) spares the others
+            failed[section] = f"{type(e).__name__}: {e}"[:2000]
+            print(f"bench: section {section} failed: {failed[section]}", file=sys.stderr, flush=True)
+            if out.exists() and section in (old := json.loads(out.read_text())):
+                kept[section] = old[section]      # the last run's result stays in the file, listed as kept
     results["elapsed_s"] = time.perf_counter() - t0
     results.update(kept)
     results["kept"] = sorted(kept)
+    results["failed"] = failed
     text = markdown(results)
     results["markdown"] = text
     out.write_text(jsonout.dumps(results))
     print()
     print(text)
     print(f"(written to {out}; {results['elapsed_s']:.0f} s)")
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ the DH chains giving the same feet and Jacobians as LegSolver (each peer skipped
 
 import importlib.metadata
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import bench.__main__ as bench_main  # noqa: E402
 from bench import peers, stream_rate  # noqa: E402
 from bench.timing import measure  # noqa: E402
 from poda_hw import LegSolver, load_figure  # noqa: E402
@@ -157,3 +159,18 @@ def test_results_json_is_strict_json_a_figure_not_measured_null():
                                                        "e": "x"}
     shipped = (Path(jsonout.__file__).with_name("results.json")).read_text()
     json.loads(shipped, parse_constant=refuse)       # the committed results hold no NaN
+
+
+def test_a_failing_section_is_named_and_the_results_are_still_written(tmp_path, monkeypatch, capsys):
+    """`make bench` is not lost to one section's failure: the others run, the file names the failure,
+    the exit status is 1."""
+    def broken(*args, **kwargs):
+        raise RuntimeError("the bus watchdog tripped")
+
+    monkeypatch.setattr(bench_main.setup, "run", broken)
+    out = tmp_path / "results.json"
+    assert bench_main.main(["--only", "setup", "--out", str(out)]) == 1
+    written = json.loads(out.read_text())
+    assert written["failed"] == {"setup": "RuntimeError: the bus watchdog tripped"} and "setup" not in written
+    assert "setup: RuntimeError: the bus watchdog tripped" in written["markdown"]
+    assert "section setup failed" in capsys.readouterr().err
