@@ -67,36 +67,65 @@ def default_keys(stroke_m: float, height_m: float, lift: float = DEFAULT_LIFT,
     return [KeyPosition(np.array(p, dtype=float)) for p in pts]
 
 
+#: the tables of the step shapes made in this process, by their key foot positions' bytes (K × 3 float64):
+#: every leg of a figure on the default step, and every engine made again with the same stroke and step
+#: height (a studio change, a refit, `Engine(figure)` in live work), shares one. Emptied when this full.
+_TABLES: dict[bytes, tuple] = {}
+TABLES_CACHE_SIZE = 256
+
+
+def _tables(pts: np.ndarray) -> tuple[Spline, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A step's geometry from its key foot positions pts (K, 3): the Catmull-Rom curve, its arclength
+    (m), and tabulated against progress λ (S,): λ, the height above the chord h(λ) and the sideways
+    offset l(λ) (S,), and the keys' λ (K,) — read-only arrays, shared by the steps with the same keys
+    (`_TABLES`)."""
+    key = pts.tobytes()
+    if key in _TABLES:
+        return _TABLES[key]
+    curve = Spline(pts, "catmull_rom")
+    arclength_m = float(ArcLength(curve).length)
+    u = np.linspace(0.0, curve.u_max, _SAMPLES)
+    xyz = curve.value(u)                                    # (S, 3)
+    chord = pts[-1, :2] - pts[0, :2]
+    length = float(np.linalg.norm(chord))
+    c_hat = chord / length if length > 1e-12 else np.array([1.0, 0.0])
+    perp = np.array([-c_hat[1], c_hat[0]])
+    rel = xyz[:, :2] - pts[0, :2]
+    lam = (rel @ c_hat) / length if length > 1e-12 else u / curve.u_max
+    lam = np.maximum.accumulate(np.clip(lam, 0.0, 1.0))     # progress never runs backwards
+    base_z = pts[0, 2] + lam * (pts[-1, 2] - pts[0, 2])
+    height = xyz[:, 2] - base_z                             # (S,) above the chord
+    lateral = rel @ perp                                    # (S,) left of the chord
+    key_lam = np.interp(curve.knots_u(), u, lam)
+    for a in (curve.points, curve.coeffs, lam, height, lateral, key_lam):
+        a.setflags(write=False)
+    if len(_TABLES) >= TABLES_CACHE_SIZE:
+        _TABLES.clear()
+    _TABLES[key] = tables = (curve, arclength_m, lam, height, lateral, key_lam)
+    return tables
+
+
 class Step:
     """The generic transfer trajectory of one leg (see module doc).
 
     `keys` at least 2 KeyPositions; `centers`, `gains` (n,) the leg's own, used where a key gives none.
+    The curve and its tables are shared by every step with its keys at the same foot positions.
     """
+
+    curve: Spline
+    arclength_m: float
+    _lam: np.ndarray
+    _height: np.ndarray
+    _lateral: np.ndarray
+    _key_lam: np.ndarray
 
     def __init__(self, keys: list[KeyPosition], centers, gains):
         if len(keys) < 2:
             raise ValueError("a step needs at least two key positions")
         self.keys = list(keys)
         pts = np.array([k.foot_m for k in keys], dtype=float)
-        curve = Spline(pts, "catmull_rom")
-        self.curve = curve
-        self.arclength_m = float(ArcLength(curve).length)
-        u = np.linspace(0.0, curve.u_max, _SAMPLES)
-        xyz = curve.value(u)                                    # (S, 3)
-        chord = pts[-1, :2] - pts[0, :2]
-        length = float(np.linalg.norm(chord))
-        c_hat = chord / length if length > 1e-12 else np.array([1.0, 0.0])
-        perp = np.array([-c_hat[1], c_hat[0]])
-        rel = xyz[:, :2] - pts[0, :2]
-        lam = (rel @ c_hat) / length if length > 1e-12 else u / curve.u_max
-        lam = np.maximum.accumulate(np.clip(lam, 0.0, 1.0))     # progress never runs backwards
-        base_z = pts[0, 2] + lam * (pts[-1, 2] - pts[0, 2])
-        self._lam = lam
-        self._height = xyz[:, 2] - base_z                       # (S,) above the chord
-        self._lateral = rel @ perp                              # (S,) left of the chord
-        key_lam = np.interp(curve.knots_u(), u, lam)
+        self.curve, self.arclength_m, self._lam, self._height, self._lateral, self._key_lam = _tables(pts)
         n = len(centers)
-        self._key_lam = key_lam
         self._key_centers = np.array([centers if k.centers is None else k.centers for k in keys]).reshape(-1, n)
         self._key_gains = np.array([gains if k.gains is None else k.gains for k in keys]).reshape(-1, n)
         #: no key gives its own centre angles or gains: they are the leg's own all through the step
