@@ -222,28 +222,38 @@ def _session_commands(fig, v0: float, p0: float, aims: bool):
     return st.one_of(*kinds)
 
 
-def _takeable_gait(eng: Engine) -> str | None:
-    """Another gait the engine takes a second into its walk (insect14 has none: its pronk is out of reach)."""
-    for g in _gaits(eng.figure):
-        if g == eng.gait.name:
+def _stop_and_start(eng: Engine) -> list[tuple[int, list[Command]]]:
+    """A stop, and a start once standing."""
+    stand_frames = int(np.ceil(eng.stop_time_bound_s() * eng.rate_hz)) + 10
+    return [(20, [Command.make("stop")]), (stand_frames, [Command.make("start")])]
+
+
+def _takeable_gait(path: Path, limit_rad_s: float | None, check) -> str | None:
+    """Another gait the performer (its joint-speed `check` included) takes a second after a stop and a
+    start, as `_must_take` plays it (insect14 has none: its pronk is out of reach)."""
+    base = _engine(path, False, limit_rad_s)
+    for g in _gaits(base.figure):
+        if g == base.gait.name:
             continue
-        trial = copy.deepcopy(eng)
-        for _ in range(int(eng.rate_hz)):
-            trial.step()
-        try:
-            trial.command(gait=g)
-        except PodaError:
-            continue
-        return g
+        lines: list[str] = []
+        performer = Performer(_engine(path, False, limit_rad_s), inbox := Inbox(), check, say=lines.append)
+        for gap, batch in [*_stop_and_start(base), (int(base.rate_hz), [Command.make("gait", g)]),
+                           (SESSION_TAIL_FRAMES, [])]:
+            for _ in range(gap):
+                next(performer)
+            for c in batch:
+                inbox.put(c, "test")
+        if not any(line.startswith("refused gait") for line in lines):
+            return g
     return None
 
 
-def _must_take(eng: Engine) -> list[tuple[int, list[Command]]]:
+def _must_take(eng: Engine, other: str | None) -> list[tuple[int, list[Command]]]:
     """A session every figure's performer takes whole (the random ones need not play each kind): a stop,
-    a start once standing, a change to another gait (where there is one), a look where the figure aims."""
-    stand_frames = int(np.ceil(eng.stop_time_bound_s() * eng.rate_hz)) + 10
-    out = [(20, [Command.make("stop")]), (stand_frames, [Command.make("start")])]
-    if (other := _takeable_gait(eng)) is not None:
+    a start once standing, a change to another gait `other` (where there is one: `_takeable_gait`), a
+    look where the figure aims."""
+    out = _stop_and_start(eng)
+    if other is not None:
         out.append((int(eng.rate_hz), [Command.make("gait", other)]))
     return out + ([(20, [Command.make("look", 0.5, 0.0, 0.3)])] if eng.aim.chains else [])
 
@@ -325,13 +335,14 @@ def test_random_live_sessions_through_the_performer_keep_every_frame_safe(figure
     kinds: Counter[str] = Counter()          # the kinds of the commands taken
     tried: Counter[str] = Counter()          # the kinds of the commands refused
     cmds = _session_commands(fig, base.gait.speed_mps, base.gait.period_s, bool(base.aim.chains))
+    other = _takeable_gait(figure_path, limit_rad_s, check)
     sequences = st.lists(st.tuples(st.integers(*GAP_FRAMES), cmds),
                          min_size=SESSION_COMMANDS[0], max_size=SESSION_COMMANDS[1])
 
     @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(sequence=sequences)
-    @example(sequence=_must_take(base))
+    @example(sequence=_must_take(base, other))
     @example(sequence=_must_play(base))
     def run(sequence):
         eng, inbox, recorder, lines = _engine(figure_path, False, limit_rad_s), Inbox(), _Recorder(), []
@@ -358,7 +369,7 @@ def test_random_live_sessions_through_the_performer_keep_every_frame_safe(figure
     total = counts["taken"] + counts["refused"]
     print(f"{figure_path.stem}: {dict(counts)}, taken: {dict(kinds)}, refused: {dict(tried)}")
     assert counts["taken"] >= 0.25 * total, f"only {counts['taken']} of {total} commands took effect"
-    want = ({"stop", "start"} | ({"gait"} if _takeable_gait(base) is not None else set())
+    want = ({"stop", "start"} | ({"gait"} if other is not None else set())
             | ({"look"} if base.aim.chains else set()))
     assert want <= set(kinds), f"no {', '.join(sorted(want - set(kinds)))} took effect"
     played = {"posture", "period"}                # taken or refused (biped's periods: all refused)
