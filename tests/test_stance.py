@@ -9,10 +9,15 @@ from poda_hw import load_figure
 from poda_hw.errors import PodaError
 from poda_hw.figure.loader import resolve_figure
 from poda_hw.locomotion.engine import Engine
+from tests.depth import FULL
 
 SLIP_M = 1e-4          # support slip, as the walk's own (issue 14)
 REF_M = 1e-3           # feet at their reference positions once settled
 GROUND_M = 1e-4
+#: the random sessions' seeds per figure: 0-2 by default (both body models: seeds 0 and 2 draw the
+#: kinematic body, 1 the dynamics), 0-6 under PODA_FUZZ_FULL=1 (tests/depth.py); the sessions that once
+#: failed are kept as tests of their own (test_a_second_stop_soon_after_a_start_..., seed 6)
+SESSION_SEEDS = range(7) if FULL else range(3)
 
 
 def _figure(name):
@@ -173,7 +178,7 @@ def _random_session(name, seed, n_ops=8):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name,seed", [(n, s) for n in ("servo_quadruped", "poda_quadruped", "hexapod")
-                                       for s in range(7)])
+                                       for s in SESSION_SEEDS])
 def test_random_sessions_never_slip_nor_sink(name, seed):
     slip, low = _random_session(name, seed)
     assert slip <= SLIP_M and low >= -GROUND_M
