@@ -173,6 +173,16 @@ def test_every_model_supports_the_shipped_rigs_baud():
 
 # -- late replies ----------------------------------------------------------------------------------------
 
+#: the late-reply buses' latency timer (ms): a reply window of 2 × 20 + 2 ms plus the packet's bytes (~42 ms,
+#: the SDK drivers' formula, drivers/sdkbus.py) instead of ~4 ms at the shipped rigs' 1 ms
+LATENCY_MS = 20
+#: how late a status comes (ms): after its window (~42 ms) and before the driver's drain after the timeout
+#: has been quiet for one more window (~84 ms). Each side has ~21 ms to spare, so a worker descheduled for
+#: a few ms on a loaded machine neither reads the late status inside its window nor misses it in the drain
+#: (at 1 ms and 6 ms late the margins were ~2 ms: under load the status was read as on time)
+LATE_MS = 63
+
+
 def late_bus(protocol: str, model: str, faults: str):
     bus = EmulatedBus(protocol, {1: model, 2: model}, instant=True, faults=faults)
     bus.step(0.0)
@@ -180,7 +190,7 @@ def late_bus(protocol: str, model: str, faults: str):
     servos = tuple(ServoSpec(i, m, m.centre_ticks - m.ticks // 4, m.centre_ticks + m.ticks // 4, f"j{i}")
                    for i in (1, 2))
     driver = "feetech" if protocol in ("sts", "scs") else "dynamixel"
-    spec = BusSpec("main", driver, "emulated", 1_000_000, protocol, servos, latency_timer_ms=1)
+    spec = BusSpec("main", driver, "emulated", 1_000_000, protocol, servos, latency_timer_ms=LATENCY_MS)
     drv = load_driver(driver)(spec, serial_factory=bus.serial)
     drv.open()
     return bus, drv
@@ -189,10 +199,10 @@ def late_bus(protocol: str, model: str, faults: str):
 @pytest.mark.dynamixel
 @pytest.mark.realtime
 def test_a_late_reply_is_not_taken_for_the_next_ping():
-    # servo 1's second status (identify's firmware read) comes 6 ms late, after its ~4 ms window, and
+    # servo 1's second status (identify's firmware read) comes LATE_MS late, after its window, and
     # so does the third (the next identify's ping): the stale firmware status came first in that
     # ping's window, and the ping read its CRC as the model number
-    bus, drv = late_bus("2.0", "XL430-W250", "late=1:6:2,late=1:6:3")
+    bus, drv = late_bus("2.0", "XL430-W250", f"late=1:{LATE_MS}:2,late=1:{LATE_MS}:3")
     try:
         with pytest.raises(BusFault) as e:
             drv.identify()
@@ -206,7 +216,7 @@ def test_a_late_reply_is_not_taken_for_the_next_ping():
 @pytest.mark.parametrize("protocol, model", [pytest.param("1.0", "AX-12A", marks=pytest.mark.dynamixel),
                                              pytest.param("sts", "STS3215", marks=pytest.mark.feetech)])
 def test_scan_finds_a_servo_whose_ping_answer_came_late(protocol, model):
-    bus, drv = late_bus(protocol, model, "late=1:6")
+    bus, drv = late_bus(protocol, model, f"late=1:{LATE_MS}")
     try:
         assert [(i.id, i.model) for i in drv.scan([1, 2, 3])] == [(1, model), (2, model)]
     finally:
