@@ -310,7 +310,7 @@ def test_with_a_rig_the_frames_ahead_and_the_command_lead_are_the_watchdogs_with
 
 SESSION = [(1.0, "/poda/start", ()), (1.0, "/poda/speed", (0.03,)), (1.5, "/poda/turn", (4.0,)),
            (2.0, "/poda/gait", ("walk",)), (2.0, "/poda/posture", ("sit",)), (6.0, "/poda/posture", ("stand",)),
-           (4.0, "/poda/stop", ())]
+           (8.0, "/poda/stop", ())]
 
 
 @pytest.mark.slow
@@ -337,7 +337,7 @@ def test_a_scripted_osc_session_drives_the_puppet_and_the_bus_goals_follow_each_
         for gap, address, args in SESSION:
             time.sleep(gap)
             client.send_message(address, list(args))
-        time.sleep(6.0)
+        time.sleep(9.0)
         sigint_while_running(watch)
     out = tmp_path / "session.npz"
     code, err = drive_over_osc(session, tmp_path, out, ["--gait", "trot"])

@@ -162,13 +162,15 @@ def prepare(args, signals: Signals, inbox: Inbox | None = None) -> Drive:
 def perform(drive: Drive, args, signals: Signals,
             tap: Callable[[Iterable[Frame]], Iterable[Frame]] | None = None, **stream) -> int:
     """Run the performer's frames, computed apart (`Apart`: a process of its own, off the stream's clock;
-    AHEAD_S of frames ahead for a rig's bus watchdog, two frames without a rig: only a display follows),
+    AHEAD_S of frames ahead for a rig's bus watchdog, two frames without a rig: only a display follows;
+    real-time just below the stream under a --realtime asked for, never by default: its posture
+    moves and walk-throughs are seconds of CPU that would hold a core from every ordinary thread),
     through `tap` (None: as they are): streamed to the rig's servos (and the emulated buses' twin with
     --twin), or at frame rate without one (and the MuJoCo twin with --twin); the exit status. `stream`:
     more of `stream_run`'s arguments (the studio's `telemetry` and `emulated`)."""
     with Apart(drive.performer, stop_when=lambda: signals.requested is not None,
                interrupted=lambda: signals.signum is not None,
-               priority=max(0, args.realtime - 1) if drive.rig is not None else 0,
+               priority=max(0, args.realtime - 1) if drive.rig is not None and args.realtime_asked else 0,
                ahead_s=AHEAD_S if drive.rig is not None else 0.0) as source:
         drive.status.performer = source
         frames = tap(source) if tap is not None else source
