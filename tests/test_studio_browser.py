@@ -5,8 +5,8 @@ tests in order: the 3D canvas is not blank (pixel variance), a period typed in t
 frames (each leg's support lasts duty × period), a gait clicked in the page becomes the engine's gait,
 E-STOP clicked turns torque off on the bus within 100 ms (the servos' torque register read back, the
 time of the torque-off write measured at the servos), Arm turns torque on again and the figure walks.
-With PODA_STUDIO_SCREENSHOT set, the page (walking again, the servo panel in view) is written to
-docs/img/studio_rig.png."""
+With PODA_STUDIO_SCREENSHOT set, the page (walking again, the camera following it, the servo panel in
+view) is written to docs/img/studio_rig.png."""
 
 from __future__ import annotations
 
@@ -148,6 +148,32 @@ def screenshot(page) -> Image.Image:
     return Image.open(io.BytesIO(base64.b64decode(data)))
 
 
+#: a style hiding the page's notifications: viser's "Software WebGL rendering detected" toast, which
+#: headless Chromium (WebGL in SwiftShader) gets, covers the view's top left
+NO_TOASTS = "[class*='mantine-Notification'] { display: none !important; }"
+#: the documentation's screenshots: the page's size (px) beside the panel (~385 px on the right)
+DOC_VIEWPORT = {"width": 1280, "height": 900}
+
+
+def doc_shot(page, studio, path: Path, nearer: float = 0.6) -> None:
+    """The page written to `path` for docs/studio.md: at DOC_VIEWPORT, the camera following the body
+    (the View folder's `Follow`) from `nearer` × its usual offset, the notifications hidden; the
+    page's size, the camera's offset and Follow put back after (a Follow camera stays where it was)."""
+    size, offset, follow = page.viewport_size, studio.view.camera_offset_m, studio.panels.follow.value
+    page.set_viewport_size(DOC_VIEWPORT)
+    studio.view.camera_offset_m = nearer * offset
+    studio.panels.follow.value = True
+    style = page.add_style_tag(content=NO_TOASTS)
+    try:
+        page.wait_for_timeout(3000)                          # a few frames drawn from the camera there
+        screenshot(page).save(path)
+    finally:
+        style.evaluate("s => s.remove()")
+        studio.panels.follow.value = follow
+        studio.view.camera_offset_m = offset
+        page.set_viewport_size(size)
+
+
 def _support_s(frames: list, leg: int, after: int) -> list[float]:
     """The lengths (s) of leg `leg`'s complete support phases in `frames` that began after frame `after`."""
     out, began = [], None
@@ -228,8 +254,8 @@ def test_arm_turns_torque_on_and_walks_again(run):
                                                                       before.gait_speed_mps)
     assert len(run.goals(1.0)) > 5                               # the goals move: walking on the bus
     if os.environ.get("PODA_STUDIO_SCREENSHOT"):                 # the servo panel in view: the folders above shut
-        run.page.set_viewport_size({"width": 1280, "height": 900})
+        run.page.set_viewport_size(DOC_VIEWPORT)
         for folder in ("Drive", "Gait timing", "View", "Physics"):
             run.page.get_by_text(folder, exact=True).first.click()
-        run.page.wait_for_timeout(2000)
-        screenshot(run.page).save(SHOT)
+        run.page.get_by_text("Servos", exact=True).first.evaluate("e => e.scrollIntoView({block: 'start'})")
+        doc_shot(run.page, run.studio, SHOT)

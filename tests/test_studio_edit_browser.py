@@ -3,8 +3,9 @@ tests/test_studio_browser.py): a refused value typed into the page shows its lin
 phase typed reaches the engine (the frame source takes the figure command), `Save` clicked writes the
 file (its backup kept) and `poda check` passes on it, and a path point's handle dragged with the mouse
 sends the path through the points, which the engine takes; the figure stopped, a Step key's handle
-dragged writes the leg's step (kept for Save). PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_edit.png
-and docs/img/studio_step.png."""
+dragged writes the leg's step (kept for Save). PODA_STUDIO_SCREENSHOT=1 writes docs/img/studio_view.png
+and docs/img/studio.png (walking, the Drive folder), docs/img/studio_edit.png (saved) and
+docs/img/studio_step.png (the Step key dragged)."""
 
 from __future__ import annotations
 
@@ -29,8 +30,10 @@ from poda_hw.studio.editors import POINT_HANDLE_M  # noqa: E402
 from poda_hw.studio.step import KEY_HANDLE_M, StepPanel  # noqa: E402
 from tests.test_drive import RUNNING, run_cli  # noqa: E402
 from tests.test_studio import Opened, until  # noqa: E402
-from tests.test_studio_browser import CHROMIUM, SHOT  # noqa: E402
+from tests.test_studio_browser import CHROMIUM, NO_TOASTS, SHOT, doc_shot, screenshot  # noqa: E402
 
+PAGE_SHOT = SHOT.with_name("studio.png")
+VIEW_SHOT = SHOT.with_name("studio_view.png")
 EDIT_SHOT = SHOT.with_name("studio_edit.png")
 STEP_SHOT = SHOT.with_name("studio_step.png")
 SOFTWARE_GL = ["--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -119,6 +122,10 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
             try:
                 page.get_by_role("button", name="E-STOP").wait_for(state="visible", timeout=120_000)
                 seen["running"] = until(lambda: performer(studio) is not None)
+                if os.environ.get("PODA_STUDIO_SCREENSHOT"):       # walking, near and then further back
+                    until(lambda: "walking" in studio.status(), 60)
+                    doc_shot(page, studio, VIEW_SHOT, nearer=0.45)
+                    doc_shot(page, studio, PAGE_SHOT, nearer=0.8)
                 typed(page, "Mass (kg)", "-2")
                 seen["refused"] = until(lambda: "dynamics.mass_kg: must be in" in studio.panels.message.content, 10)
                 seen["refused_line"] = studio.panels.message.content
@@ -129,7 +136,7 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                                                                           timeout=120_000)
                 seen["saved"] = until(lambda: path.with_name("quad.toml.bak").exists(), 60)
                 if os.environ.get("PODA_STUDIO_SCREENSHOT"):
-                    page.screenshot(path=str(EDIT_SHOT), timeout=120_000)
+                    doc_shot(page, studio, EDIT_SHOT)
                 point = studio.editors.points[2]
                 seen["point_before"] = tuple(point.position)
                 for _ in range(3):      # a drag the page missed (its frame not drawn yet, on a busy machine) again
@@ -160,8 +167,10 @@ def test_a_phase_typed_in_the_page_reaches_the_engine_and_save_writes_a_checked_
                     aside = key + [0.11, 0.04, 0.02]                 # the leg left of the panel
                     client.camera.position, client.camera.look_at = tuple(aside + [0.12, -0.32, 0.06]), tuple(aside)
                     page.get_by_text("Step leg", exact=True).scroll_into_view_if_needed(timeout=60_000)
+                    style = page.add_style_tag(content=NO_TOASTS)
                     page.wait_for_timeout(3000)
-                    page.screenshot(path=str(STEP_SHOT), timeout=120_000)
+                    screenshot(page).save(STEP_SHOT)
+                    style.evaluate("s => s.remove()")
             finally:                    # the run ends here, before the browser closes, even when the page hung:
                 studio.panels.send("estop")             # E-STOP keeps the page (disarmed); SIGTERM ends the run
                 until(lambda: "disarmed" in studio.status(), 30)
