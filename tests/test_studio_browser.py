@@ -195,12 +195,18 @@ def test_a_period_typed_in_the_page_changes_the_frames(run):
     since = run.frames[-1][0]
     g = _timing(run)
     expected_s = g.duty * g.period_s
-    # the third support from here: a new period reaches each leg at its next mid-stance and the shift
-    # stretches the supports on the way (the engine's state, read above, runs a block and the apart
-    # child's look-ahead ahead of the frames seen: the second was still in the shift in a full run)
-    assert until(lambda: len(_support_s(list(run.frames), 0, since)) >= 3, 60)
+    # from the third support on, within six: a new period reaches each leg at its next mid-stance and the
+    # phase shift stretches or squeezes the supports on the way (the engine's state, read above, runs a
+    # block and the apart child's look-ahead ahead of the frames seen; where the change lands in the
+    # cycle sets how long the shift lasts: the second and third supports were 1.36-1.40 s in some runs)
+    tol_s = 2.5 / RATE_HZ                                                     # to a frame or two
+
+    def settled() -> bool:
+        s = _support_s(list(run.frames), 0, since)
+        return len(s) >= 6 or (len(s) >= 3 and abs(s[-1] - expected_s) <= tol_s)
+    assert until(settled, 90)
     support = _support_s(list(run.frames), 0, since)
-    assert abs(support[-1] - expected_s) <= 2.5 / RATE_HZ, (support, expected_s)   # to a frame or two
+    assert abs(support[-1] - expected_s) <= tol_s, (support, expected_s)
 
 
 def _timing(run: Run):
