@@ -309,7 +309,7 @@ def test_with_a_rig_the_frames_ahead_and_the_command_lead_are_the_watchdogs_with
 
 
 SESSION = [(1.0, "/poda/start", ()), (1.0, "/poda/speed", (0.03,)), (1.5, "/poda/turn", (4.0,)),
-           (2.0, "/poda/gait", ("walk",)), (2.0, "/poda/posture", ("sit",)), (6.0, "/poda/posture", ("stand",)),
+           (2.0, "/poda/gait", ("walk",)), (2.0, "/poda/posture", ("sit",)), (12.0, "/poda/posture", ("stand",)),
            (8.0, "/poda/stop", ())]
 
 
