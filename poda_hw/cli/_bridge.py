@@ -36,9 +36,8 @@ MAX_RAMP_S = 60.0
 #: the most retries of a transaction within a frame (each costs a reply timeout)
 MAX_RETRIES = 10
 #: the SCHED_FIFO priority of a rig's clock and bus threads when --realtime is not given, taken where
-#: the system permits it: in process, the emulated bus, the studio's page and the frame source's work
-#: share the interpreter lock with the stream, and under load a 100 ms bus watchdog trips without it
-#: (docs/bridge.md)
+#: the system permits it: in process, the emulated bus, the studio's page and the live inputs share the
+#: interpreter lock with the stream, and under load a 100 ms bus watchdog trips without it (docs/bridge.md)
 AUTO_REALTIME = 10
 
 
