@@ -33,19 +33,27 @@ def test_no_numba_switch_selects_every_fallback_and_never_imports_numba():
 def test_the_kernels_load_without_numbas_set_up_and_scipy_linalg_imports_after():
     """A new process's first engine frame, its kernels loaded from the install's cache, does not import
     scipy.linalg (numba's BLAS probe, 0.2 s: issue 18's cold start) nor set numba's compiler up (its
-    registries: numba.np.arraymath, 0.23 s); numba still compiles a new function after, and scipy.linalg
-    still imports."""
-    code = ("import sys; from poda_hw import Engine, load_figure; from poda_hw.compiled import leg_kernels; "
-            "Engine(load_figure('servo_quadruped')).step(); "
+    registries: numba.np.arraymath, 0.23 s), nor numba.np.arrayobj (a kernel's array copy: its shape
+    error's module, 60 ms); numba still compiles a new function after (one allocating an array: numba's
+    runtime, loaded from the cache, links into it), and scipy.linalg still imports. A numba version
+    the load was not checked against (`backend.CHECKED_NUMBA`) takes numba's public path: its compiler
+    set up, the same frame."""
+    code = ("import sys; from poda_hw import Engine, load_figure; from poda_hw.compiled import backend, leg_kernels; "
+            "backend.CHECKED_NUMBA = tuple(sys.argv[1:]) or backend.CHECKED_NUMBA; "
+            "f = Engine(load_figure('servo_quadruped')).step(); "
             "print(sum(leg_kernels.nb_track_block.stats.cache_hits.values()) > 0, "
-            "'scipy.linalg' in sys.modules, 'numba.np.arraymath' in sys.modules); "
-            "import numba; print(numba.njit(lambda x: 2 * x)(21)); "
+            "'scipy.linalg' in sys.modules, 'numba.np.arraymath' in sys.modules, "
+            "'numba.np.arrayobj' in sys.modules, repr(float(f.q.sum()))); "
+            "import numba, numpy as np; print(numba.njit(lambda n: np.ones(n).sum())(42)); "
             "import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PODA_HW_NO_NUMBA")}
-    subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, check=True, timeout=600)  # fills it
+    # numba's own path first (it fills the install's cache if that is empty)
+    public = subprocess.run([sys.executable, "-c", code, "0.0.0-none"], env=env, capture_output=True, text=True,
+                            check=True, timeout=600).stdout.split()
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
-                          timeout=300)
-    assert done.stdout.split() == ["True", "False", "False", "42", "5.0"]
+                          timeout=300).stdout.split()
+    assert done == ["True", "False", "False", "False", public[4], "42.0", "5.0"]
+    assert public[1:3] == ["True", "True"]
 
 
 def test_only_the_backend_imports_numba():

@@ -72,6 +72,15 @@ def test_a_missing_file_is_one_line_too(capsys, tmp_path):
     assert err == [f"{tmp_path / 'nope.toml'}: no such file"]
 
 
+def test_a_figure_that_validates_is_not_scanned_for_its_key_lines(monkeypatch):
+    """The lines are found at the first message (the corpus above: each names its line), not at every
+    load (~10 ms of a first frame, issue 18)."""
+    def scan(text):
+        raise AssertionError("a valid figure's key lines were scanned")
+    monkeypatch.setattr("poda_hw.config.schema.key_lines", scan)
+    assert load_figure(SHIPPED["servo_quadruped"]).n_joints == 12
+
+
 def test_nameless_sections_and_chains_are_reported_missing_not_duplicate(capsys, tmp_path):
     path = tmp_path / "nameless.toml"
     chain = '[[chain]]\nparent = "body"\nkind = "leg"\njoints = [{a = 0.1}]\n'

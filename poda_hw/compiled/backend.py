@@ -10,13 +10,15 @@
   each kernel in `numba.njit(nogil=True)`, cached on disk, and puts the dispatcher wherever a module of the
   package held the Python function, so kernels call each other compiled, across modules too; numba's
   typing is set up without its BLAS probe (`_typing_without_blas`: scipy.linalg not imported), numba is
-  imported without scipy (`_import_numba`), and a cached kernel loads without numba's compiler set-up
-  (`_machine_code_cache`): a later run's first frame pays for neither (issue 18).
+  imported without scipy (`_import_numba`), a cached kernel loads without numba's compiler set-up
+  (`_machine_code_cache`) and numba's runtime loads its compiled part from the cache (`_runtime`): a
+  later run's first frame pays for none of these (issue 18). These use numba internals checked on the
+  versions `CHECKED_NUMBA` names; any other version takes numba's public path, with no message.
 
 The on-disk cache. numba checks a cached kernel against its own source file only, not against the
 functions it calls from other modules, nor the module constants it froze in (`ik.DAMPING_EPS`): an edit
 there would leave stale machine code. So `compile_kernels` points numba's cache (`numba.config.CACHE_DIR`,
-read by numba's `UserProvidedCacheLocator` when a dispatcher is made, restored right after) at
+read by numba's `UserProvidedCacheLocator` when a dispatcher's cache is made, `_LazyCache`) at
 `<base>/poda_hw-<key>`, the key a hash of every `KEYED_SOURCES` file: an edit anywhere in them moves every
 kernel to a fresh directory and recompiles it. `<base>` is NUMBA_CACHE_DIR when set, else this package's
 __pycache__ (`cache_base`). Directories of older sources are left behind (delete __pycache__ to reclaim them).
@@ -31,6 +33,7 @@ import hashlib
 import importlib
 import importlib.util
 import os
+import pickle
 import pkgutil
 import sys
 import types
@@ -132,28 +135,105 @@ def _import_numba() -> Any:
     return numba
 
 
+#: the numba versions whose internals `_machine_code_cache` was checked against (its `FunctionCache`
+#: load, `rtsys.initialize`, a dispatcher's `_cache`); any other version takes numba's public path
+#: (`_public_cache`): the same kernels and cache directory, its compiler set up at the first load
+CHECKED_NUMBA = ("0.68.",)
+
+
+def _public_cache(numba: Any) -> type:
+    """numba's own on-disk cache of a kernel (what `cache=True` makes)."""
+    from numba.core.caching import FunctionCache
+    return FunctionCache
+
+
+def _runtime(target_context: Any, directory: Path) -> None:
+    """numba's runtime set up as `rtsys.initialize` does, its compiled part (NRT's reference counting,
+    an LLVM module: 40 ms of CPU to compile, a twentieth of a later run's first frame, issue 18) loaded
+    from `directory` as machine code, as a cached kernel is, and compiled and stored there if missing
+    (the file keyed on numba's version and the CPU, as numba keys a kernel's)."""
+    import llvmlite
+    import llvmlite.binding as ll
+    from numba import __version__
+    from numba.core.compiler_lock import global_compiler_lock
+    from numba.core.runtime import nrtdynmod, rtsys
+
+    if rtsys._init:
+        return
+    config = importlib.import_module("numba.core.config")                   # (typed at run time)
+    _nrt_python = importlib.import_module("numba.core.runtime._nrt_python")
+    codegen = target_context.codegen()
+    key = hashlib.sha256(repr((__version__, llvmlite.__version__, codegen.magic_tuple())).encode()).hexdigest()[:16]
+    path = directory / f"nrt-{key}.pickle"
+    with global_compiler_lock:
+        if rtsys._init:
+            return
+        if config.NRT_STATS:
+            _nrt_python.memsys_enable_stats()
+        for name, address in _nrt_python.c_helpers.items():
+            ll.add_symbol(name if name.startswith("_") else f"NRT_{name}", address)
+        try:
+            library = codegen.unserialize_library(pickle.loads(path.read_bytes()))
+        except (OSError, pickle.UnpicklingError, EOFError, ValueError):
+            module, library = nrtdynmod.create_nrt_module(target_context)
+            library.enable_object_caching()
+            library.add_ir_module(module)
+            library.finalize()
+            try:
+                directory.mkdir(parents=True, exist_ok=True)
+                part = path.with_name(f"{path.name}.{os.getpid()}")
+                part.write_bytes(pickle.dumps(library.serialize_using_object_code(), protocol=-1))
+                part.replace(path)
+            except OSError:
+                pass                        # not stored: the next process compiles it again
+        rtsys._library, rtsys._init = library, True
+
+
 def _machine_code_cache(numba: Any) -> type:
     """numba's on-disk cache of a kernel (`FunctionCache`), with its load set up for machine code only.
 
     numba's load refreshes its whole compiler first (`target_context.refresh()`: every typing and
     lowering registry, ~0.23 s of CPU, a fifth of a later run's time to its first frame, issue 18), though
     a cached kernel is linked machine code that no registry is consulted for. This load sets up the one
-    part of it the machine code needs, numba's runtime (NRT: its allocator's symbols), and leaves the rest
-    to a compile, which refreshes both contexts itself (numba's `CompilerBase`). On a miss it first sets
-    the typing up without the BLAS probe (`_typing_without_blas`), as the compile that follows would
-    otherwise import scipy.linalg."""
+    part of it the machine code needs, numba's runtime (NRT: its allocator's symbols, `_runtime`), and
+    leaves the rest to a compile, which refreshes both contexts itself (numba's `CompilerBase`). On a miss
+    it first sets the typing up without the BLAS probe (`_typing_without_blas`), as the compile that
+    follows would otherwise import scipy.linalg."""
     from numba.core.caching import FunctionCache
-    from numba.core.runtime import rtsys
 
     class MachineCodeCache(FunctionCache):
         def load_overload(self, sig, target_context):
-            rtsys.initialize(target_context)
+            _runtime(target_context, Path(self._cache_path))
             with self._guard_against_spurious_io_errors():
                 loaded = self._load_overload(sig, target_context)
             if loaded is None:
                 _typing_without_blas()
             return loaded
     return MachineCodeCache
+
+
+class _LazyCache:
+    """A dispatcher's on-disk cache, made at its first use (numba's dispatcher reads `load_overload`,
+    `save_overload`, `flush` and `cache_path` of it): most kernels are only ever called from other
+    kernels, whose machine code includes them, and a cache costs a source stamp and a test file written
+    in its directory (~0.2 ms each, 55 kernels). Made with numba's cache directory set to `directory`
+    (`numba.config.CACHE_DIR`, read by its `UserProvidedCacheLocator` then), restored right after."""
+
+    def __init__(self, numba: Any, cache: type, py_func: Callable[..., Any], directory: Path):
+        self._numba, self._make, self._py_func, self._directory = numba, cache, py_func, directory
+        self._cache: Any = None
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):            # not made yet (a copy's), or a protocol's probe
+            raise AttributeError(name)
+        if self._cache is None:
+            config = self._numba.config
+            previous, config.CACHE_DIR = config.CACHE_DIR, str(self._directory)
+            try:
+                self._cache = self._make(self._py_func)
+            finally:
+                config.CACHE_DIR = previous
+        return getattr(self._cache, name)
 
 
 def compile_kernels() -> None:
@@ -166,19 +246,14 @@ def compile_kernels() -> None:
     for info in pkgutil.iter_modules([str(_PACKAGE)]):
         importlib.import_module(f"{__package__}.{info.name}")
     numba = _import_numba()
-    cache = _machine_code_cache(numba)
-    config = cast(Any, numba.config)        # its settings are made at run time, unseen by mypy
-    previous = config.CACHE_DIR
-    config.CACHE_DIR = str(directory := cache_dir(previous))
+    cache = (_machine_code_cache if numba.__version__.startswith(CHECKED_NUMBA) else _public_cache)(numba)
+    directory = cache_dir(cast(Any, numba.config).CACHE_DIR)   # numba's settings: made at run time
     if sys.stderr is not None and sys.stderr.isatty() and next(directory.rglob("*.nbi"), None) is None:
         print(COMPILING.format(directory=directory), file=sys.stderr, flush=True)
-    try:
-        dispatchers = {id(f): numba.njit(nogil=True, inline="always" if inline else "never")(f)
-                       for f, inline in _marked}
-        for d in dispatchers.values():
-            d._cache = cache(d.py_func)     # numba's `enable_caching` (cache=True), with the cache above
-    finally:
-        config.CACHE_DIR = previous
+    dispatchers = {id(f): numba.njit(nogil=True, inline="always" if inline else "never")(f)
+                   for f, inline in _marked}
+    for d in dispatchers.values():
+        d._cache = _LazyCache(numba, cache, d.py_func, directory)   # numba's `enable_caching` (cache=True)
     for module in [m for name, m in sys.modules.items() if name.startswith(f"{__package__}.")]:
         for name, value in list(vars(module).items()):
             if isinstance(value, types.FunctionType) and id(value) in dispatchers:

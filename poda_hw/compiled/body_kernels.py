@@ -448,8 +448,9 @@ def yaw(cyc, cnt, vel, vbase, j0, dt, ys, alpha, committed, out_yaw, out_omega, 
             else:
                 impulse += _area(cyc[i, r], t0, t1, alpha[i])
         out_yaw[jj], out_omega[jj], out_last[jj] = ys[0], ys[1], ys[2]
-        out_alpha[jj, :] = alpha
-        out_comm[jj, :] = committed
+        for i in range(L):              # (not out_alpha[jj, :] = alpha: see leg_kernels._track)
+            out_alpha[jj, i] = alpha[i]
+            out_comm[jj, i] = committed[i]
         omega_next = ys[1] + impulse
         ys[0] += 0.5 * (ys[1] + omega_next) * dt
         ys[1] = omega_next

@@ -72,7 +72,8 @@ def _track(q_fig, targets, cen_fig, gain_fig, factors, steps, tol, fade_of_reach
            q_out, residual, locked, feet, wn, wm, wb, fresh):
     """nb_track; fresh False (only with fade_of_reach > 0) takes each leg's first forward kinematics
     from wm, where the previous call left the last one — at q_fig when q_fig was that call's q_out."""
-    q_out[:] = q_fig
+    for i in range(q_out.shape[0]):     # (not q_out[:] = q_fig: numba's array copy brings its shape
+        q_out[i] = q_fig[i]             # error, whose module a cached load imports, 60 ms: issue 18)
     locked[:] = False
     ql, cen, gain, dq, dql, zf, y, x, err, v = wn[0], wn[1], wn[2], wn[3], wn[4], wn[5], wn[6], wn[7], wn[8], wn[9]
     J, G, W, Lw = wm[2], wm[3], wm[4], wm[5]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Iterable
+from functools import cached_property
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -32,8 +33,13 @@ class Source:
         self.name = name
         self.text = text
         self.data = data
-        self.lines = key_lines(text)
         self.problems: list[Problem] = []
+
+    @cached_property
+    def lines(self) -> dict[tuple, int]:
+        """Each key path's line (`tomlpos.key_lines`), scanned at the first message that needs one: a
+        file that validates is not scanned (~10 ms of a first frame, issue 18)."""
+        return key_lines(self.text)
 
     @classmethod
     def load(cls, path: str | Path) -> Source:
@@ -45,7 +51,7 @@ class Source:
         try:
             data = tomllib.loads(text)
             if not depth_over(data, MAX_CONFIG_DEPTH):
-                src = cls(name, text, data)         # (its key-line scan recurses as deep as the arrays)
+                src = cls(name, text, data)
         except RecursionError:
             pass
         except tomllib.TOMLDecodeError as e:
