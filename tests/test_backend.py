@@ -34,17 +34,21 @@ def test_the_kernels_load_without_numbas_set_up_and_scipy_linalg_imports_after()
     """A new process's first engine frame, its kernels loaded from the install's cache, does not import
     scipy.linalg (numba's BLAS probe, 0.2 s: issue 18's cold start) nor set numba's compiler up (its
     registries: numba.np.arraymath, 0.23 s), nor numba.np.arrayobj (a kernel's array copy: its shape
-    error's module, 60 ms); numba still compiles a new function after (one allocating an array: numba's
-    runtime, loaded from the cache, links into it), and scipy.linalg still imports. A numba version
-    the load was not checked against (`backend.CHECKED_NUMBA`) takes numba's public path: its compiler
-    set up, the same frame."""
+    error's module, 60 ms) nor numpy.ma (numba's typing of an array asks whether it is a masked one,
+    35 ms); numba still compiles a new function after (one allocating an array: numba's runtime, loaded
+    from the cache, links into it) and still refuses a masked array, and scipy.linalg still imports. A
+    numba version the load was not checked against (`backend.CHECKED_NUMBA`) takes numba's public path:
+    its compiler set up, the same frame."""
     code = ("import sys; from poda_hw import Engine, load_figure; from poda_hw.compiled import backend, leg_kernels; "
             "backend.CHECKED_NUMBA = tuple(sys.argv[1:]) or backend.CHECKED_NUMBA; "
             "f = Engine(load_figure('servo_quadruped')).step(); "
             "print(sum(leg_kernels.nb_track_block.stats.cache_hits.values()) > 0, "
             "'scipy.linalg' in sys.modules, 'numba.np.arraymath' in sys.modules, "
-            "'numba.np.arrayobj' in sys.modules, repr(float(f.q.sum()))); "
+            "'numba.np.arrayobj' in sys.modules, 'numpy.ma' in sys.modules, repr(float(f.q.sum()))); "
             "import numba, numpy as np; print(numba.njit(lambda n: np.ones(n).sum())(42)); "
+            "from numba.core.errors import NumbaTypeError\n"
+            "try: numba.njit(lambda a: a)(np.ma.masked_array([1.0]))\n"
+            "except NumbaTypeError as e: print('refused:MaskedArray' if 'MaskedArray' in str(e) else e)\n"
             "import scipy.linalg; print(scipy.linalg.norm([3.0, 4.0]))")
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "PODA_HW_NO_NUMBA")}
     # numba's own path first (it fills the install's cache if that is empty)
@@ -52,7 +56,7 @@ def test_the_kernels_load_without_numbas_set_up_and_scipy_linalg_imports_after()
                             check=True, timeout=600).stdout.split()
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
                           timeout=300).stdout.split()
-    assert done == ["True", "False", "False", "False", public[4], "42.0", "5.0"]
+    assert done == ["True", "False", "False", "False", "False", public[5], "42.0", "refused:MaskedArray", "5.0"]
     assert public[1:3] == ["True", "True"]
 
 

@@ -11,8 +11,9 @@
   package held the Python function, so kernels call each other compiled, across modules too; numba's
   typing is set up without its BLAS probe (`_typing_without_blas`: scipy.linalg not imported), numba is
   imported without scipy (`_import_numba`), a cached kernel loads without numba's compiler set-up
-  (`_machine_code_cache`) and numba's runtime loads its compiled part from the cache (`_runtime`): a
-  later run's first frame pays for none of these (issue 18). These use numba internals checked on the
+  (`_machine_code_cache`), numba's runtime loads its compiled part from the cache (`_runtime`) and
+  types arrays without importing numpy.ma (`_typeof_arrays_without_ma`): a later run's first frame pays
+  for none of these (issue 18). These use numba internals checked on the
   versions `CHECKED_NUMBA` names; any other version takes numba's public path, with no message.
 
 The on-disk cache. numba checks a cached kernel against its own source file only, not against the
@@ -136,9 +137,30 @@ def _import_numba() -> Any:
 
 
 #: the numba versions whose internals `_machine_code_cache` was checked against (its `FunctionCache`
-#: load, `rtsys.initialize`, a dispatcher's `_cache`); any other version takes numba's public path
-#: (`_public_cache`): the same kernels and cache directory, its compiler set up at the first load
+#: load, `rtsys.initialize`, a dispatcher's `_cache`, `_typeof_ndarray`); any other version takes numba's
+#: public path (`_public_cache`): the same kernels and cache directory, its compiler set up at the first load
 CHECKED_NUMBA = ("0.68.",)
+
+
+def _typeof_arrays_without_ma() -> None:
+    """numba types a kernel's argument arrays at its first call (`_typeof_ndarray`), asking first whether
+    each is a `np.ma.MaskedArray`: numpy's lazy `np.ma` then imports numpy.ma, 35 ms of CPU of a later
+    run's first frame (issue 18). Arrays are typed here the same way, that question asked of ndarray's
+    subclasses only (a MaskedArray is one): numba's own function for those."""
+    import numpy as np
+    from numba.core import errors, types
+    from numba.core.typing.typeof import _typeof_ndarray, typeof_impl
+    from numba.np import numpy_support
+
+    @typeof_impl.register(np.ndarray)
+    def typeof_array(val, c):
+        if type(val) is not np.ndarray:
+            return _typeof_ndarray(val, c)
+        try:
+            dtype = numpy_support.from_dtype(val.dtype)
+        except errors.NumbaNotImplementedError:
+            raise errors.NumbaValueError(f"Unsupported array dtype: {val.dtype}") from None
+        return types.Array(dtype, val.ndim, numpy_support.map_layout(val), readonly=not val.flags.writeable)
 
 
 def _public_cache(numba: Any) -> type:
@@ -246,7 +268,10 @@ def compile_kernels() -> None:
     for info in pkgutil.iter_modules([str(_PACKAGE)]):
         importlib.import_module(f"{__package__}.{info.name}")
     numba = _import_numba()
-    cache = (_machine_code_cache if numba.__version__.startswith(CHECKED_NUMBA) else _public_cache)(numba)
+    checked = numba.__version__.startswith(CHECKED_NUMBA)
+    if checked:
+        _typeof_arrays_without_ma()
+    cache = (_machine_code_cache if checked else _public_cache)(numba)
     directory = cache_dir(cast(Any, numba.config).CACHE_DIR)   # numba's settings: made at run time
     if sys.stderr is not None and sys.stderr.isatty() and next(directory.rglob("*.nbi"), None) is None:
         print(COMPILING.format(directory=directory), file=sys.stderr, flush=True)

@@ -219,7 +219,7 @@ class LegSolver(SharesTables):
         self.gain = figure.gain.astype(float).copy()
         # legs of equal joint count, for the NumPy back end: (n, leg indices, joint indices (G, n))
         self.groups: list[tuple[int, np.ndarray, np.ndarray]] = []
-        for n in map(int, np.unique(self.nj)):
+        for n in sorted(set(map(int, self.nj))):    # (np.unique's first call imports numpy.ma: 35 ms)
             ls = np.flatnonzero(self.nj == n)
             self.groups.append((n, ls, self.joint_index[ls, :n]))
         # packed tables for the compiled kernels (see above), preallocated results and workspaces
