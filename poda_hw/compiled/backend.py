@@ -173,19 +173,18 @@ def _runtime(target_context: Any, directory: Path) -> None:
     """numba's runtime set up as `rtsys.initialize` does, its compiled part (NRT's reference counting,
     an LLVM module: 40 ms of CPU to compile, a twentieth of a later run's first frame, issue 18) loaded
     from `directory` as machine code, as a cached kernel is, and compiled and stored there if missing
-    (the file keyed on numba's version and the CPU, as numba keys a kernel's)."""
-    import llvmlite
-    import llvmlite.binding as ll
+    (the file keyed on numba's and LLVM's versions and the CPU, as numba keys a kernel's)."""
     from numba import __version__
     from numba.core.compiler_lock import global_compiler_lock
     from numba.core.runtime import nrtdynmod, rtsys
+    from numba.core.runtime.nrt import ll  # llvmlite.binding, as numba's runtime uses it
 
     if rtsys._init:
         return
     config = importlib.import_module("numba.core.config")                   # (typed at run time)
     _nrt_python = importlib.import_module("numba.core.runtime._nrt_python")
     codegen = target_context.codegen()
-    key = hashlib.sha256(repr((__version__, llvmlite.__version__, codegen.magic_tuple())).encode()).hexdigest()[:16]
+    key = hashlib.sha256(repr((__version__, ll.llvm_version_info, codegen.magic_tuple())).encode()).hexdigest()[:16]
     path = directory / f"nrt-{key}.pickle"
     with global_compiler_lock:
         if rtsys._init:
