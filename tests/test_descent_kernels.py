@@ -80,6 +80,28 @@ def test_descend_and_solve_give_solve_ik_answers(name, backend):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_follow_is_solve_ik_along_each_path_from_the_sample_before(backend):
+    """`follow`: each problem's targets in turn, each descent from the joints the one before reached — a
+    posture's move (locomotion.posture) — as solve_ik without restarts sample by sample."""
+    fig = figure("insect14")
+    rng = np.random.default_rng(5)
+    legs, targets, q0 = problems(fig, rng, n=6)
+    paths = targets[:, None] + np.cumsum(rng.normal(0, 0.01, (6, 5, 3)), axis=1)    # (P, S, 3) random walks
+    q, residual = LegDescent(LegSolver(fig, backend)).follow(legs, paths, q0, 1e-8, 50)
+    assert q.shape == (6, 5, q0.shape[1]) and residual.shape == (6, 5)
+    for k, i in enumerate(legs):
+        c = fig.legs[i]
+        q_ref = q0[k, :c.n]
+        for j in range(5):
+            q_ref, r_ref = solve_ik(c, paths[k, j], q_ref, tol=1e-8, max_iter=50, restarts=0)
+            assert abs(residual[k, j] - r_ref) <= close(r_ref)
+            if r_ref < 1e-3:
+                np.testing.assert_allclose(q[k, j, :c.n], q_ref, atol=1e-7)
+            q_ref = q[k, j, :c.n]          # the next sample from where this one ended, on both sides
+            assert np.all(q[k, j, c.n:] == 0.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_along_many_equals_the_one_at_a_time_continuation(backend):
     fig = figure("servo_quadruped")
     reach = LegReach(fig, LegSolver(fig, backend))

@@ -60,6 +60,29 @@ def test_the_compiled_kernel_and_the_numpy_path_give_the_same_angles(biped, solv
     assert np.mean(err_nb < 1e-9) > 0.9        # … and met most soles (a few are held back by joint limits)
 
 
+@pytest.mark.parametrize("backend", [0, 1], ids=["numba", "numpy"])
+def test_a_chained_hold_is_the_one_frame_calls_each_from_the_last(biped, solvers, backend):
+    """`hold(..., chained=True)` (a posture's move, frame after frame) gives what B one-frame calls give,
+    frame j started from frame j − 1's result; `legs` picks the sole legs held, leaving the others."""
+    task = solvers[backend]
+    q, targets, want = _problems(biped, 6, np.random.default_rng(4), 0.01, 0.1)
+    leg = int(task.legs[-1])
+    sl = biped.slices[biped.legs[leg].name]
+    chained = q.copy()
+    err = task.hold(chained, targets, want[:, [leg]], legs=np.array([leg]), chained=True)
+    start = q[0, sl]
+    for j in range(len(q)):
+        one = q[j:j + 1].copy()
+        one[0, sl] = start
+        e = task.hold(one, targets[j:j + 1], want[j:j + 1, [leg]], legs=np.array([leg]))
+        assert np.array_equal(chained[j], one[0]) and err[j, 0] == e[0, 0]
+        start = one[0, sl]
+    others = np.ones(biped.n_joints, dtype=bool)
+    others[sl] = False
+    assert np.array_equal(chained[:, others], q[:, others])           # the other leg's joints untouched
+    assert np.max(np.abs(chained[:, sl] - q[:, sl])) > 1e-3
+
+
 def test_the_gram_pseudoinverse_is_the_penrose_inverse_at_every_rank():
     from poda_hw.compiled import sole_kernels
     rng = np.random.default_rng(2)

@@ -7,8 +7,10 @@ order). Its descent, step for step `ik._descend` with the chain's centre angles 
 clipped to the joint limits (as `solve_ik` does), then up to max_iter steps of eq. 6 (`eq6_kernel.ik_step`,
 the task step e shrunk to at most `ik.MAX_STEP` of the reach, the damping factor min(1, |e| / max step)),
 stopping below tol or after 15 steps in a row without a 0.1 % gain. The two back ends:
-- "numba": `nb_descend`, one compiled call for all problems, on the `LegSolver`'s packed tables, and
-  `nb_along`, the reach search's continuation (strides of descents along a direction) for all problems;
+- "numba": `nb_descend`, one compiled call for all problems, on the `LegSolver`'s packed tables,
+  `nb_along`, the reach search's continuation (strides of descents along a direction) for all problems, and
+  `nb_follow`, a descent for each of a path's targets from the one before (a posture's move:
+  `locomotion.posture`) for all problems;
 - "numpy": `ik._descend` per problem (the reference the kernel follows), the continuations side by side
   (a batch of descents a stride), when numba is absent or PODA_HW_NO_NUMBA=1.
 They agree to rounding (~1e-15 relative per step); the searches compare residuals with thresholds far
@@ -88,6 +90,19 @@ def nb_descend(legs, targets, q, tol, max_iter, jt, lt, base, cen, gain, residua
 
 
 @jit
+def nb_follow(legs, targets, q, tol, max_iter, jt, lt, base, cen, gain, q_out, residual, wn, wm, wb):
+    """For each problem i, leg legs[i] along targets[i] (S, 3): the descent toward targets[i, j] starts where
+    the one toward targets[i, j − 1] ended (q[i] (n_max,) for j = 0); q_out[i, j] (n_max,) the joints it
+    reached, residual[i, j] |target − foot| there; q[i] is left at the last."""
+    for i in range(legs.shape[0]):
+        for j in range(targets.shape[1]):
+            residual[i, j] = _descend_one(legs[i], targets[i, j], q[i], q[i], tol, max_iter, jt, lt, base, cen,
+                                          gain, wn, wm, wb)
+            for k in range(q.shape[1]):
+                q_out[i, j, k] = q[i, k]
+
+
+@jit
 def nb_along(legs, origins, directions, q, reach, step, tol, first_iter, stride_iter, reached, t_out,
              jt, lt, base, cen, gain, wn, wm, wb):
     """`LegDescent.along` for each problem i, one after the other: q (P, n_max) the starts, overwritten;
@@ -149,6 +164,29 @@ class LegDescent(SharesTables):
             qi, residual[i], _ = _descend(c, targets[i], c.clip(q[i, :c.n]), None, None, tol, max_iter)
             q[i, :c.n] = qi
         return q, residual
+
+    def follow(self, legs, targets, q0, tol: float, max_iter: int) -> tuple[np.ndarray, np.ndarray]:
+        """legs (P,) leg indices, targets (P, S, 3) paths in each leg's section frame, q0 (P, n_max) starts.
+        Returns q (P, S, n_max) and residual (P, S): along each path, `ik._descend` toward each target from
+        the joints the one before reached (from q0 for the first), as `descend` each."""
+        legs = np.ascontiguousarray(legs, dtype=np.int64)
+        P = len(legs)
+        targets = np.ascontiguousarray(targets, dtype=np.float64).reshape(P, -1, 3)
+        q = np.array(q0, dtype=np.float64, order="C").reshape(P, self.solver.n_max)
+        S = targets.shape[1]
+        q_out, residual = np.zeros((P, S, self.solver.n_max)), np.empty((P, S))
+        s = self.solver
+        if s.backend == "numba":
+            nb_follow(legs, targets, q, float(tol), int(max_iter), s._jt, s._lt, s.base, self.center, self.gain,
+                      q_out, residual, self._wn, self._wm, self._wb)
+            return q_out, residual
+        for i, leg in enumerate(legs):
+            c = self.chains[leg]
+            qi = q[i, :c.n]
+            for j in range(S):
+                qi, residual[i, j], _ = _descend(c, targets[i, j], c.clip(qi), None, None, tol, max_iter)
+                q_out[i, j, :c.n] = qi
+        return q_out, residual
 
     def along(self, legs, origins, directions, q0, reach, step_m: float, tol: float, first_iter: int,
               stride_iter: int, reached_m: float) -> np.ndarray:

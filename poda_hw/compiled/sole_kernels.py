@@ -5,7 +5,8 @@ of a block in one call — the foot's orientation in the null space of its posit
     Δθ = J⁺Δx + N (J_o N)⁺ (e_o − J_o J⁺Δx),   N = I − J⁺J
 
 iterated from the foot solver's angles, each step clipped to the joint limits, stopping when every
-frame of the leg's block is within the tolerances (as `hold_sole` stops its batch).
+frame of the leg's block is within the tolerances (as `hold_sole` stops its batch) — or, for a path of
+frames (a posture's move, `locomotion.posture`), each frame from the one before's result, stopping on its own.
 
 Two back ends, the `LegSolver`'s: "numba" runs `nb_hold_soles`; "numpy" runs `hold_sole` leg by leg
 (NumPy's SVD pseudoinverses). The kernel takes each 3 × n pseudoinverse A⁺ = Aᵀ (A Aᵀ)⁺ from the 3 × 3
@@ -132,31 +133,40 @@ def _step(n, J, e, rcond, v, K, g, dq):
 
 
 @jit
-def nb_hold_soles(q, targets, want, legs, iterations, tol_rad, tol_m, rcond, jidx, jt, lt, base, err,
+def nb_hold_soles(q, targets, want, legs, iterations, tol_rad, tol_m, rcond, chained, jidx, jt, lt, base, err,
                   wq, wj, we, wz, wp, wv, wk, wg):
     """Hold the soles of B frames in q (B, n_joints), in place: for each sole leg s (leg legs[s]), its
     end point at targets (B, L, 3) and its end frame's orientation at want (B, S, 3, 3), both in its
     section frame, up to `iterations` prioritised steps (module doc); err (B, S) the orientation
-    errors (rad) left."""
+    errors (rad) left. chained (a run-time bool): frame j starts from frame j − 1's result (frame 0 from
+    q[0]) and stops on its own errors, as B calls of one frame each; else every frame starts from q[j]
+    and the block stops when all of them are within the tolerances."""
     B = q.shape[0]
     for s in range(legs.shape[0]):
         leg = legs[s]
         n = int(lt[leg, 2])
-        for j in range(B):
+        for j in range(1 if chained else B):
             for i in range(n):
                 wq[j, i] = q[j, jidx[leg, i]]
-        for _ in range(iterations):
-            worst_m, worst_rad = 0.0, 0.0
-            for j in range(B):
-                em, er = _errors(leg, n, wq[j], targets[j, leg], want[j, s], jt, base, wz, wp, wj[j], we[j])
-                worst_m, worst_rad = max(worst_m, em), max(worst_rad, er)
-            if worst_rad < tol_rad and worst_m < tol_m:
-                break
-            dq = wv[5]
-            for j in range(B):
-                _step(n, wj[j], we[j], rcond, wv, wk, wg, dq)
+        j0 = 0
+        while j0 < B:
+            j1 = j0 + 1 if chained else B
+            if j0 > 0:
                 for i in range(n):
-                    wq[j, i] = min(max(wq[j, i] + dq[i], jt[leg, i, 5]), jt[leg, i, 6])
+                    wq[j0, i] = wq[j0 - 1, i]
+            for _ in range(iterations):
+                worst_m, worst_rad = 0.0, 0.0
+                for j in range(j0, j1):
+                    em, er = _errors(leg, n, wq[j], targets[j, leg], want[j, s], jt, base, wz, wp, wj[j], we[j])
+                    worst_m, worst_rad = max(worst_m, em), max(worst_rad, er)
+                if worst_rad < tol_rad and worst_m < tol_m:
+                    break
+                dq = wv[5]
+                for j in range(j0, j1):
+                    _step(n, wj[j], we[j], rcond, wv, wk, wg, dq)
+                    for i in range(n):
+                        wq[j, i] = min(max(wq[j, i] + dq[i], jt[leg, i, 5]), jt[leg, i, 6])
+            j0 = j1
         for j in range(B):
             _errors(leg, n, wq[j], targets[j, leg], want[j, s], jt, base, wz, wp, wj[j], we[j])
             err[j, s] = np.sqrt(we[j, 3] ** 2 + we[j, 4] ** 2 + we[j, 5] ** 2)
@@ -174,27 +184,39 @@ class SoleSolver(SharesTables):
         self.solver = solver
         self.backend = solver.backend
         self.legs = np.array(legs, dtype=np.int64)
-        self._chains = [solver.figure.legs[i] for i in legs]
-        self._slices = [solver.figure.slices[c.name] for c in self._chains]
         N = max(solver.n_max, 3)
         self._wz, self._wp, self._wv = np.zeros((N, 3)), np.zeros((N + 1, 3)), np.zeros((8, N))
         self._wk, self._wg = np.zeros((6, N, N)), np.zeros((4, 3, 3))
 
-    def hold(self, q: np.ndarray, targets: np.ndarray, want: np.ndarray, iterations: int = SOLE_ITERATIONS
-             ) -> np.ndarray:
+    def hold(self, q: np.ndarray, targets: np.ndarray, want: np.ndarray, iterations: int = SOLE_ITERATIONS,
+             *, legs: np.ndarray | None = None, chained: bool = False) -> np.ndarray:
         """(B, S) the orientation errors (rad) left after holding the soles of q (B, n_joints) in place:
         targets (B, L, 3) every leg's foot in its section frame, want (B, S, 3, 3) each sole leg's end
-        frame's orientation in its section frame."""
-        B, S = len(q), len(self.legs)
+        frame's orientation in its section frame. `legs` (S,): only these of the solver's sole legs (in
+        that order; default all). `chained`: the frames are a path, each held from the one before's result
+        (frame 0 from q[0]; the other frames' sole-leg joints are not read), each stopping on its own —
+        the B one-frame calls it replaces; else each frame from its own joints, as a block."""
+        legs = self.legs if legs is None else np.asarray(legs, dtype=np.int64)
+        B, S = len(q), len(legs)
         err = np.empty((B, S))
         if self.backend == "numpy":
-            for s, (leg, chain, sl) in enumerate(zip(self.legs, self._chains, self._slices)):
-                q[:, sl], err[:, s] = hold_sole(chain, q[:, sl], targets[:, leg], want[:, s], iterations)
+            fig = self.solver.figure
+            for s, leg in enumerate(legs):
+                chain = fig.legs[leg]
+                sl = fig.slices[chain.name]
+                if not chained:
+                    q[:, sl], err[:, s] = hold_sole(chain, q[:, sl], targets[:, leg], want[:, s], iterations)
+                    continue
+                qj = q[0, sl]
+                for j in range(B):
+                    qs, e = hold_sole(chain, qj[None], targets[j, leg][None], want[j, s][None], iterations)
+                    q[j, sl] = qj = qs[0]
+                    err[j, s] = e[0]
             return err
         sv, N = self.solver, self._wv.shape[1]
         c = np.ascontiguousarray
-        nb_hold_soles(q, c(targets, dtype=np.float64), c(want, dtype=np.float64), self.legs, int(iterations),
-                      SOLE_TOL_RAD, SOLE_TOL_M, RCOND, sv.joint_index, sv._jt, sv._lt, sv.base, err,
-                      np.empty((B, N)), np.empty((B, N, 6)), np.empty((B, 6)), self._wz, self._wp, self._wv,
-                      self._wk, self._wg)
+        nb_hold_soles(q, c(targets, dtype=np.float64), c(want, dtype=np.float64), c(legs, dtype=np.int64),
+                      int(iterations), SOLE_TOL_RAD, SOLE_TOL_M, RCOND, bool(chained), sv.joint_index, sv._jt, sv._lt,
+                      sv.base, err, np.empty((B, N)), np.empty((B, N, 6)), np.empty((B, 6)), self._wz, self._wp,
+                      self._wv, self._wk, self._wg)
         return err

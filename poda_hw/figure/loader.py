@@ -589,7 +589,7 @@ def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
     joint_index = {n: j for j, n in enumerate(figure.joint_names)}
     leg_of = {j: i for i, c in enumerate(figure.legs) for j in range(figure.n_joints)
               if figure.slices[c.name].start <= j < figure.slices[c.name].stop}
-    feet = None
+    poser = None
     for name in t.keys():
         sub = t.table(name)
         if sub is None:
@@ -629,14 +629,12 @@ def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
         sub.done()
         if not ok or pitch is None or roll is None or (rel is None and "height" in sub):
             continue
-        if feet is None:
-            poser = Poser(figure, np.zeros((len(figure.legs), 3)))
-            feet = poser.feet(np.zeros(3), figure.reference_q)
+        poser = Poser.standing(figure) if poser is None else poser
+        feet = poser.feet_root
         stand_m = float(-np.mean(feet[:, 2] - [c.foot_radius_m for c in figure.legs]))
         dz = height_m if height_m is not None else ((rel - 1.0) * stand_m if rel is not None else 0.0)
         planted = np.array([not any(leg_of.get(j) == i for j in joints) for i in range(len(figure.legs))])
         p = Posture(name, float(dz), float(np.radians(pitch)), float(np.radians(roll)), joints, seconds, planted)
-        poser = Poser(figure, feet)
         stand = Pose(np.zeros(3), figure.reference_q.copy(), np.ones(len(figure.legs), dtype=bool))
         try:
             if dz or pitch or roll or joints:

@@ -1088,8 +1088,7 @@ class Engine:
         if self._poser is not None and self._pose_last is not None:
             return self._poser, self._pose_last
         q = self.q if self.settled else self.figure.reference_q
-        poser = Poser(self.figure, np.zeros((len(self.legs), 3)))
-        poser = Poser(self.figure, poser.feet(np.zeros(3), q), q, self.soles.task)
+        poser = Poser.standing(self.figure, q, self.soles.task)
         return poser, Pose(np.zeros(3), q.copy(), np.ones(len(self.legs), dtype=bool))
 
     def _begin_move(self, posture, seconds: float | None) -> None:

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled.descent_kernels import LegDescent
+from ..compiled.leg_kernels import LegSolver
 from ..compiled.sole_kernels import SoleSolver
 from ..errors import PodaError
 from ..figure.model import Figure, Posture
-from ..limb.ik import solve_ik
-from ..limb.sole import hold_sole
 
 #: points along a move's path where its joint speeds (and the feet's heights) are checked
 MOVE_SAMPLES = 64
@@ -46,6 +46,9 @@ LOAD_SAMPLES = 2
 #: the sole task's iterations at most (it stops once met): a move's samples, and the loader's check
 #: from standing straight to the posture, are further apart than a walk's frames
 POSE_SOLE_ITERATIONS = 30
+#: a planted leg's IK (`ik._descend`, eq. 6): its tolerance (m) and iterations at most, from the sample before
+POSE_IK_TOL_M = 1e-8
+POSE_IK_ITERATIONS = 50
 #: a planted foot farther than this from its place is out of reach (m)
 REACH_TOL_M = 1e-4
 #: a foot may go this far below the ground (m)
@@ -61,6 +64,19 @@ def body_offset(height_m: float, pitch_rad: float, roll_rad: float) -> np.ndarra
     T = np.eye(4)
     T[:3, :3] = Ry @ Rx
     T[2, 3] = height_m
+    return T
+
+
+def body_offsets(offsets: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) `body_offset` of each row (height, pitch, roll) of offsets (K, 3)."""
+    offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
+    cp, sp, cr, sr = np.cos(offsets[:, 1]), np.sin(offsets[:, 1]), np.cos(offsets[:, 2]), np.sin(offsets[:, 2])
+    zero, one = np.zeros(len(offsets)), np.ones(len(offsets))
+    Ry = np.stack([np.stack([cp, zero, sp], -1), np.stack([zero, one, zero], -1), np.stack([-sp, zero, cp], -1)], 1)
+    Rx = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, cr, -sr], -1), np.stack([zero, sr, cr], -1)], 1)
+    T = np.repeat(np.eye(4)[None], len(offsets), axis=0)
+    T[:, :3, :3] = Ry @ Rx
+    T[:, 2, 3] = offsets[:, 0]
     return T
 
 
@@ -80,7 +96,12 @@ class Poser:
     pose). A planted leg with a sole (`sole_m`) also keeps its sole as it stands at q_stand (level, its
     heading) — `soles_root` {leg: (3, 3)} in the same frame —, solved in the null space of its foot's
     position (`limb.sole`, docs/locomotion.md *Soles*) by `soles` (the engine's compiled task, a
-    `SoleSolver` of the figure's sole legs) or, without it, by NumPy's `hold_sole`."""
+    `SoleSolver` of the figure's sole legs) or, without it, by a `SoleSolver` of its own.
+
+    The other planted legs are solved by `ik._descend` (eq. 6 with the centre angles: `solve_ik` without
+    restarts) on the compiled descent (`compiled.descent_kernels.LegDescent.follow`) of the soles' solver
+    (without `soles`, a `LegSolver` of the figure's own, numba when available): every sample of a path
+    for every planted leg in one call, each sample from the one before."""
 
     def __init__(self, figure: Figure, feet_root: np.ndarray, q_stand: np.ndarray | None = None,
                  soles: SoleSolver | None = None):
@@ -91,7 +112,18 @@ class Poser:
         sections = figure.section_poses(q0)
         self.soles_root = {i: sections[c.parent][:3, :3] @ c.forward(figure.q_of(q0, c.name))[:3, :3]
                            for i, c in enumerate(self.legs) if c.sole_m is not None}
-        self._soles = soles
+        solver = soles.solver if soles is not None else LegSolver(figure)
+        self._solver, self._descent = solver, LegDescent(solver)
+        self._soles = soles if soles is not None else SoleSolver(solver, sorted(self.soles_root))
+        self._one_section = all(c.parent == figure.root.name for c in self.legs)
+
+    @classmethod
+    def standing(cls, figure: Figure, q_stand: np.ndarray | None = None, soles: SoleSolver | None = None) -> Poser:
+        """The poser of `figure` with its feet planted where they are at q_stand (default the standing pose),
+        the body at rest."""
+        poser = cls(figure, np.zeros((len(figure.legs), 3)), q_stand, soles)
+        poser.feet_root = poser.feet(np.zeros(3), figure.reference_q if q_stand is None else q_stand)
+        return poser
 
     def target(self, posture: Posture, start: Pose) -> Pose:
         """The pose `posture` names, reached from `start`: its joints set, the rest as at start."""
@@ -105,63 +137,70 @@ class Poser:
               ) -> tuple[np.ndarray, np.ndarray]:
         """The joints at a body offset (3,) with the joints q_free (n_joints,) for every unplanted leg
         and other chain, each planted leg solved for its place from q_from: (q, residual (n_legs,))."""
-        fig = self.figure
-        q = q_free.copy()
-        B = body_offset(*offset)
-        sections = fig.section_poses(q)
-        residual = np.zeros(len(self.legs))
-        targets = np.zeros((len(self.legs), 3))
-        want = {}
-        for i, c in enumerate(self.legs):
-            if not planted[i]:
-                continue
-            sl = fig.slices[c.name]
-            S = B @ sections[c.parent]
-            targets[i] = S[:3, :3].T @ (self.feet_root[i] - S[:3, 3])
-            if i in self.soles_root:           # the foot and its sole at once, from where it was
-                q[sl] = q_from[sl]
-                want[i] = S[:3, :3].T @ self.soles_root[i]
-            else:
-                q[sl], residual[i] = solve_ik(c, targets[i], q_from[sl], tol=1e-8, max_iter=50, restarts=0)
-        if want:
-            self._hold_soles(q, targets, want)
-            for i in want:
-                c = self.legs[i]
-                residual[i] = float(np.linalg.norm(targets[i] - c.position(q[fig.slices[c.name]])))
+        q, residual = self._solve_paths(np.asarray(offset, dtype=float)[None, None], q_free[None, None], planted,
+                                        q_from[None])
+        return q[0, 0], residual[0, 0]
+
+    def _solve_paths(self, offsets: np.ndarray, q_free: np.ndarray, planted: np.ndarray, q_from: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """`solve` along M paths of S samples at once: body offsets (M, S, 3), free joints q_free (M, S,
+        n_joints); path m's planted legs solved from q_from[m] (n_joints,) for its first sample, from the
+        sample before for the others. Returns q (M, S, n_joints) and residual (M, S, n_legs)."""
+        M, S, nj = q_free.shape
+        L = len(self.legs)
+        sections = self._leg_sections(offsets.reshape(M * S, 3), q_free.reshape(M * S, nj))   # (M·S, L, 4, 4)
+        R, t = sections[..., :3, :3], sections[..., :3, 3]
+        targets = np.einsum("klji,klj->kli", R, self.feet_root - t)                          # (M·S, L, 3)
+        q = np.array(q_free, dtype=float)
+        residual = np.zeros((M, S, L))
+        ji = self._solver.joint_index
+        ik = [i for i in range(L) if planted[i] and i not in self.soles_root]
+        if ik:
+            pad = np.concatenate([q_from, np.zeros((M, 1))], axis=1)        # joint index −1: padding
+            tg = targets.reshape(M, S, L, 3)[:, :, ik].transpose(0, 2, 1, 3).reshape(M * len(ik), S, 3)
+            qo, r = self._descent.follow(np.tile(ik, M), tg, pad[:, ji[ik]].reshape(M * len(ik), -1),
+                                         POSE_IK_TOL_M, POSE_IK_ITERATIONS)
+            qo, r = qo.reshape(M, len(ik), S, -1), r.reshape(M, len(ik), S)
+            for k, i in enumerate(ik):
+                n = self.legs[i].n
+                q[:, :, ji[i, :n]] = qo[:, k, :, :n]
+                residual[:, :, i] = r[:, k]
+        held = [i for i in range(L) if planted[i] and i in self.soles_root]
+        if held:                               # the foot and its sole at once, from where it was
+            Rs = R.reshape(M, S, L, 3, 3)
+            for m in range(M):
+                for i in held:
+                    q[m, 0, self.figure.slices[self.legs[i].name]] = q_from[m, self.figure.slices[self.legs[i].name]]
+                want = np.stack([Rs[m, :, i].swapaxes(1, 2) @ self.soles_root[i] for i in held], axis=1)
+                self._soles.hold(q[m], targets.reshape(M, S, L, 3)[m], want, POSE_SOLE_ITERATIONS,
+                                 legs=np.array(held), chained=True)
+                for s in range(S):
+                    feet = self._solver.feet(q[m, s])
+                    residual[m, s, held] = np.linalg.norm(targets[m * S + s, held] - feet[held], axis=1)
         return q, residual
 
-    def _hold_soles(self, q: np.ndarray, targets: np.ndarray, want: dict[int, np.ndarray]) -> None:
-        """Hold the soles of the legs in `want` {leg: (3, 3) its end frame's orientation in its section}
-        at their feet's targets (n_legs, 3), in q (n_joints,) in place."""
-        fig = self.figure
-        if self._soles is None:
-            for i, R in want.items():
-                sl = fig.slices[self.legs[i].name]
-                q[sl] = hold_sole(self.legs[i], q[sl][None], targets[i][None], R[None], POSE_SOLE_ITERATIONS)[0][0]
-            return
-        legs = [int(i) for i in self._soles.legs]
-        R_all = np.empty((1, len(legs), 3, 3))
-        t_all = targets[None].copy()
-        for s, i in enumerate(legs):
-            if i in want:
-                R_all[0, s] = want[i]
-            else:                              # a sole leg not planted: held where it is (nothing to do)
-                F = self.legs[i].forward(q[fig.slices[self.legs[i].name]])
-                R_all[0, s], t_all[0, i] = F[:3, :3], F[:3, 3]
-        q2 = q[None].copy()
-        self._soles.hold(q2, t_all, R_all, POSE_SOLE_ITERATIONS)
-        q[:] = q2[0]
+    def _leg_sections(self, offsets: np.ndarray, qs: np.ndarray) -> np.ndarray:
+        """(K, n_legs, 4, 4) each leg's section in the frame of the body at rest, at body offsets (K, 3) and
+        joints qs (K, n_joints)."""
+        B = body_offsets(offsets)
+        if self._one_section:                  # every leg on the root section: the body's pose
+            return np.repeat(B[:, None], len(self.legs), axis=1)
+        out = np.empty((len(offsets), len(self.legs), 4, 4))
+        for k in range(len(offsets)):
+            sections = self.figure.section_poses(qs[k])
+            out[k] = B[k] @ np.stack([sections[c.parent] for c in self.legs])
+        return out
 
     def feet(self, offset: np.ndarray, q: np.ndarray) -> np.ndarray:
         """(n_legs, 3) the feet in the frame of the body at rest at a body offset and joints q."""
-        fig = self.figure
-        B = body_offset(*offset)
-        sections = fig.section_poses(q)
-        out = np.empty((len(self.legs), 3))
-        for i, c in enumerate(self.legs):
-            S = B @ sections[c.parent]
-            out[i] = S[:3, :3] @ c.position(q[fig.slices[c.name]]) + S[:3, 3]
-        return out
+        return self._feet_path(np.asarray(offset, dtype=float)[None], np.asarray(q, dtype=float)[None])[0]
+
+    def _feet_path(self, offsets: np.ndarray, qs: np.ndarray) -> np.ndarray:
+        """(K, n_legs, 3) the feet in the frame of the body at rest at body offsets (K, 3) and joints qs
+        (K, n_joints)."""
+        sections = self._leg_sections(offsets, qs)
+        local = np.stack([self._solver.feet(q) for q in qs])                                # (K, L, 3)
+        return np.einsum("klij,klj->kli", sections[..., :3, :3], local) + sections[..., :3, 3]
 
     def path(self, a: Pose, b: Pose, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The move from a to b at u = 0, 1/(n − 1), … 1 (n,): offsets (n, 3), joints (n, n_joints),
@@ -170,12 +209,11 @@ class Poser:
         planted = a.planted & b.planted
         u = np.linspace(0.0, 1.0, n)
         offsets = a.offset + u[:, None] * (b.offset - a.offset)
-        qs, res = np.empty((n, len(a.q))), np.empty((n, len(self.legs)))
-        q = qs[0] = a.q                                  # u = 0: where the move starts
-        res[0] = 0.0
-        for j in range(1, n):
-            q, res[j] = self.solve(offsets[j], a.q + u[j] * (b.q - a.q), planted, q)
-            qs[j] = q
+        qs, res = np.empty((n, len(a.q))), np.zeros((n, len(self.legs)))
+        qs[0] = a.q                                      # u = 0: where the move starts
+        if n > 1:
+            q, r = self._solve_paths(offsets[None, 1:], (a.q + u[1:, None] * (b.q - a.q))[None], planted, a.q[None])
+            qs[1:], res[1:] = q[0], r[0]
         return offsets, qs, res
 
     def check(self, a: Pose, b: Pose, name: str, speed_rad_s: np.ndarray | None = None,
@@ -195,8 +233,7 @@ class Poser:
             j = int(np.argmax(np.maximum(fig.lower - qs, qs - fig.upper).max(axis=0)))
             raise PodaError(f"posture {name}: joint {fig.joint_names[j]} leaves its limits on the way")
         ground = float(np.min(self.feet_root[:, 2] - self.radius))
-        for o, q in zip(offsets, qs):
-            low = self.feet(o, q)[:, 2] - self.radius - ground
+        for low in self._feet_path(offsets, qs)[..., 2] - self.radius - ground:
             if np.min(low) < -GROUND_TOL_M:
                 i = int(np.argmin(low))
                 raise PodaError(f"posture {name}: the foot of leg {legs[i]} would go "
@@ -212,16 +249,16 @@ class Poser:
         JUMP_CHECKS intervals where a joint changes most (above JUMP_RAD), the path is solved again at
         JUMP_SPLIT points; a smooth path's change shrinks with the interval, a jump's stays in one."""
         step = np.abs(np.diff(qs, axis=0))                                   # (samples − 1, n_joints)
-        planted = a.planted & b.planted
-        for i in np.argsort(step.max(axis=1))[::-1][:JUMP_CHECKS]:
-            if step[i].max() <= JUMP_RAD:
-                break
-            q, sub = qs[i], []
-            for u in (i + np.arange(1, JUMP_SPLIT + 1) / JUMP_SPLIT) / (samples - 1):
-                q_new, _ = self.solve(a.offset + u * (b.offset - a.offset), a.q + u * (b.q - a.q), planted, q)
-                sub.append(np.abs(q_new - q))
-                q = q_new
-            ratio = np.where(step[i] > JUMP_RAD, np.max(sub, axis=0) / np.maximum(step[i], 1e-12), 0.0)
+        worst = [int(i) for i in np.argsort(step.max(axis=1))[::-1][:JUMP_CHECKS] if step[i].max() > JUMP_RAD]
+        if not worst:
+            return None
+        # every interval looked at solved at once (M = len(worst) paths of JUMP_SPLIT samples), judged in order
+        u = (np.array(worst)[:, None] + np.arange(1, JUMP_SPLIT + 1) / JUMP_SPLIT) / (samples - 1)
+        sub, _ = self._solve_paths(a.offset + u[..., None] * (b.offset - a.offset), a.q + u[..., None] * (b.q - a.q),
+                                   a.planted & b.planted, qs[worst])
+        for m, i in enumerate(worst):
+            moved = np.abs(np.diff(np.concatenate([qs[i][None], sub[m]]), axis=0)).max(axis=0)
+            ratio = np.where(step[i] > JUMP_RAD, moved / np.maximum(step[i], 1e-12), 0.0)
             if ratio.max() > 0.5:
                 return int(np.argmax(ratio))
         return None
