@@ -33,6 +33,8 @@ from ..figure.model import Figure, Posture
 MOVE_SAMPLES = 64
 #: a move's speed is this fraction under the joints' limits (the sampling's spare)
 MOVE_MARGIN = 0.85
+#: a move's frames solved at once at least (`Move.at`: the move to its end, or this many, the held pose after it)
+MOVE_CHUNK = 64
 #: no move is shorter than this (s)
 MIN_MOVE_S = 0.1
 #: a joint changing more than JUMP_RAD over one sample interval is looked at closer: the interval is
@@ -68,15 +70,15 @@ def body_offset(height_m: float, pitch_rad: float, roll_rad: float) -> np.ndarra
 
 
 def body_offsets(offsets: np.ndarray) -> np.ndarray:
-    """(K, 4, 4) `body_offset` of each row (height, pitch, roll) of offsets (K, 3)."""
+    """(K, 4, 4) `body_offset` of each row (height, pitch, roll) of offsets (K, 3): rotation Ry · Rx written
+    out."""
     offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
     cp, sp, cr, sr = np.cos(offsets[:, 1]), np.sin(offsets[:, 1]), np.cos(offsets[:, 2]), np.sin(offsets[:, 2])
-    zero, one = np.zeros(len(offsets)), np.ones(len(offsets))
-    Ry = np.stack([np.stack([cp, zero, sp], -1), np.stack([zero, one, zero], -1), np.stack([-sp, zero, cp], -1)], 1)
-    Rx = np.stack([np.stack([one, zero, zero], -1), np.stack([zero, cr, -sr], -1), np.stack([zero, sr, cr], -1)], 1)
-    T = np.repeat(np.eye(4)[None], len(offsets), axis=0)
-    T[:, :3, :3] = Ry @ Rx
-    T[:, 2, 3] = offsets[:, 0]
+    T = np.zeros((len(offsets), 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 0, 2] = cp, sp * sr, sp * cr
+    T[:, 1, 1], T[:, 1, 2] = cr, -sr
+    T[:, 2, 0], T[:, 2, 1], T[:, 2, 2], T[:, 2, 3] = -sp, cp * sr, cp * cr, offsets[:, 0]
+    T[:, 3, 3] = 1.0
     return T
 
 
@@ -116,6 +118,9 @@ class Poser:
         self._solver, self._descent = solver, LegDescent(solver)
         self._soles = soles if soles is not None else SoleSolver(solver, sorted(self.soles_root))
         self._one_section = all(c.parent == figure.root.name for c in self.legs)
+        #: the joints the sections' poses depend on (the chains carrying a section: the PODA animal's spine)
+        self._carriers = np.concatenate([np.arange(figure.slices[c.name].start, figure.slices[c.name].stop)
+                                         for c in figure.chains if c.child is not None] or [np.zeros(0, int)])
 
     @classmethod
     def standing(cls, figure: Figure, q_stand: np.ndarray | None = None, soles: SoleSolver | None = None) -> Poser:
@@ -137,11 +142,11 @@ class Poser:
               ) -> tuple[np.ndarray, np.ndarray]:
         """The joints at a body offset (3,) with the joints q_free (n_joints,) for every unplanted leg
         and other chain, each planted leg solved for its place from q_from: (q, residual (n_legs,))."""
-        q, residual = self._solve_paths(np.asarray(offset, dtype=float)[None, None], q_free[None, None], planted,
+        q, residual = self.solve_paths(np.asarray(offset, dtype=float)[None, None], q_free[None, None], planted,
                                         q_from[None])
         return q[0, 0], residual[0, 0]
 
-    def _solve_paths(self, offsets: np.ndarray, q_free: np.ndarray, planted: np.ndarray, q_from: np.ndarray
+    def solve_paths(self, offsets: np.ndarray, q_free: np.ndarray, planted: np.ndarray, q_from: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
         """`solve` along M paths of S samples at once: body offsets (M, S, 3), free joints q_free (M, S,
         n_joints); path m's planted legs solved from q_from[m] (n_joints,) for its first sample, from the
@@ -186,9 +191,13 @@ class Poser:
         if self._one_section:                  # every leg on the root section: the body's pose
             return np.repeat(B[:, None], len(self.legs), axis=1)
         out = np.empty((len(offsets), len(self.legs), 4, 4))
+        seen: dict[bytes, np.ndarray] = {}     # along a move the carriers' joints often stay: posed once
         for k in range(len(offsets)):
-            sections = self.figure.section_poses(qs[k])
-            out[k] = B[k] @ np.stack([sections[c.parent] for c in self.legs])
+            key = qs[k][self._carriers].tobytes()
+            if key not in seen:
+                sections = self.figure.section_poses(qs[k])
+                seen[key] = np.stack([sections[c.parent] for c in self.legs])
+            out[k] = B[k] @ seen[key]
         return out
 
     def feet(self, offset: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -212,7 +221,7 @@ class Poser:
         qs, res = np.empty((n, len(a.q))), np.zeros((n, len(self.legs)))
         qs[0] = a.q                                      # u = 0: where the move starts
         if n > 1:
-            q, r = self._solve_paths(offsets[None, 1:], (a.q + u[1:, None] * (b.q - a.q))[None], planted, a.q[None])
+            q, r = self.solve_paths(offsets[None, 1:], (a.q + u[1:, None] * (b.q - a.q))[None], planted, a.q[None])
             qs[1:], res[1:] = q[0], r[0]
         return offsets, qs, res
 
@@ -254,7 +263,7 @@ class Poser:
             return None
         # every interval looked at solved at once (M = len(worst) paths of JUMP_SPLIT samples), judged in order
         u = (np.array(worst)[:, None] + np.arange(1, JUMP_SPLIT + 1) / JUMP_SPLIT) / (samples - 1)
-        sub, _ = self._solve_paths(a.offset + u[..., None] * (b.offset - a.offset), a.q + u[..., None] * (b.q - a.q),
+        sub, _ = self.solve_paths(a.offset + u[..., None] * (b.offset - a.offset), a.q + u[..., None] * (b.q - a.q),
                                    a.planted & b.planted, qs[worst])
         for m, i in enumerate(worst):
             moved = np.abs(np.diff(np.concatenate([qs[i][None], sub[m]]), axis=0)).max(axis=0)
@@ -282,23 +291,37 @@ def smoothstep(x):
 class Move:
     """A move from frame `k0` over `n` frames from pose a to b (then holding b): `at(k)` gives the
     body offset (3,), joints (n_joints,) and the planted legs (n_legs,) at frame k; solved frame by
-    frame from the frame before (so planted feet stay exact)."""
+    frame from the frame before (so planted feet stay exact) — frames asked in order many at once
+    (`Poser.solve_paths`): the move to its end, or MOVE_CHUNK frames, whichever is more."""
 
     def __init__(self, poser: Poser, a: Pose, b: Pose, k0: int, n: int, name: str | None):
         self.poser, self.a, self.b, self.k0, self.n, self.name = poser, a, b, int(k0), max(int(n), 1), name
         self.planted = a.planted & b.planted
         self._k, self._q = self.k0 - 1, a.q.copy()
+        #: frames self._ahead_k … solved ahead (m, n_joints), each from the one before
+        self._ahead_k, self._ahead = self.k0, np.zeros((0, len(a.q)))
 
     @property
     def k_end(self) -> int:
         """The first frame at b."""
         return self.k0 + self.n
 
+    def _u(self, k):
+        """The path's parameter u at frames k (an int or an array of them): smoothstep((k − k0) / n)."""
+        return smoothstep((k - self.k0) / self.n)
+
     def at(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The move at frame k (≥ k0, asked in order; a frame asked again is solved again)."""
-        u = float(smoothstep((k - self.k0) / self.n))
+        u = float(self._u(k))
         offset = self.a.offset + u * (self.b.offset - self.a.offset)
-        q, _ = self.poser.solve(offset, self.a.q + u * (self.b.q - self.a.q), self.planted, self._q)
+        if k != self._k + 1 or not self._ahead_k <= k < self._ahead_k + len(self._ahead):
+            ks = np.arange(k, max(self.k_end + 1, k + MOVE_CHUNK))      # from the frame before (or asked again)
+            us = self._u(ks)[:, None]
+            q_free = self.a.q + us * (self.b.q - self.a.q)
+            qs, _ = self.poser.solve_paths((self.a.offset + us * (self.b.offset - self.a.offset))[None],
+                                           q_free[None], self.planted, self._q[None])
+            self._ahead_k, self._ahead = k, qs[0]
+        q = self._ahead[k - self._ahead_k].copy()
         self._k, self._q = k, q
         planted = self.planted if k < self.k_end else self.b.planted
         return offset, q, planted
