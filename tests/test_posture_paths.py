@@ -57,3 +57,23 @@ def test_every_posture_move_is_the_leg_by_leg_solvers(name):
         assert np.abs(qs - want_q).max() <= 1e-6, posture.name
         assert np.abs(res - want_res).max() <= 1e-9, posture.name
         assert res.max() <= ps.REACH_TOL_M
+
+
+@pytest.mark.parametrize("name", ["servo_quadruped", "biped"])
+def test_a_moves_frames_solved_ahead_are_its_frames_solved_one_by_one(name):
+    """`Move.at` solves frames many at once (the move, then MOVE_CHUNK frames of the held pose): the same
+    joints as `Poser.solve` frame after frame from the frame before; a frame asked again is solved again."""
+    eng = Engine(load_figure(resolve_figure(name)))
+    poser, stand = eng._standing()
+    b = poser.target(eng.figure.postures["sit"], stand)
+    n = 30
+    move, q = ps.Move(poser, stand, b, 100, n, "sit"), stand.q
+    for k in range(100, 100 + n + ps.MOVE_CHUNK + 5):               # past the first chunk of the hold
+        u = float(ps.smoothstep((k - 100) / n))
+        q, _ = poser.solve(stand.offset + u * (b.offset - stand.offset), stand.q + u * (b.q - stand.q),
+                           move.planted, q)
+        offset, got, planted = move.at(k)
+        assert np.abs(got - q).max() <= 1e-12, k
+        assert np.array_equal(planted, move.planted if k < move.k_end else b.planted)
+    again = move.at(k)[1]                                           # asked again: from that frame's joints
+    assert np.abs(again - poser.solve(offset, b.q, move.planted, got)[0]).max() <= 1e-12
