@@ -1,12 +1,13 @@
 """`python -m bench` (make bench): the benchmark suite of issue 8, printed as markdown tables and written
 to bench/results.json (medians of repeated timings, ratios, the issue's targets met or missed).
 
-    python -m bench [--quick] [--only engine,setup,cold,live,ik,stream,memory,previews]
+    python -m bench [--quick] [--only engine,setup,posture,cold,live,ik,stream,memory,previews,studio]
                     [--out bench/results.json] [--frames 1000000] [--engine-seconds 20] [--live-frames 1000000]
 
 Sections: engine frames per CPU second, a row per figure × path × gait, and with live steering
 (bench/engine_fps.py); engine set-up, live commands, the studio's parameter change and the engine's deep
-copy per figure (bench/setup.py, issue 18); the cold start (bench/cold_start.py); the leg IK step on the PODA
+copy per figure (bench/setup.py, issue 18); a posture command's checks, its move's start and frames per figure
+and posture (bench/posture.py); the cold start (bench/cold_start.py); the leg IK step on the PODA
 animal against pinocchio, roboticstoolbox, ikpy and batched NumPy (bench/ik_step.py); the stream's
 highest sustainable rate on the emulated bus against the wire limit (bench/stream_rate.py); memory
 over 10⁶ frames, and with live commands (bench/memory.py); physics previews per second as `poda tune`
@@ -28,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cold_start, engine_fps, jsonout, osc_latency, previews, setup, studio
+from . import cold_start, engine_fps, jsonout, osc_latency, posture, previews, setup, studio
 
-SECTIONS = ("engine", "setup", "cold", "live", "ik", "stream", "memory", "previews", "studio")
+SECTIONS = ("engine", "setup", "posture", "cold", "live", "ik", "stream", "memory", "previews", "studio")
 
 
 def _ik_table(r) -> list[str]:
@@ -178,6 +179,7 @@ def _targets(results) -> list[str]:
 #: each section's markdown table: title, function of its results
 TABLES = {"engine": ("Engine frames per CPU second", engine_fps.table),
           "setup": ("Engine set-up, live commands, the studio's change (medians)", setup.table),
+          "posture": ("A posture command's preparation (medians)", posture.table),
           "cold": ("Cold start", cold_start.table),
           "live": ("Live latency (OSC → servo goals)", osc_latency.table),
           "ik": ("Leg IK step", _ik_table), "stream": ("Stream rate", _stream_table),
@@ -225,6 +227,7 @@ def _runs(args, repeats: int) -> dict:
                        lambda: engine_fps.run(repeats, 256 if quick else 1024)),
             "setup": ("engine set-up, live commands, the studio's change, deep copy:",
                       lambda: setup.run(5 if quick else 15)),
+            "posture": ("a posture command's preparation:", lambda: posture.run(3 if quick else 7)),
             "cold": ("cold start:", lambda: cold_start.run(1 if quick else 3, cold=not quick)),
             "live": ("live latency, OSC message to the servos' goals:",
                      lambda: osc_latency.run(8 if quick else 20, realtime=10)),       # SCHED_FIFO: load

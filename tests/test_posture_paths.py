@@ -4,6 +4,10 @@ each sample, each planted leg by `solve_ik` without restarts from the sample bef
 angles), a leg with a sole by a one-frame call of the sole task from there — per shipped figure and posture,
 from standing."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -14,7 +18,8 @@ from poda_hw.locomotion import posture as ps
 from poda_hw.locomotion.engine import Engine
 
 FIGURES = ["servo_quadruped", "poda_quadruped", "biped", "hexapod", "insect14"]
-#: samples along each move compared (the engine's MOVE_SAMPLES is 64: an eighth keeps the reference quick, and its descents long)
+#: samples along each move compared (the engine's MOVE_SAMPLES is 64: an eighth keeps the reference quick,
+#: and its descents long)
 SAMPLES = 8
 
 
@@ -77,3 +82,13 @@ def test_a_moves_frames_solved_ahead_are_its_frames_solved_one_by_one(name):
         assert np.array_equal(planted, move.planted if k < move.k_end else b.planted)
     again = move.at(k)[1]                                           # asked again: from that frame's joints
     assert np.abs(again - poser.solve(offset, b.q, move.planted, got)[0]).max() <= 1e-12
+
+
+def test_a_figure_load_alone_does_not_import_numba():
+    """The loader's posture checks (one sample each) run on NumPy's descent in a process without the
+    kernels: `poda check` pays no numba import (0.4 s) for them; an engine's poser runs compiled."""
+    code = "import sys; from poda_hw import load_figure; load_figure('poda_quadruped'); print('numba' in sys.modules)"
+    env = {k: v for k, v in os.environ.items() if k != "PODA_HW_NO_NUMBA"}
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+                          timeout=120)
+    assert done.stdout.split() == ["False"]

@@ -4,6 +4,7 @@
 - `@jit` / `@jit(inline=True)`: marks a kernel of `poda_hw.compiled`. It stays a plain Python function
   (nothing imports numba) until `compile_kernels()` runs; `inline=True` asks numba to inline it into its
   callers (small helpers: a call passing arrays costs more than their bodies).
+- `compiled()`: whether `compile_kernels()` has run in this process.
 - `use_numba(name)`: every back-end choice of poda_hw (the solvers', the body kernels') — None (numba
   when `HAVE_NUMBA`), "numba" (refused without it) or "numpy"; compiles the kernels when numba.
 - `compile_kernels()`: imports every module of `poda_hw.compiled` (so every kernel is marked), wraps
@@ -72,6 +73,12 @@ def use_numba(name: str | None) -> bool:
     if numba:
         compile_kernels()
     return numba
+
+
+def compiled() -> bool:
+    """Whether this process has the kernels compiled (or loaded) already: a caller with little work may then
+    take the numba back end for free, and NumPy's otherwise (the figure loader's posture checks)."""
+    return _compiled
 
 
 def source_key() -> str:

@@ -102,11 +102,11 @@ class Poser:
 
     The other planted legs are solved by `ik._descend` (eq. 6 with the centre angles: `solve_ik` without
     restarts) on the compiled descent (`compiled.descent_kernels.LegDescent.follow`) of the soles' solver
-    (without `soles`, a `LegSolver` of the figure's own, numba when available): every sample of a path
-    for every planted leg in one call, each sample from the one before."""
+    (without `soles`, a `LegSolver` of the figure's own on `backend`, `LegSolver`'s choice): every sample of
+    a path for every planted leg in one call, each sample from the one before."""
 
     def __init__(self, figure: Figure, feet_root: np.ndarray, q_stand: np.ndarray | None = None,
-                 soles: SoleSolver | None = None):
+                 soles: SoleSolver | None = None, backend: str | None = None):
         self.figure, self.legs = figure, figure.legs
         self.feet_root = np.asarray(feet_root, dtype=float)
         self.radius = np.array([c.foot_radius_m for c in self.legs])
@@ -114,7 +114,7 @@ class Poser:
         sections = figure.section_poses(q0)
         self.soles_root = {i: sections[c.parent][:3, :3] @ c.forward(figure.q_of(q0, c.name))[:3, :3]
                            for i, c in enumerate(self.legs) if c.sole_m is not None}
-        solver = soles.solver if soles is not None else LegSolver(figure)
+        solver = soles.solver if soles is not None else LegSolver(figure, backend)
         self._solver, self._descent = solver, LegDescent(solver)
         self._soles = soles if soles is not None else SoleSolver(solver, sorted(self.soles_root))
         self._one_section = all(c.parent == figure.root.name for c in self.legs)
@@ -123,10 +123,11 @@ class Poser:
                                          for c in figure.chains if c.child is not None] or [np.zeros(0, int)])
 
     @classmethod
-    def standing(cls, figure: Figure, q_stand: np.ndarray | None = None, soles: SoleSolver | None = None) -> Poser:
+    def standing(cls, figure: Figure, q_stand: np.ndarray | None = None, soles: SoleSolver | None = None,
+                 backend: str | None = None) -> Poser:
         """The poser of `figure` with its feet planted where they are at q_stand (default the standing pose),
         the body at rest."""
-        poser = cls(figure, np.zeros((len(figure.legs), 3)), q_stand, soles)
+        poser = cls(figure, np.zeros((len(figure.legs), 3)), q_stand, soles, backend)
         poser.feet_root = poser.feet(np.zeros(3), figure.reference_q if q_stand is None else q_stand)
         return poser
 
