@@ -584,8 +584,7 @@ def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
     """`[postures.NAME]` tables: named poses (poda_hw.locomotion.posture), each checked from the
     standing pose: its joints known and within their limits, the move there reachable with the
     planted feet, no foot under the ground."""
-    from ..compiled import backend
-    from ..locomotion.posture import LOAD_SAMPLES, Pose, Poser
+    from ..locomotion.posture import LOAD_SAMPLES, Pose, Poser, loaded_backend
     out = {}
     joint_index = {n: j for j, n in enumerate(figure.joint_names)}
     leg_of = {j: i for i, c in enumerate(figure.legs) for j in range(figure.n_joints)
@@ -631,7 +630,7 @@ def _postures(t: Table, figure: Figure) -> dict[str, Posture]:
         if not ok or pitch is None or roll is None or (rel is None and "height" in sub):
             continue
         if poser is None:    # compiled when the process has the kernels, else NumPy's: no numba import for this
-            poser = Poser.standing(figure, backend=None if backend.compiled() else "numpy")
+            poser = Poser.standing(figure, backend=loaded_backend())
         feet = poser.feet_root
         stand_m = float(-np.mean(feet[:, 2] - [c.foot_radius_m for c in figure.legs]))
         dz = height_m if height_m is not None else ((rel - 1.0) * stand_m if rel is not None else 0.0)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..compiled import backend as _backend
 from ..compiled.descent_kernels import LegDescent
 from ..compiled.leg_kernels import LegSolver
 from ..compiled.sole_kernels import SoleSolver
@@ -55,6 +56,12 @@ POSE_IK_ITERATIONS = 50
 REACH_TOL_M = 1e-4
 #: a foot may go this far below the ground (m)
 GROUND_TOL_M = 1e-4
+
+
+def loaded_backend() -> str | None:
+    """The back end for a small check: the switch's (None) when this process has the kernels already, else
+    "numpy" — the figure loader's posture checks need no numba import for themselves."""
+    return None if _backend.compiled() else "numpy"
 
 
 def body_offset(height_m: float, pitch_rad: float, roll_rad: float) -> np.ndarray:
