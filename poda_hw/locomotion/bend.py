@@ -65,6 +65,19 @@ class ConnectorBend:
         k, B = int(k), self.chunk_frames
         return self._chunk(section, k - k % B)[k % B]
 
+    def offsets_at(self, ks: np.ndarray, section: str) -> np.ndarray:
+        """(m, 4, 4) `offset` of `section` at frames ks (m,) int, any order (a fresh array)."""
+        ks = np.asarray(ks, dtype=int)
+        if section not in self._carried:
+            return np.repeat(self.section_in_root[section][None], len(ks), axis=0)
+        B = self.chunk_frames
+        starts = ks - ks % B
+        out = np.empty((len(ks), 4, 4))
+        for c0 in np.unique(starts):
+            at = starts == c0
+            out[at] = self._chunk(section, int(c0))[ks[at] - c0]
+        return out
+
     def offsets(self, k0: int, n: int) -> dict[str, np.ndarray]:
         """{carried section: (n, 4, 4)} `offset` for frames k0 … k0 + n − 1."""
         B = self.chunk_frames

@@ -67,6 +67,13 @@ class FrameStore:
             raise IndexError(f"frames {k0}..{k1 - 1} are not stored (frames {self.base}..{self.top - 1} are)")
         return self.arr[name][k0 - self.base:k1 - self.base]
 
+    def pick(self, name: str, ks: np.ndarray) -> np.ndarray:
+        """(m, ...) the rows of frames ks (m,) int, any order (all stored; a copy)."""
+        if len(ks) and (ks.min() < self.base or ks.max() >= self.top):
+            raise IndexError(f"frames {ks.min()}..{ks.max()} are not all stored "
+                             f"(frames {self.base}..{self.top - 1} are)")
+        return self.arr[name][ks - self.base]
+
     def row(self, name: str, k: int) -> np.ndarray:
         return self.rows(name, k, k + 1)[0]
 
@@ -192,6 +199,20 @@ class BodyModel(ABC):
         if m < n:
             self._ensure_poses(k0 + n)
             out[m:] = self._poses.rows("T", k0 + m, k0 + n)
+        return out
+
+    def poses_at(self, ks: np.ndarray) -> np.ndarray:
+        """(m, 4, 4) `pose` at frames ks (m,), any order, repeats (a fresh array)."""
+        ks = np.asarray(ks, dtype=int)
+        out = np.empty((len(ks), 4, 4))
+        if not len(ks):
+            return out
+        ahead = ks >= 0
+        if ahead.any():
+            self._ensure_poses(int(ks.max()) + 1)
+            out[ahead] = self._poses.pick("T", ks[ahead])
+        for j in np.flatnonzero(~ahead):
+            out[j] = self._pose_before(int(ks[j]))
         return out
 
     def progress(self, k0: int, n: int) -> np.ndarray:

@@ -45,15 +45,18 @@ class CentredFootholds:
         self.weights = self._weights() if self.active else np.zeros(len(self.legs))
 
     def _com_refs(self, poses: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """(2,) the centre of mass and (L, 2) the legs' reference positions, horizontal, in the
-        root's frame, with the sections at `poses` {section: (4, 4) in the root}."""
-        com = sum(m * (poses[s][:3, :3] @ c + poses[s][:3, 3]) for s, (m, c) in self.masses.items()) / self.total_kg
-        refs = np.array([poses[c.parent][:3, :3] @ c.reference_in_parent + poses[c.parent][:3, 3] for c in self.legs])
-        return com[:2], refs[:, :2]
+        """(m, 2) the centre of mass and (m, L, 2) the legs' reference positions, horizontal, in the
+        root's frame, with the sections at `poses` {section: (m, 4, 4) in the root}."""
+        com = sum(m * (np.einsum("mij,j->mi", poses[s][:, :3, :3], c) + poses[s][:, :3, 3])
+                  for s, (m, c) in self.masses.items()) / self.total_kg
+        refs = np.stack([np.einsum("mij,j->mi", poses[c.parent][:, :3, :3], np.asarray(c.reference_in_parent))
+                         + poses[c.parent][:, :3, 3] for c in self.legs], axis=1)
+        return com[:, :2], refs[:, :, :2]
 
     def _weights(self) -> np.ndarray:
         """(L,) w: Σ w = 1 and Σ w r(0) = c(0), nearest to equal weights (least norm: w = w₀ + Aᵀ(AAᵀ)⁺(b − A w₀))."""
-        com, refs = self._com_refs(dict(self.bend.section_in_root))
+        com, refs = self._com_refs({s: T[None] for s, T in self.bend.section_in_root.items()})
+        com, refs = com[0], refs[0]
         L = len(self.legs)
         A = np.vstack([np.ones(L), refs.T])                       # (3, L)
         b = np.concatenate([[1.0], com])
@@ -62,7 +65,11 @@ class CentredFootholds:
 
     def offset(self, k: int) -> np.ndarray:
         """(2,) δ at frame k (m, in the root's horizontal axes): 0 without a bend."""
+        return self.offsets_at(np.array([k]))[0]
+
+    def offsets_at(self, ks: np.ndarray) -> np.ndarray:
+        """(m, 2) δ at frames ks (m,) int (m, in the root's horizontal axes): 0 without a bend."""
         if not self.active:
-            return np.zeros(2)
-        com, refs = self._com_refs({s: self.bend.offset(k, s) for s in self.masses})
-        return com - self.weights @ refs
+            return np.zeros((len(ks), 2))
+        com, refs = self._com_refs({s: self.bend.offsets_at(ks, s) for s in self.masses})
+        return com - np.einsum("l,mlj->mj", self.weights, refs)

@@ -252,6 +252,14 @@ class StanceBody(BodyModel):
     def pose(self, k: int) -> np.ndarray:
         return self.poses(k, 1)[0]
 
+    def poses_at(self, ks: np.ndarray) -> np.ndarray:
+        """(m, 4, 4) `pose` at frames ks (m,): the frames from the first to the last asked, picked."""
+        ks = np.asarray(ks, dtype=int)
+        if not len(ks):
+            return np.empty((0, 4, 4))
+        k0 = int(ks.min())
+        return self.poses(k0, int(ks.max()) - k0 + 1)[ks - k0]
+
     def _new_poses(self, k0: int, n: int) -> np.ndarray:
         return self.poses(k0, n)
 

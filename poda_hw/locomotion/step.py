@@ -154,20 +154,35 @@ class Step:
 
     def adapt(self, A, B, V0, V1, duration_s: float) -> Transfer:
         """The actual transfer from A to B (2,) in the section frame, with the planted foot's velocity
-        relative to the section V0 at lift-off and V1 at touchdown (2,) m/s.
+        relative to the section V0 at lift-off and V1 at touchdown (2,) m/s (`adapt_many`)."""
+        A, B, V0, V1 = (np.asarray(x, float)[None] for x in (A, B, V0, V1))
+        return adapt_many([self], A, B, V0, V1, np.array([float(duration_s)]))[0]
 
-        The Hermite tangents are the planted foot's displacement over the transfer, capped at the
-        chord's length: at duty factors near or above 0.5 the foot leaves and lands at rest in the
-        world; in fast runs (long transfers) the cap keeps the foot from swinging far behind or
-        ahead of the stroke (it overshoots the chord by at most ~4 % of its length)."""
-        A, B = np.asarray(A, float), np.asarray(B, float)
-        cap = float(np.linalg.norm(B - A))
 
-        def tangent(V):
-            M = np.asarray(V, float) * duration_s
-            n = float(np.linalg.norm(M))
-            return M if n <= cap else M * (cap / n)
-        return Transfer(self, A, B, tangent(V0), tangent(V1))
+def adapt_many(steps: list[Step], A: np.ndarray, B: np.ndarray, V0: np.ndarray, V1: np.ndarray,
+               duration_s: np.ndarray) -> list[Transfer]:
+    """`Step.adapt` of steps[j] (m of them) from A[j] to B[j] (m, 2) in the section frame, with the planted
+    foot's velocity relative to the section V0 at lift-off and V1 at touchdown (m, 2) m/s, over
+    duration_s (m,).
+
+    The Hermite tangents are the planted foot's displacement over the transfer, capped at the
+    chord's length: at duty factors near or above 0.5 the foot leaves and lands at rest in the
+    world; in fast runs (long transfers) the cap keeps the foot from swinging far behind or
+    ahead of the stroke (it overshoots the chord by at most ~4 % of its length)."""
+    A, B = np.array(A, float), np.array(B, float)
+    chord = B - A
+    cap = np.sqrt(np.einsum("mi,mi->m", chord, chord))
+
+    def tangent(V: np.ndarray) -> np.ndarray:
+        M = np.asarray(V, float) * np.asarray(duration_s, float)[:, None]
+        n = np.sqrt(np.einsum("mi,mi->m", M, M))
+        M = np.where((n <= cap)[:, None], M, M * (cap / np.where(n > 0.0, n, 1.0))[:, None])
+        M.setflags(write=False)
+        return M
+    M0, M1 = tangent(V0), tangent(V1)
+    A.setflags(write=False)
+    B.setflags(write=False)
+    return [Transfer(s, A[j], B[j], M0[j], M1[j]) for j, s in enumerate(steps)]
 
 
 @dataclass(frozen=True)
@@ -191,12 +206,23 @@ class Transfer(Immutable):
 
     def end(self) -> tuple[np.ndarray, float]:
         """`at(1)` without λ: the foot at touchdown, B and the step's end height and sideways offset."""
-        chord = self.B - self.A
-        c2 = float(chord @ chord)
-        if c2 <= 1e-18:
-            return self.B.copy(), float(self.step._height[-1])
-        c = chord / np.sqrt(c2)
-        return self.B + self.step._lateral[-1] * np.array([-c[1], c[0]]), float(self.step._height[-1])
+        H, height = transfer_ends([self])
+        return H[0], float(height[0])
+
+
+def transfer_ends(transfers: list[Transfer]) -> tuple[np.ndarray, np.ndarray]:
+    """`Transfer.end` of many transfers: the feet at touchdown (m, 2) in the section frame — each B and
+    its step's end sideways offset from the chord — and the steps' end heights (m,)."""
+    A = np.array([t.A for t in transfers]).reshape(-1, 2)
+    B = np.array([t.B for t in transfers]).reshape(-1, 2)
+    lateral = np.array([t.step._lateral[-1] for t in transfers])
+    height = np.array([t.step._height[-1] for t in transfers])
+    chord = B - A
+    c2 = np.einsum("mi,mi->m", chord, chord)
+    along = c2 > 1e-18
+    c = chord / np.sqrt(np.where(along, c2, 1.0))[:, None]
+    side = np.stack([-c[:, 1], c[:, 0]], axis=1)
+    return np.where(along[:, None], B + lateral[:, None] * side, B), height
 
 
 def transfers_at(transfers: list[Transfer], phis: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
