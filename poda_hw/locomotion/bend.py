@@ -73,27 +73,42 @@ class ConnectorBend:
         B = self.chunk_frames
         starts = ks - ks % B
         out = np.empty((len(ks), 4, 4))
-        for c0 in np.unique(starts):
+        firsts = np.unique(starts)
+        self._fill(section, firsts.tolist())
+        for c0 in firsts:
             at = starts == c0
-            out[at] = self._chunk(section, int(c0))[ks[at] - c0]
+            out[at] = self._chunks[(section, int(c0))][ks[at] - c0]
         return out
 
     def offsets(self, k0: int, n: int) -> dict[str, np.ndarray]:
         """{carried section: (n, 4, 4)} `offset` for frames k0 … k0 + n − 1."""
         B = self.chunk_frames
         a = k0 - k0 % B
-        starts = range(a, k0 + n, B)
-        return {section: np.concatenate([self._chunk(section, c0) for c0 in starts])[k0 - a:k0 - a + n]
-                for section in self._carried}
+        starts = list(range(a, k0 + n, B))
+        out = {}
+        for section in self._carried:
+            self._fill(section, starts)
+            out[section] = np.concatenate([self._chunks[(section, c0)] for c0 in starts])[k0 - a:k0 - a + n]
+        return out
 
     def _chunk(self, section: str, k0: int) -> np.ndarray:
         """(chunk_frames, 4, 4) a carried section's offsets for frames k0 … (computed once, kept)."""
-        T = self._chunks.get((section, k0))
-        if T is None:
-            cs = self._carried[section]
-            q = self._angles(k0, self.chunk_frames, cs)[:, cs.yaw]
-            T = self._chunks[(section, k0)] = cs.folded.forward_many(q) @ cs.chain.child_in_end
-        return T
+        self._fill(section, [k0])
+        return self._chunks[(section, k0)]
+
+    def _fill(self, section: str, starts: list[int]) -> None:
+        """Compute the chunks of a carried section that start at `starts` (multiples of chunk_frames) and
+        are not kept yet, in one go: every frame from the first missing to the end of the last (each
+        frame's offset is its own, however many are computed together)."""
+        missing = [c0 for c0 in starts if (section, c0) not in self._chunks]
+        if not missing:
+            return
+        B, cs = self.chunk_frames, self._carried[section]
+        a, b = min(missing), max(missing) + B
+        q = self._angles(a, b - a, cs)[:, cs.yaw]
+        T = cs.folded.forward_many(q) @ cs.chain.child_in_end
+        for c0 in missing:
+            self._chunks[(section, c0)] = T[c0 - a:c0 - a + B]
 
     def turn(self, s_m: np.ndarray, back_m: float) -> np.ndarray:
         """(n,) Δψ (rad): the path's heading back_m behind each progress s_m (n,) less its heading

@@ -21,7 +21,7 @@ from .bend import ConnectorBend
 from .body import BodyModel
 from .centred import CentredFootholds
 from .schedule import Schedule
-from .step import Step, Transfer, adapt_many, transfer_ends, transfers_at
+from .step import Step, Transfer, transfers_at
 from .values import Immutable
 
 
@@ -63,58 +63,47 @@ class LegChange(Immutable):
 
 
 @dataclass(frozen=True)
-class _LiftOffs:
-    """Lift-offs of legs (m,) at frames k_lift (m,) as planned whatever the feet: touchdown frames k_touch
-    (m,), eq. 11 footholds `holds` (m, 3) in the world, each where it is in its section at touchdown, B
-    (m, 2), and seen moving from there, V1 (m, 2) m/s; the sections at lift-off and the frame after (m, 4, 4)."""
+class _Plan:
+    """What a block's `n_lifts` lift-offs plan whatever the feet: each one's touchdown frame (`k_touch`) and
+    eq. 11 foothold (`holds`, 3 floats in the world), and the sections (4 × 4 nested lists) in the world at
+    the lift-offs, the frames after, the touchdowns, the frames after (n_lifts each, in that order), then at
+    the block's landings."""
 
-    legs: np.ndarray
-    k_lift: np.ndarray
-    k_touch: np.ndarray
-    holds: np.ndarray
-    B: np.ndarray
-    V1: np.ndarray
-    lift_sections: np.ndarray
-    next_sections: np.ndarray
+    k_touch: list[int]
+    holds: list[list[float]]
+    sections: list[list[list[float]]]
+    n_lifts: int
 
 
 #: per leg, the states that drive it over a block: (first frame in the block, state), in order
 Segments = list[list[tuple[int, LegState]]]
 
 
-def poses_between(body: BodyModel, kf: np.ndarray) -> np.ndarray:
-    """(m, 4, 4) the body poses at fractional frames kf (m,), each interpolated between the frames either
-    side (the rotation along the geodesic between them: Rodrigues' formula on w × the relative rotation)."""
-    kf = np.asarray(kf, dtype=float)
-    k0 = np.floor(kf).astype(int)
-    w = kf - k0
-    out = body.poses_at(k0)
-    move = np.flatnonzero(w >= 1e-12)
-    if not len(move):
-        return out
-    A, B, w = out[move], body.poses_at(k0[move] + 1), w[move]
-    out[move, :3, 3] = A[:, :3, 3] + w[:, None] * (B[:, :3, 3] - A[:, :3, 3])
-    x, y, z, angle = axis_angles(B[:, :3, :3] @ np.swapaxes(A[:, :3, :3], 1, 2))
-    turn = angle > 1e-12
-    s, c = np.sin(w * angle), 1.0 - np.cos(w * angle)
-    rot = np.stack([1 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y,
-                    c * x * y + s * z, 1 - c * (x * x + z * z), c * y * z - s * x,
-                    c * x * z - s * y, c * y * z + s * x, 1 - c * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
-    out[move[turn], :3, :3] = rot[turn] @ A[turn, :3, :3]
-    return out
+def pose_between(A: list[list[float]], B: list[list[float]], w: float) -> list[list[float]]:
+    """The pose (4 × 4, nested lists) a fraction w of the way from pose A to pose B (4 × 4 nested lists: a
+    body's poses at the frames either side of a fractional frame), the rotation along the geodesic between
+    them (Rodrigues' formula on w × the relative rotation); A itself where w < 1e-12. Scalar code, one
+    lift-off at a time: NumPy's calls cost more than the arithmetic on 4 × 4."""
+    if w < 1e-12:
+        return A
+    p = [A[r][3] + w * (B[r][3] - A[r][3]) for r in range(3)]
+    R = [[B[r][0] * A[c][0] + B[r][1] * A[c][1] + B[r][2] * A[c][2] for c in range(3)] for r in range(3)]  # B Aᵀ
+    x, y, z, angle = axis_angle(R)
+    if angle <= 1e-12:
+        rot = [row[:3] for row in A[:3]]
+    else:
+        s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
+        Q = [[1 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+             [c * x * y + s * z, 1 - c * (x * x + z * z), c * y * z - s * x],
+             [c * x * z - s * y, c * y * z + s * x, 1 - c * (x * x + y * y)]]
+        rot = [[Q[r][0] * A[0][c] + Q[r][1] * A[1][c] + Q[r][2] * A[2][c] for c in range(3)] for r in range(3)]
+    return [rot[0] + [p[0]], rot[1] + [p[1]], rot[2] + [p[2]], [0.0, 0.0, 0.0, 1.0]]
 
 
-def axis_angles(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """`limb.ik.axis_angle` of rotations R (m, 3, 3): x, y, z, angle (m,) each (the rare rotations near π
-    by it, one at a time)."""
-    cos = np.clip((R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arccos(cos)
-    f = 1.0 / (2.0 * np.sin(np.where(angle > 1e-12, angle, 1.0)))
-    xyz = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]]) * f
-    xyz[:, angle <= 1e-12] = 0.0
-    for j in np.flatnonzero(angle > math.pi - 1e-5):
-        xyz[:, j] = axis_angle(R[j])[:3]
-    return xyz[0], xyz[1], xyz[2], angle
+def _in_section(T: list[list[float]], p: list[float]) -> tuple[float, float]:
+    """The horizontal part of world point p (3 floats) in the section frame T (4 × 4 nested lists)."""
+    d0, d1, d2 = p[0] - T[0][3], p[1] - T[1][3], p[2] - T[2][3]
+    return d0 * T[0][0] + d1 * T[1][0] + d2 * T[2][0], d0 * T[0][1] + d1 * T[1][1] + d2 * T[2][1]
 
 
 class FootholdPlanner:
@@ -160,73 +149,80 @@ class FootholdPlanner:
         hit = np.nonzero((sup[:-1] == to_support) & (sup[1:] != to_support))[0]
         return int(ks[hit[0]]) if len(hit) else k - n
 
-    # -- footholds (eq. 11) and transfers, many at once ----------------------------------------
-    def _section_poses(self, ks: np.ndarray, legs: np.ndarray) -> np.ndarray:
-        """(m, 4, 4) leg legs[j]'s section in the world at frame ks[j] (m,)."""
-        return self.body.poses_at(ks) @ self._offsets(ks, legs)
-
+    # -- footholds (eq. 11) and transfers ------------------------------------------------------
+    # The poses they need are gathered for a block's lift-offs and touchdowns at once (`_plan`); the
+    # arithmetic is scalar, one change at a time, in frame order.
     def _offsets(self, ks: np.ndarray, legs: np.ndarray) -> np.ndarray:
         """(m, 4, 4) leg legs[j]'s section in the root's frame at frame ks[j] (m,) (the bend's)."""
-        out = np.empty((len(ks), 4, 4))
         parents = [self.legs[i].parent for i in legs]
+        if len(set(parents)) == 1:
+            return self.bend.offsets_at(ks, parents[0])
+        out = np.empty((len(ks), 4, 4))
         for parent in set(parents):
             at = np.array([p == parent for p in parents])
             out[at] = self.bend.offsets_at(ks[at], parent)
         return out
 
+    def _section_poses(self, ks: list[int], legs: list[int]) -> list[list[list[float]]]:
+        """Leg legs[j]'s section in the world at frame ks[j] (4 × 4 nested lists each)."""
+        if not ks:
+            return []
+        k = np.array(ks, dtype=int)
+        return (self.body.poses_at(k) @ self._offsets(k, np.array(legs, dtype=int))).tolist()
+
     def _mid_stance_after(self, i: int, k_touch: int) -> float:
         """f1 (a fractional frame): leg i's next mid-stance after its touchdown at frame k_touch."""
         return self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt
 
-    def _footholds(self, legs: np.ndarray, k_touch: np.ndarray) -> np.ndarray:
-        """(m, 3) eq. 11 for legs (m,) touching down at frames k_touch (m,): the reference leg position in
-        the world at f1 = touchdown + support / 2, on the ground, moved with the centre of mass on a bend
-        (`centred`)."""
-        f1 = np.array([self._mid_stance_after(int(i), int(k)) for i, k in zip(legs, k_touch)])
-        T = poses_between(self.body, f1)
-        k1 = np.rint(f1).astype(int)                       # (half to even, as round())
-        S = self._offsets(k1, legs)
-        refs = np.array([self.legs[i].reference_in_parent for i in legs]).reshape(-1, 3)
-        ref_root = np.einsum("mij,mj->mi", S[:, :3, :3], refs) + S[:, :3, 3]
-        p = np.einsum("mij,mj->mi", T[:, :2, :3], ref_root) + T[:, :2, 3]
-        p = p + np.einsum("mij,mj->mi", T[:, :2, :2], self.centred.offsets_at(k1))    # about the centre of mass
-        return np.column_stack([p, self.foot_radius[legs]])
-
-    @staticmethod
-    def _in_sections(T: np.ndarray, p_w: np.ndarray) -> np.ndarray:
-        """(m, 2) the horizontal part of world points p_w (m, 3) in the section frames T (m, 4, 4)."""
-        return np.einsum("mi,mij->mj", p_w - T[:, :3, 3], T[:, :3, :2])
-
-    def _plan_lift_offs(self, legs: np.ndarray, k_lift: np.ndarray) -> _LiftOffs:
-        """What legs (m,) lifting off at frames k_lift (m,) plan whatever their feet: the touchdown
-        frames, the eq. 11 footholds, where those are in the sections at touchdown and the frame after,
-        and the sections at lift-off and the frame after (`_lift_offs` then takes the feet)."""
-        k_touch = np.array([self._touchdown_after(int(k), int(i)) for i, k in zip(legs, k_lift)], dtype=int)
-        holds = self._footholds(legs, k_touch)
+    def _footholds(self, legs: list[int], k_touch: list[int]) -> list[list[float]]:
+        """Eq. 11 for legs touching down at frames k_touch, each (3 floats) in the world: the reference
+        leg position in the world at f1 = touchdown + support / 2, on the ground, moved with the centre
+        of mass on a bend (`centred`)."""
+        if not legs:
+            return []
+        f1 = [self._mid_stance_after(i, k) for i, k in zip(legs, k_touch)]
+        k0 = [math.floor(f) for f in f1]
+        k1 = np.array([round(f) for f in f1], dtype=int)
         m = len(legs)
-        T = self._section_poses(np.concatenate([k_lift, k_lift + 1, k_touch, k_touch + 1]), np.tile(legs, 4))
-        B = self._in_sections(T[2 * m:3 * m], holds)
-        V1 = (self._in_sections(T[3 * m:], holds) - B) / self.dt                # planted foot seen from the body
-        return _LiftOffs(legs, k_lift, k_touch, holds, B, V1, T[:m], T[m:2 * m])
+        body = self.body.poses_at(np.array(k0 + [k + 1 for k in k0], dtype=int)).tolist()
+        S = self._offsets(k1, np.array(legs, dtype=int)).tolist()
+        delta = self.centred.offsets_at(k1).tolist()                     # about the centre of mass
+        out = []
+        for j, i in enumerate(legs):
+            T, Sj, (d0, d1) = pose_between(body[j], body[m + j], f1[j] - k0[j]), S[j], delta[j]
+            ref = np.asarray(self.legs[i].reference_in_parent).tolist()
+            r = [Sj[a][0] * ref[0] + Sj[a][1] * ref[1] + Sj[a][2] * ref[2] + Sj[a][3] for a in range(3)]
+            p = [T[a][0] * r[0] + T[a][1] * r[1] + T[a][2] * r[2] + T[a][3] + (T[a][0] * d0 + T[a][1] * d1)
+                 for a in range(2)]
+            out.append([p[0], p[1], float(self.foot_radius[i])])
+        return out
 
-    def _lift_offs(self, plan: _LiftOffs, at: np.ndarray, feet_w: np.ndarray) -> list[Swinging]:
-        """The lift-offs `at` (m,) of `plan` from feet_w (m, 3): their transfers to the eq. 11 footholds,
-        leaving and landing at rest in the world."""
-        A = self._in_sections(plan.lift_sections[at], feet_w)
-        V0 = (self._in_sections(plan.next_sections[at], feet_w) - A) / self.dt
-        k_lift, k_touch = plan.k_lift[at], plan.k_touch[at]
-        transfers = adapt_many([self.steps[i] for i in plan.legs[at]], A, plan.B[at], V0, plan.V1[at],
-                               (k_touch - k_lift) * self.dt)
-        holds = plan.holds[at]
-        return [Swinging(tr, int(k_lift[j]), int(k_touch[j]), holds[j]) for j, tr in enumerate(transfers)]
+    def _plan(self, lifting: list[int], k_lift: list[int], landing: list[int], k_land: list[int]) -> _Plan:
+        """What the lift-offs of legs `lifting` at frames k_lift plan whatever their feet (their touchdown
+        frames, eq. 11 footholds, and their sections at lift-off, touchdown and the frames after each),
+        with the sections of legs `landing` at frames k_land."""
+        k_touch = [self._touchdown_after(k, i) for i, k in zip(lifting, k_lift)]
+        sections = self._section_poses(k_lift + [k + 1 for k in k_lift] + k_touch + [k + 1 for k in k_touch]
+                                       + k_land, lifting * 4 + landing)
+        return _Plan(k_touch, self._footholds(lifting, k_touch), sections, len(lifting))
 
-    def _touch_downs(self, legs: np.ndarray, T: np.ndarray, swings: list[Swinging]) -> list[Planted]:
-        """Legs (m,) landing with their sections at T (m, 4, 4) in the world: each planted where its transfer
+    def _lift_off(self, i: int, k_lift: int, foot_w: list[float], plan: _Plan, a: int) -> Swinging:
+        """Leg i lifting off at frame k_lift from foot_w (3 floats), the a-th lift-off of `plan`: its transfer
+        to the eq. 11 foothold, leaving and landing at rest in the world."""
+        k_touch, hold, T, m = plan.k_touch[a], plan.holds[a], plan.sections, plan.n_lifts
+        A, A1 = _in_section(T[a], foot_w), _in_section(T[m + a], foot_w)
+        B, B1 = _in_section(T[2 * m + a], hold), _in_section(T[3 * m + a], hold)
+        dt = self.dt
+        V0 = ((A1[0] - A[0]) / dt, (A1[1] - A[1]) / dt)                   # planted foot seen from the body
+        V1 = ((B1[0] - B[0]) / dt, (B1[1] - B[1]) / dt)
+        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * dt), k_lift, k_touch, np.array(hold))
+
+    def _touch_down(self, i: int, swing: Swinging, T: list[list[float]]) -> Planted:
+        """Leg i landing with its section at T (4 × 4 nested lists) in the world: planted where its transfer
         puts the foot at φ = 1 (the planned foothold when the body went where it was predicted)."""
-        H, height = transfer_ends([s.transfer for s in swings])
-        p = np.einsum("mij,mj->mi", T[:, :2, :2], H) + T[:, :2, 3]
-        feet = np.column_stack([p, self.foot_radius[legs] + height])
-        return [Planted(f) for f in feet]
+        x, y, height = swing.transfer.landing()
+        return Planted(np.array([T[0][0] * x + T[0][1] * y + T[0][3], T[1][0] * x + T[1][1] * y + T[1][3],
+                                 float(self.foot_radius[i]) + height]))
 
     def start(self) -> None:
         """Frame 0 mid-stride, as if the figure had always walked: planted feet where their last
@@ -246,60 +242,44 @@ class FootholdPlanner:
         mids = [self._mid_stance_after(i, k) for i, k in enumerate(placed)]
         self.body.prefetch([math.floor(f) + d for f in mids for d in (0, 1)]
                            + [k + d for k in lifts if k is not None for d in (0, 1)])
-        legs = np.arange(L)
-        holds = self._footholds(legs, np.array(placed))
-        self.states = [Planted(h) for h in holds]
-        up = np.array([i for i in legs if lifts[i] is not None], dtype=int)
-        if len(up):
-            plan = self._plan_lift_offs(up, np.array([lifts[i] for i in up], dtype=int))
-            for i, swing in zip(up, self._lift_offs(plan, np.arange(len(up)), holds[up])):
-                self.states[i] = swing
+        holds = self._footholds(list(range(L)), placed)
+        self.states = [Planted(np.array(h)) for h in holds]
+        up = [i for i in range(L) if lifts[i] is not None]
+        k_up = [k for k in lifts if k is not None]
+        plan = self._plan(up, k_up, [], [])
+        for a, (i, k) in enumerate(zip(up, k_up)):
+            self.states[i] = self._lift_off(i, k, holds[i], plan, a)
 
     def advance(self, k0: int, support: np.ndarray) -> tuple[Segments, list[LegChange], list[tuple[int, int]]]:
         """Touchdowns and lift-offs in frame order over the block of frames k0 … with the gait's
         support (n, L): the legs' segments, the changes made (to undo them), and the landings
-        (frame in the block, leg). A leg's changes depend on its own states alone, and what a lift-off
-        plans (eq. 11) not even on those: that is done for every lift-off of the block at once
-        (`_plan_lift_offs`), then each leg's r-th change for every leg at once, r = 0, 1, …"""
-        L = len(self.legs)
+        (frame in the block, leg). What the block's lift-offs plan whatever the feet is gathered first,
+        for all of them at once (`_plan`)."""
         before = np.vstack([self.contact[None], support])
-        edges = np.argwhere(before[1:] != before[:-1])                       # (E, 2) (j, leg), frame order
-        lift = before[edges[:, 0], edges[:, 1]]                             # (E,) a lift-off, else a touchdown
-        plan = self._plan_lift_offs(edges[lift, 1], k0 + edges[lift, 0])
-        land_sections = self._section_poses(k0 + edges[~lift, 0], edges[~lift, 1])
-        index = np.empty(len(edges), dtype=int)                             # the edge's row in plan / landing
-        index[lift], index[~lift] = np.arange(int(lift.sum())), np.arange(int((~lift).sum()))
-        rank, count = np.empty(len(edges), dtype=int), [0] * L              # the leg's r-th change of the block
-        for e, leg in enumerate(edges[:, 1].tolist()):
-            rank[e], count[leg] = count[leg], count[leg] + 1
+        edges = np.argwhere(before[1:] != before[:-1]).tolist()                # [j, leg], frame order
+        lift = [bool(before[j, i]) for j, i in edges]                          # a lift-off, else a touchdown
+        up = [e for e, f in zip(edges, lift) if f]
+        down = [e for e, f in zip(edges, lift) if not f]
+        plan = self._plan([i for _, i in up], [k0 + j for j, _ in up], [i for _, i in down], [k0 + j for j, _ in down])
         segments: Segments = [[(0, s)] for s in self.states]
-        for r in range(max(count, default=0)):
-            up, down = np.flatnonzero((rank == r) & lift), np.flatnonzero((rank == r) & ~lift)
-            if len(up):
-                legs = edges[up, 1]
-                feet = np.array([self._planted(i).foot_w for i in legs])
-                for i, j, lifted in zip(legs, edges[up, 0], self._lift_offs(plan, index[up], feet)):
-                    self.states[i] = lifted
-                    segments[i].append((int(j), lifted))
-            if len(down):
-                legs = edges[down, 1]
-                swings = [self._swinging(i) for i in legs]
-                for i, j, landed in zip(legs, edges[down, 0], self._touch_downs(legs, land_sections[index[down]],
-                                                                               swings)):
-                    self.states[i] = landed
-                    segments[i].append((int(j), landed))
-        changes = [LegChange(k0 + int(j), int(i), segments[i][rank[e]][1]) for e, (j, i) in enumerate(edges)]
-        return segments, changes, [(int(j), int(i)) for j, i in edges[~lift]]
-
-    def _planted(self, i: int) -> Planted:
-        state = self.states[i]
-        assert isinstance(state, Planted)
-        return state
-
-    def _swinging(self, i: int) -> Swinging:
-        state = self.states[i]
-        assert isinstance(state, Swinging)
-        return state
+        changes: list[LegChange] = []
+        landed: list[tuple[int, int]] = []
+        a = b = 0
+        for (j, i), lifting in zip(edges, lift):
+            k, state = k0 + j, self.states[i]
+            changes.append(LegChange(k, i, state))
+            if lifting:
+                assert isinstance(state, Planted)
+                new: LegState = self._lift_off(i, k, state.foot_w.tolist(), plan, a)
+                a += 1
+            else:
+                assert isinstance(state, Swinging)
+                new = self._touch_down(i, state, plan.sections[4 * plan.n_lifts + b])
+                landed.append((j, i))
+                b += 1
+            self.states[i] = new
+            segments[i].append((j, new))
+        return segments, changes, landed
 
     def undo(self, changes: list[LegChange], k: int) -> None:
         """Undo `changes` (in the order made) at frame k and later."""

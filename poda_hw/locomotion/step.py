@@ -21,6 +21,7 @@ and its world height is h(λ).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,35 +155,21 @@ class Step:
 
     def adapt(self, A, B, V0, V1, duration_s: float) -> Transfer:
         """The actual transfer from A to B (2,) in the section frame, with the planted foot's velocity
-        relative to the section V0 at lift-off and V1 at touchdown (2,) m/s (`adapt_many`)."""
-        A, B, V0, V1 = (np.asarray(x, float)[None] for x in (A, B, V0, V1))
-        return adapt_many([self], A, B, V0, V1, np.array([float(duration_s)]))[0]
+        relative to the section V0 at lift-off and V1 at touchdown (2,) m/s.
 
+        The Hermite tangents are the planted foot's displacement over the transfer, capped at the
+        chord's length: at duty factors near or above 0.5 the foot leaves and lands at rest in the
+        world; in fast runs (long transfers) the cap keeps the foot from swinging far behind or
+        ahead of the stroke (it overshoots the chord by at most ~4 % of its length). Scalar code (a
+        lift-off at a time)."""
+        a0, a1, b0, b1 = float(A[0]), float(A[1]), float(B[0]), float(B[1])
+        cap = math.sqrt((b0 - a0) * (b0 - a0) + (b1 - a1) * (b1 - a1))
 
-def adapt_many(steps: list[Step], A: np.ndarray, B: np.ndarray, V0: np.ndarray, V1: np.ndarray,
-               duration_s: np.ndarray) -> list[Transfer]:
-    """`Step.adapt` of steps[j] (m of them) from A[j] to B[j] (m, 2) in the section frame, with the planted
-    foot's velocity relative to the section V0 at lift-off and V1 at touchdown (m, 2) m/s, over
-    duration_s (m,).
-
-    The Hermite tangents are the planted foot's displacement over the transfer, capped at the
-    chord's length: at duty factors near or above 0.5 the foot leaves and lands at rest in the
-    world; in fast runs (long transfers) the cap keeps the foot from swinging far behind or
-    ahead of the stroke (it overshoots the chord by at most ~4 % of its length)."""
-    A, B = np.array(A, float), np.array(B, float)
-    chord = B - A
-    cap = np.sqrt(np.einsum("mi,mi->m", chord, chord))
-
-    def tangent(V: np.ndarray) -> np.ndarray:
-        M = np.asarray(V, float) * np.asarray(duration_s, float)[:, None]
-        n = np.sqrt(np.einsum("mi,mi->m", M, M))
-        M = np.where((n <= cap)[:, None], M, M * (cap / np.where(n > 0.0, n, 1.0))[:, None])
-        M.setflags(write=False)
-        return M
-    M0, M1 = tangent(V0), tangent(V1)
-    A.setflags(write=False)
-    B.setflags(write=False)
-    return [Transfer(s, A[j], B[j], M0[j], M1[j]) for j, s in enumerate(steps)]
+        def tangent(V) -> np.ndarray:
+            m0, m1 = float(V[0]) * duration_s, float(V[1]) * duration_s
+            n = math.sqrt(m0 * m0 + m1 * m1)
+            return np.array([m0, m1] if n <= cap else [m0 * (cap / n), m1 * (cap / n)])
+        return Transfer(self, np.array([a0, a1]), np.array([b0, b1]), tangent(V0), tangent(V1))
 
 
 @dataclass(frozen=True)
@@ -206,23 +193,19 @@ class Transfer(Immutable):
 
     def end(self) -> tuple[np.ndarray, float]:
         """`at(1)` without λ: the foot at touchdown, B and the step's end height and sideways offset."""
-        H, height = transfer_ends([self])
-        return H[0], float(height[0])
+        x, y, height = self.landing()
+        return np.array([x, y]), height
 
-
-def transfer_ends(transfers: list[Transfer]) -> tuple[np.ndarray, np.ndarray]:
-    """`Transfer.end` of many transfers: the feet at touchdown (m, 2) in the section frame — each B and
-    its step's end sideways offset from the chord — and the steps' end heights (m,)."""
-    A = np.array([t.A for t in transfers]).reshape(-1, 2)
-    B = np.array([t.B for t in transfers]).reshape(-1, 2)
-    lateral = np.array([t.step._lateral[-1] for t in transfers])
-    height = np.array([t.step._height[-1] for t in transfers])
-    chord = B - A
-    c2 = np.einsum("mi,mi->m", chord, chord)
-    along = c2 > 1e-18
-    c = chord / np.sqrt(np.where(along, c2, 1.0))[:, None]
-    side = np.stack([-c[:, 1], c[:, 0]], axis=1)
-    return np.where(along[:, None], B + lateral[:, None] * side, B), height
+    def landing(self) -> tuple[float, float, float]:
+        """`end` as floats: the foot at touchdown (x, y) in the section frame and its height (m)."""
+        b0, b1 = float(self.B[0]), float(self.B[1])
+        c0, c1 = b0 - float(self.A[0]), b1 - float(self.A[1])
+        c2 = c0 * c0 + c1 * c1
+        height = float(self.step._height[-1])
+        if c2 <= 1e-18:
+            return b0, b1, height
+        n, lateral = math.sqrt(c2), float(self.step._lateral[-1])
+        return b0 - lateral * (c1 / n), b1 + lateral * (c0 / n), height
 
 
 def transfers_at(transfers: list[Transfer], phis: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
