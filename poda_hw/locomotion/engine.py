@@ -388,14 +388,10 @@ class Engine:
         support = self.schedule.support_block(ks * self.dt)                  # (n, L)
         body = self.body.poses(k0, n)                                          # (n, 4, 4)
         offsets = self.bend.offsets(k0, n)
-        sections = np.repeat(self._sec_fixed[None], n, axis=0)                 # (n, L, 4, 4) in the root
-        for i, c in enumerate(self.legs):
-            if c.parent in offsets:
-                sections[:, i] = offsets[c.parent]
-        T_ws = body[:, None] @ sections
+        T_ws = self._in_world(body, offsets)
         segments, changes, landed = self.footholds.advance(k0, support)
         body = self.sway.apply(body, self.sway.offsets(k0, n))                 # the feet stay, the body sways
-        T_shown = body[:, None] @ sections
+        T_shown = self._in_world(body, offsets)
         targets, centers, gains = self.footholds.targets(ks, T_ws, segments, T_shown)
         q = np.empty((n, N))
         residual = np.empty((n, L))
@@ -425,6 +421,23 @@ class Engine:
         feet = np.einsum("nlij,nlj->nli", T_shown[..., :3, :3], feet_s) + T_shown[..., :3, 3]
         _read_only(body, q, feet, support, residual, *connector.values())
         return _Block(k0, body, q, feet, support, residual, connector, events, changes)
+
+    def _in_world(self, body: np.ndarray, offsets: dict[str, np.ndarray]) -> np.ndarray:
+        """(n, L, 4, 4) each leg's section in the world with the root at poses body (n, 4, 4): a carried
+        section where `offsets` {section: (n, 4, 4) in the root} puts it, the others fixed in the root —
+        all of those in one product, (4n × 4) by (4 × 4F), summed by `einsum` (NumPy's stacked 4 × 4 products
+        cost ~3 × as much here, BLAS's threads on a loaded machine more)."""
+        n, L = len(body), len(self.legs)
+        out = np.empty((n, L, 4, 4))
+        fixed = [i for i, c in enumerate(self.legs) if c.parent not in offsets]
+        if fixed:
+            S = self._sec_fixed[fixed].transpose(1, 0, 2).reshape(4, 4 * len(fixed))      # (4, 4F)
+            out[:, fixed] = np.einsum("ak,kc->ac", body.reshape(4 * n, 4), S).reshape(n, 4, len(fixed), 4
+                                                                                      ).transpose(0, 2, 1, 3)
+        for i, c in enumerate(self.legs):
+            if c.parent in offsets:
+                out[:, i] = body @ offsets[c.parent]
+        return out
 
     def _heading(self, k: int) -> float:
         """The body's heading (rad) at frame k (its pose computed ahead, as the footholds use it)."""
