@@ -54,6 +54,10 @@ class ConnectorBend:
         self._chunks: dict[tuple[str, int], np.ndarray] = {}     # (section, first frame): (chunk, 4, 4)
 
     @property
+    def carried_sections(self) -> list[str]:
+        return list(self._carried)
+
+    @property
     def connector_names(self) -> list[str]:
         return [cs.chain.name for cs in self._carried.values()]
 

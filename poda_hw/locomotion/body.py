@@ -207,10 +207,11 @@ class BodyModel(ABC):
         out = np.empty((len(ks), 4, 4))
         if not len(ks):
             return out
+        self._ensure_poses(int(ks.max()) + 1)
+        if ks.min() >= 0:
+            return self._poses.pick("T", ks)
         ahead = ks >= 0
-        if ahead.any():
-            self._ensure_poses(int(ks.max()) + 1)
-            out[ahead] = self._poses.pick("T", ks[ahead])
+        out[ahead] = self._poses.pick("T", ks[ahead])
         for j in np.flatnonzero(~ahead):
             out[j] = self._pose_before(int(ks[j]))
         return out

@@ -256,8 +256,12 @@ class Engine:
         self.event_counts: Counter[str] = Counter()
         self.index = 0
         self._solver = LegSolver(figure)
-        self._sec_fixed = np.array([self.section_in_root[c.parent] for c in self.legs])   # (L, 4, 4)
         self.bend = ConnectorBend(figure, self.body, self.block_frames)
+        #: the legs whose sections stay fixed in the root (no connector carries them), and those sections
+        #: side by side, (4, 4F): `_in_world`
+        self._fixed_legs = [i for i, c in enumerate(self.legs) if c.parent not in self.bend.carried_sections]
+        self._fixed_in_root = np.concatenate([self.section_in_root[self.legs[i].parent] for i in self._fixed_legs]
+                                             + [np.zeros((4, 0))], axis=1)
         self.footholds = FootholdPlanner(figure, self.schedule, self.body, self.bend, self.plan.steps, self.dt)
         self.connector_residual_m = {name: 0.0 for name in self.bend.connector_names}
         #: the body's sway over the supporting feet (poda_hw.locomotion.sway), its gain the gait's
@@ -424,19 +428,21 @@ class Engine:
 
     def _in_world(self, body: np.ndarray, offsets: dict[str, np.ndarray]) -> np.ndarray:
         """(n, L, 4, 4) each leg's section in the world with the root at poses body (n, 4, 4): a carried
-        section where `offsets` {section: (n, 4, 4) in the root} puts it, the others fixed in the root —
-        all of those in one product, (4n × 4) by (4 × 4F), summed by `einsum` (NumPy's stacked 4 × 4 products
-        cost ~3 × as much here, BLAS's threads on a loaded machine more)."""
-        n, L = len(body), len(self.legs)
-        out = np.empty((n, L, 4, 4))
-        fixed = [i for i, c in enumerate(self.legs) if c.parent not in offsets]
-        if fixed:
-            S = self._sec_fixed[fixed].transpose(1, 0, 2).reshape(4, 4 * len(fixed))      # (4, 4F)
-            out[:, fixed] = np.einsum("ak,kc->ac", body.reshape(4 * n, 4), S).reshape(n, 4, len(fixed), 4
-                                                                                      ).transpose(0, 2, 1, 3)
-        for i, c in enumerate(self.legs):
-            if c.parent in offsets:
-                out[:, i] = body @ offsets[c.parent]
+        section where `offsets` {section: (n, 4, 4) in the root} puts it (`bend.offsets`: every carried
+        section), the others fixed in the root — all of those in one product, (4n × 4) by (4 × 4F), summed by
+        `einsum` (NumPy's stacked 4 × 4 products cost ~3 × as much on a long block, BLAS's threads on a
+        loaded machine more). Read-only."""
+        n, fixed = len(body), self._fixed_legs
+        prod = np.einsum("ak,kc->ac", body.reshape(4 * n, 4), self._fixed_in_root).reshape(n, 4, len(fixed), 4)
+        if len(fixed) == len(self.legs):
+            out = np.ascontiguousarray(prod.transpose(0, 2, 1, 3))
+        else:
+            out = np.empty((n, len(self.legs), 4, 4))
+            out[:, fixed] = prod.transpose(0, 2, 1, 3)
+            for i, c in enumerate(self.legs):
+                if c.parent in offsets:
+                    out[:, i] = body @ offsets[c.parent]
+        out.setflags(write=False)
         return out
 
     def _heading(self, k: int) -> float:
