@@ -256,8 +256,12 @@ class Engine:
         self.event_counts: Counter[str] = Counter()
         self.index = 0
         self._solver = LegSolver(figure)
-        self._sec_fixed = np.array([self.section_in_root[c.parent] for c in self.legs])   # (L, 4, 4)
         self.bend = ConnectorBend(figure, self.body, self.block_frames)
+        #: the legs whose sections stay fixed in the root (no connector carries them), and those sections
+        #: side by side, (4, 4F): `_in_world`
+        self._fixed_legs = [i for i, c in enumerate(self.legs) if c.parent not in self.bend.carried_sections]
+        self._fixed_in_root = np.concatenate([self.section_in_root[self.legs[i].parent] for i in self._fixed_legs]
+                                             + [np.zeros((4, 0))], axis=1)
         self.footholds = FootholdPlanner(figure, self.schedule, self.body, self.bend, self.plan.steps, self.dt)
         self.connector_residual_m = {name: 0.0 for name in self.bend.connector_names}
         #: the body's sway over the supporting feet (poda_hw.locomotion.sway), its gain the gait's
@@ -388,14 +392,10 @@ class Engine:
         support = self.schedule.support_block(ks * self.dt)                  # (n, L)
         body = self.body.poses(k0, n)                                          # (n, 4, 4)
         offsets = self.bend.offsets(k0, n)
-        sections = np.repeat(self._sec_fixed[None], n, axis=0)                 # (n, L, 4, 4) in the root
-        for i, c in enumerate(self.legs):
-            if c.parent in offsets:
-                sections[:, i] = offsets[c.parent]
-        T_ws = body[:, None] @ sections
+        T_ws = self._in_world(body, offsets)
         segments, changes, landed = self.footholds.advance(k0, support)
         body = self.sway.apply(body, self.sway.offsets(k0, n))                 # the feet stay, the body sways
-        T_shown = body[:, None] @ sections
+        T_shown = self._in_world(body, offsets)
         targets, centers, gains = self.footholds.targets(ks, T_ws, segments, T_shown)
         q = np.empty((n, N))
         residual = np.empty((n, L))
@@ -425,6 +425,25 @@ class Engine:
         feet = np.einsum("nlij,nlj->nli", T_shown[..., :3, :3], feet_s) + T_shown[..., :3, 3]
         _read_only(body, q, feet, support, residual, *connector.values())
         return _Block(k0, body, q, feet, support, residual, connector, events, changes)
+
+    def _in_world(self, body: np.ndarray, offsets: dict[str, np.ndarray]) -> np.ndarray:
+        """(n, L, 4, 4) each leg's section in the world with the root at poses body (n, 4, 4): a carried
+        section where `offsets` {section: (n, 4, 4) in the root} puts it (`bend.offsets`: every carried
+        section), the others fixed in the root — all of those in one product, (4n × 4) by (4 × 4F), summed by
+        `einsum` (NumPy's stacked 4 × 4 products cost ~3 × as much on a long block, BLAS's threads on a
+        loaded machine more). Read-only."""
+        n, fixed = len(body), self._fixed_legs
+        prod = np.einsum("ak,kc->ac", body.reshape(4 * n, 4), self._fixed_in_root).reshape(n, 4, len(fixed), 4)
+        if len(fixed) == len(self.legs):
+            out = np.ascontiguousarray(prod.transpose(0, 2, 1, 3))
+        else:
+            out = np.empty((n, len(self.legs), 4, 4))
+            out[:, fixed] = prod.transpose(0, 2, 1, 3)
+            for i, c in enumerate(self.legs):
+                if c.parent in offsets:
+                    out[:, i] = body @ offsets[c.parent]
+        out.setflags(write=False)
+        return out
 
     def _heading(self, k: int) -> float:
         """The body's heading (rad) at frame k (its pose computed ahead, as the footholds use it)."""

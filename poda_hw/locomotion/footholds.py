@@ -62,31 +62,48 @@ class LegChange(Immutable):
     before: LegState
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What a block's `n_lifts` lift-offs plan whatever the feet: each one's touchdown frame (`k_touch`) and
+    eq. 11 foothold (`holds`, 3 floats in the world), and the sections (4 × 4 nested lists) in the world at
+    the lift-offs, the frames after, the touchdowns, the frames after (n_lifts each, in that order), then at
+    the block's landings."""
+
+    k_touch: list[int]
+    holds: list[list[float]]
+    sections: list[list[list[float]]]
+    n_lifts: int
+
+
 #: per leg, the states that drive it over a block: (first frame in the block, state), in order
 Segments = list[list[tuple[int, LegState]]]
 
 
-def pose_between(body: BodyModel, kf: float) -> np.ndarray:
-    """(4, 4) the body pose at a fractional frame kf, interpolated between the frames either side (the
-    rotation along the geodesic between them: Rodrigues' formula on w × the relative rotation)."""
-    k0 = math.floor(kf)
-    w = kf - k0
-    A = body.pose(k0)
+def pose_between(A: list[list[float]], B: list[list[float]], w: float) -> list[list[float]]:
+    """The pose (4 × 4, nested lists) a fraction w of the way from pose A to pose B (4 × 4 nested lists: a
+    body's poses at the frames either side of a fractional frame), the rotation along the geodesic between
+    them (Rodrigues' formula on w × the relative rotation); A itself where w < 1e-12. Scalar code, one
+    lift-off at a time: NumPy's calls cost more than the arithmetic on 4 × 4."""
     if w < 1e-12:
         return A
-    B = body.pose(k0 + 1)
-    out = np.eye(4)
-    out[:3, 3] = A[:3, 3] + w * (B[:3, 3] - A[:3, 3])
-    x, y, z, angle = axis_angle((B[:3, :3] @ A[:3, :3].T).tolist())
+    p = [A[r][3] + w * (B[r][3] - A[r][3]) for r in range(3)]
+    R = [[B[r][0] * A[c][0] + B[r][1] * A[c][1] + B[r][2] * A[c][2] for c in range(3)] for r in range(3)]  # B Aᵀ
+    x, y, z, angle = axis_angle(R)
     if angle <= 1e-12:
-        out[:3, :3] = A[:3, :3]
-        return out
-    s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
-    rot = np.array([[1 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
-                    [c * x * y + s * z, 1 - c * (x * x + z * z), c * y * z - s * x],
-                    [c * x * z - s * y, c * y * z + s * x, 1 - c * (x * x + y * y)]])
-    out[:3, :3] = rot @ A[:3, :3]
-    return out
+        rot = [row[:3] for row in A[:3]]
+    else:
+        s, c = math.sin(w * angle), 1.0 - math.cos(w * angle)
+        Q = [[1 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+             [c * x * y + s * z, 1 - c * (x * x + z * z), c * y * z - s * x],
+             [c * x * z - s * y, c * y * z + s * x, 1 - c * (x * x + y * y)]]
+        rot = [[Q[r][0] * A[0][c] + Q[r][1] * A[1][c] + Q[r][2] * A[2][c] for c in range(3)] for r in range(3)]
+    return [rot[0] + [p[0]], rot[1] + [p[1]], rot[2] + [p[2]], [0.0, 0.0, 0.0, 1.0]]
+
+
+def _in_section(T: list[list[float]], p: list[float]) -> tuple[float, float]:
+    """The horizontal part of world point p (3 floats) in the section frame T (4 × 4 nested lists)."""
+    d0, d1, d2 = p[0] - T[0][3], p[1] - T[1][3], p[2] - T[2][3]
+    return d0 * T[0][0] + d1 * T[1][0] + d2 * T[2][0], d0 * T[0][1] + d1 * T[1][1] + d2 * T[2][1]
 
 
 class FootholdPlanner:
@@ -133,46 +150,79 @@ class FootholdPlanner:
         return int(ks[hit[0]]) if len(hit) else k - n
 
     # -- footholds (eq. 11) and transfers ------------------------------------------------------
-    def _section_pose(self, k: int, i: int) -> np.ndarray:
-        return self.body.pose(k) @ self.bend.offset(k, self.legs[i].parent)
+    # The poses they need are gathered for a block's lift-offs and touchdowns at once (`_plan`); the
+    # arithmetic is scalar, one change at a time, in frame order.
+    def _offsets(self, ks: np.ndarray, legs: np.ndarray) -> np.ndarray:
+        """(m, 4, 4) leg legs[j]'s section in the root's frame at frame ks[j] (m,) (the bend's)."""
+        parents = [self.legs[i].parent for i in legs]
+        if len(set(parents)) == 1:
+            return self.bend.offsets_at(ks, parents[0])
+        out = np.empty((len(ks), 4, 4))
+        for parent in set(parents):
+            at = np.array([p == parent for p in parents])
+            out[at] = self.bend.offsets_at(ks[at], parent)
+        return out
+
+    def _section_poses(self, ks: list[int], legs: list[int]) -> list[list[list[float]]]:
+        """Leg legs[j]'s section in the world at frame ks[j] (4 × 4 nested lists each)."""
+        if not ks:
+            return []
+        k = np.array(ks, dtype=int)
+        return (self.body.poses_at(k) @ self._offsets(k, np.array(legs, dtype=int))).tolist()
 
     def _mid_stance_after(self, i: int, k_touch: int) -> float:
         """f1 (a fractional frame): leg i's next mid-stance after its touchdown at frame k_touch."""
         return self.schedule.cycle_at(i, k_touch * self.dt).t_next / self.dt
 
-    def _foothold(self, i: int, k_touch: int) -> np.ndarray:
-        """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground,
-        moved with the centre of mass on a bend (`centred`)."""
-        c = self.legs[i]
-        f1 = self._mid_stance_after(i, k_touch)
-        T = pose_between(self.body, f1)
-        S = self.bend.offset(int(round(f1)), c.parent)
-        p = T[:2, :3] @ (S[:3, :3] @ c.reference_in_parent + S[:3, 3]) + T[:2, 3]
-        p = p + T[:2, :2] @ self.centred.offset(int(round(f1)))          # about the centre of mass
-        return np.array([p[0], p[1], self.foot_radius[i]])
+    def _footholds(self, legs: list[int], k_touch: list[int]) -> list[list[float]]:
+        """Eq. 11 for legs touching down at frames k_touch, each (3 floats) in the world: the reference
+        leg position in the world at f1 = touchdown + support / 2, on the ground, moved with the centre
+        of mass on a bend (`centred`)."""
+        if not legs:
+            return []
+        f1 = [self._mid_stance_after(i, k) for i, k in zip(legs, k_touch)]
+        k0 = [math.floor(f) for f in f1]
+        k1 = np.array([round(f) for f in f1], dtype=int)
+        m = len(legs)
+        body = self.body.poses_at(np.array(k0 + [k + 1 for k in k0], dtype=int)).tolist()
+        S = self._offsets(k1, np.array(legs, dtype=int)).tolist()
+        delta = self.centred.offsets_at(k1).tolist()                     # about the centre of mass
+        out = []
+        for j, i in enumerate(legs):
+            T, Sj, (d0, d1) = pose_between(body[j], body[m + j], f1[j] - k0[j]), S[j], delta[j]
+            ref = np.asarray(self.legs[i].reference_in_parent).tolist()
+            r = [Sj[a][0] * ref[0] + Sj[a][1] * ref[1] + Sj[a][2] * ref[2] + Sj[a][3] for a in range(3)]
+            p = [T[a][0] * r[0] + T[a][1] * r[1] + T[a][2] * r[2] + T[a][3] + (T[a][0] * d0 + T[a][1] * d1)
+                 for a in range(2)]
+            out.append([p[0], p[1], float(self.foot_radius[i])])
+        return out
 
-    def _in_section(self, k: int, i: int, p_w: np.ndarray) -> np.ndarray:
-        """(2,) the horizontal part of world point p_w (3,) in leg i's section frame at frame k."""
-        T = self._section_pose(k, i)
-        return (p_w - T[:3, 3]) @ T[:3, :2]
+    def _plan(self, lifting: list[int], k_lift: list[int], landing: list[int], k_land: list[int]) -> _Plan:
+        """What the lift-offs of legs `lifting` at frames k_lift plan whatever their feet (their touchdown
+        frames, eq. 11 footholds, and their sections at lift-off, touchdown and the frames after each),
+        with the sections of legs `landing` at frames k_land."""
+        k_touch = [self._touchdown_after(k, i) for i, k in zip(lifting, k_lift)]
+        sections = self._section_poses(k_lift + [k + 1 for k in k_lift] + k_touch + [k + 1 for k in k_touch]
+                                       + k_land, lifting * 4 + landing)
+        return _Plan(k_touch, self._footholds(lifting, k_touch), sections, len(lifting))
 
-    def _lift_off(self, i: int, k_lift: int, foot_w: np.ndarray) -> Swinging:
-        """Leg i lifting off at frame k_lift from foot_w (3,): its transfer to the eq. 11 foothold,
-        leaving and landing at rest in the world."""
-        k_touch = self._touchdown_after(k_lift, i)
-        hold = self._foothold(i, k_touch)
-        A, B = self._in_section(k_lift, i, foot_w), self._in_section(k_touch, i, hold)
-        V0 = (self._in_section(k_lift + 1, i, foot_w) - A) / self.dt            # planted foot seen from the body
-        V1 = (self._in_section(k_touch + 1, i, hold) - B) / self.dt
-        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * self.dt), k_lift, k_touch, hold)
+    def _lift_off(self, i: int, k_lift: int, foot_w: list[float], plan: _Plan, a: int) -> Swinging:
+        """Leg i lifting off at frame k_lift from foot_w (3 floats), the a-th lift-off of `plan`: its transfer
+        to the eq. 11 foothold, leaving and landing at rest in the world."""
+        k_touch, hold, T, m = plan.k_touch[a], plan.holds[a], plan.sections, plan.n_lifts
+        A, A1 = _in_section(T[a], foot_w), _in_section(T[m + a], foot_w)
+        B, B1 = _in_section(T[2 * m + a], hold), _in_section(T[3 * m + a], hold)
+        dt = self.dt
+        V0 = ((A1[0] - A[0]) / dt, (A1[1] - A[1]) / dt)                   # planted foot seen from the body
+        V1 = ((B1[0] - B[0]) / dt, (B1[1] - B[1]) / dt)
+        return Swinging(self.steps[i].adapt(A, B, V0, V1, (k_touch - k_lift) * dt), k_lift, k_touch, np.array(hold))
 
-    def _touch_down(self, i: int, k: int, swing: Swinging) -> Planted:
-        """Leg i landing at frame k: planted where its transfer puts the foot at φ = 1 with the body's
-        pose at frame k (the planned foothold when the body went where it was predicted)."""
-        H, height = swing.transfer.end()
-        T = self._section_pose(k, i)
-        p = T[:2, :2] @ H + T[:2, 3]
-        return Planted(np.array([p[0], p[1], self.foot_radius[i] + height]))
+    def _touch_down(self, i: int, swing: Swinging, T: list[list[float]]) -> Planted:
+        """Leg i landing with its section at T (4 × 4 nested lists) in the world: planted where its transfer
+        puts the foot at φ = 1 (the planned foothold when the body went where it was predicted)."""
+        x, y, height = swing.transfer.landing()
+        return Planted(np.array([T[0][0] * x + T[0][1] * y + T[0][3], T[1][0] * x + T[1][1] * y + T[1][3],
+                                 float(self.foot_radius[i]) + height]))
 
     def start(self) -> None:
         """Frame 0 mid-stride, as if the figure had always walked: planted feet where their last
@@ -192,30 +242,43 @@ class FootholdPlanner:
         mids = [self._mid_stance_after(i, k) for i, k in enumerate(placed)]
         self.body.prefetch([math.floor(f) + d for f in mids for d in (0, 1)]
                            + [k + d for k in lifts if k is not None for d in (0, 1)])
-        self.states = []
-        for i in range(L):
-            hold = self._foothold(i, placed[i])
-            k_lift = lifts[i]
-            self.states.append(Planted(hold) if k_lift is None else self._lift_off(i, k_lift, hold))
+        holds = self._footholds(list(range(L)), placed)
+        self.states = [Planted(np.array(h)) for h in holds]
+        up = [i for i in range(L) if lifts[i] is not None]
+        k_up = [k for k in lifts if k is not None]
+        plan = self._plan(up, k_up, [], [])
+        for a, (i, k) in enumerate(zip(up, k_up)):
+            self.states[i] = self._lift_off(i, k, holds[i], plan, a)
 
     def advance(self, k0: int, support: np.ndarray) -> tuple[Segments, list[LegChange], list[tuple[int, int]]]:
         """Touchdowns and lift-offs in frame order over the block of frames k0 … with the gait's
         support (n, L): the legs' segments, the changes made (to undo them), and the landings
-        (frame in the block, leg)."""
+        (frame in the block, leg). What the block's lift-offs plan whatever the feet is gathered first,
+        for all of them at once (`_plan`)."""
+        before = np.vstack([self.contact[None], support])
+        edges = np.argwhere(before[1:] != before[:-1]).tolist()                # [j, leg], frame order
+        lift = [bool(before[j, i]) for j, i in edges]                          # a lift-off, else a touchdown
+        up = [e for e, f in zip(edges, lift) if f]
+        down = [e for e, f in zip(edges, lift) if not f]
+        plan = self._plan([i for _, i in up], [k0 + j for j, _ in up], [i for _, i in down], [k0 + j for j, _ in down])
         segments: Segments = [[(0, s)] for s in self.states]
         changes: list[LegChange] = []
         landed: list[tuple[int, int]] = []
-        before = np.vstack([self.contact[None], support])
-        for j, i in np.argwhere(before[1:] != before[:-1]):
-            k, state = k0 + int(j), self.states[i]
-            changes.append(LegChange(k, int(i), state))
-            if isinstance(state, Swinging):
-                new: LegState = self._touch_down(i, k, state)
-                landed.append((int(j), int(i)))
+        a = b = 0
+        for (j, i), lifting in zip(edges, lift):
+            k, state = k0 + j, self.states[i]
+            changes.append(LegChange(k, i, state))
+            if lifting:
+                assert isinstance(state, Planted)
+                new: LegState = self._lift_off(i, k, state.foot_w.tolist(), plan, a)
+                a += 1
             else:
-                new = self._lift_off(i, k, state.foot_w)
+                assert isinstance(state, Swinging)
+                new = self._touch_down(i, state, plan.sections[4 * plan.n_lifts + b])
+                landed.append((j, i))
+                b += 1
             self.states[i] = new
-            segments[i].append((int(j), new))
+            segments[i].append((j, new))
         return segments, changes, landed
 
     def undo(self, changes: list[LegChange], k: int) -> None:

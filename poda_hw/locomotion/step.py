@@ -21,6 +21,7 @@ and its world height is h(λ).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,15 +160,16 @@ class Step:
         The Hermite tangents are the planted foot's displacement over the transfer, capped at the
         chord's length: at duty factors near or above 0.5 the foot leaves and lands at rest in the
         world; in fast runs (long transfers) the cap keeps the foot from swinging far behind or
-        ahead of the stroke (it overshoots the chord by at most ~4 % of its length)."""
-        A, B = np.asarray(A, float), np.asarray(B, float)
-        cap = float(np.linalg.norm(B - A))
+        ahead of the stroke (it overshoots the chord by at most ~4 % of its length). Scalar code (a
+        lift-off at a time)."""
+        a0, a1, b0, b1 = float(A[0]), float(A[1]), float(B[0]), float(B[1])
+        cap = math.sqrt((b0 - a0) * (b0 - a0) + (b1 - a1) * (b1 - a1))
 
-        def tangent(V):
-            M = np.asarray(V, float) * duration_s
-            n = float(np.linalg.norm(M))
-            return M if n <= cap else M * (cap / n)
-        return Transfer(self, A, B, tangent(V0), tangent(V1))
+        def tangent(V) -> np.ndarray:
+            m0, m1 = float(V[0]) * duration_s, float(V[1]) * duration_s
+            n = math.sqrt(m0 * m0 + m1 * m1)
+            return np.array([m0, m1] if n <= cap else [m0 * (cap / n), m1 * (cap / n)])
+        return Transfer(self, np.array([a0, a1]), np.array([b0, b1]), tangent(V0), tangent(V1))
 
 
 @dataclass(frozen=True)
@@ -191,12 +193,19 @@ class Transfer(Immutable):
 
     def end(self) -> tuple[np.ndarray, float]:
         """`at(1)` without λ: the foot at touchdown, B and the step's end height and sideways offset."""
-        chord = self.B - self.A
-        c2 = float(chord @ chord)
+        x, y, height = self.landing()
+        return np.array([x, y]), height
+
+    def landing(self) -> tuple[float, float, float]:
+        """`end` as floats: the foot at touchdown (x, y) in the section frame and its height (m)."""
+        b0, b1 = float(self.B[0]), float(self.B[1])
+        c0, c1 = b0 - float(self.A[0]), b1 - float(self.A[1])
+        c2 = c0 * c0 + c1 * c1
+        height = float(self.step._height[-1])
         if c2 <= 1e-18:
-            return self.B.copy(), float(self.step._height[-1])
-        c = chord / np.sqrt(c2)
-        return self.B + self.step._lateral[-1] * np.array([-c[1], c[0]]), float(self.step._height[-1])
+            return b0, b1, height
+        n, lateral = math.sqrt(c2), float(self.step._lateral[-1])
+        return b0 - lateral * (c1 / n), b1 + lateral * (c0 / n), height
 
 
 def transfers_at(transfers: list[Transfer], phis: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
