@@ -13,10 +13,10 @@ from poda_hw.locomotion.footholds import Swinging
 CASES = [
     ("servo_quadruped", dict(path="circle:1.0"), (130, dict(speed=0.05))),
     ("hexapod", dict(gait="tripod", period=0.5), (65, dict(gait="wave"))),
-    # the trot: the PODA animal's bound at duty 0.6 (its [gaits.bound] since the figure's bound passes
-    # in physics) carries a rounding difference of 1e-16 to 0.15 rad by frame 240 on a straight path — its
-    # body dynamics are that sensitive (docs/mujoco.md, What is left), not a block's state leaking
-    ("poda_quadruped", dict(gait="trot", path="circle:1.0"), None),
+    # the PODA animal's bound (duty 0.6, 0.4 s; its body pitches ±6.6°): until its footholds took the
+    # sections' level axes its front legs were solved past their reach, which grew a rounding difference
+    # of 1e-16 to 0.15 rad by frame 240 (the trot stood in for it here); now ≤ 1e-14 through frame 260
+    ("poda_quadruped", dict(gait="bound", path="circle:1.0"), None),
     ("insect14", dict(kinematic=True), (70, dict(period=1.2))),
 ]
 

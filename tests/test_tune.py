@@ -128,17 +128,18 @@ def test_the_winner_is_the_best_worst_rerun_and_never_an_out_of_reach_start(monk
     assert best[0].worst_merit == pytest.approx(min(o.merit for o in [best[0], *best[0].reruns]))
 
 
-def test_the_start_is_the_shipped_gait_even_where_its_swing_leaves_reach():
-    """The PODA bound as shipped (0.4 s): the tuner starts there, not at the tempo fit's shorter
-    period; its frames out of reach are the swinging front legs' (docs/mujoco.md)."""
+def test_the_start_is_the_shipped_gait_and_the_shipped_bound_is_in_reach():
+    """The PODA bound as shipped (0.4 s): the tuner starts there. Until its footholds took the sections'
+    level axes its swinging front legs left reach there and the tempo fit took 0.31 s; now its first
+    periods are in reach, so the start and `poda preview`'s walk agree (an out-of-reach start: the
+    test above)."""
     from poda_hw.locomotion.tempo import out_of_reach, walks
     from poda_hw.sim.tune import Walk, candidate_engine, start_settings
     walk = Walk(str(resolve_figure("poda_quadruped")), "bound", "straight:3")
     s = start_settings(walk)
     assert (s["period_s"], s["duty"], s["stroke_m"]) == pytest.approx((0.4, 0.6, 0.236))
     engine = candidate_engine(walk, s)
-    why = out_of_reach(engine)
-    assert not walks(engine) and "(front_left, front_right; all swinging)" in why
+    assert walks(engine) and out_of_reach(engine) is None
 
 
 def test_a_figures_own_gait_the_engine_refuses_starts_where_the_tempo_fit_takes_it(tmp_path):

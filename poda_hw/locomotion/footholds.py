@@ -89,6 +89,18 @@ def pose_between(body: BodyModel, kf: float) -> np.ndarray:
     return out
 
 
+def level(T: np.ndarray) -> np.ndarray:
+    """(2, 2), or (m, 2, 2) for T (m, 4, 4): the horizontal axes of pose T (4, 4) levelled — the
+    rotation by its heading alone. The transfers run horizontally in a section's level axes: in its
+    own x and y axes, which a pitched or rolled section tilts, a point's horizontal coordinates would
+    take in its height (a foot 0.54 m below a section pitched 2.2° moved 21 mm on the first frame of
+    its transfer, where it is at rest in the world) and turned back through the horizontal part of
+    those axes would not return to where they came from. For a level section the two are the same."""
+    heading = np.arctan2(T[..., 1, 0], T[..., 0, 0])
+    c, s = np.cos(heading), np.sin(heading)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
+
+
 class FootholdPlanner:
     """The legs' states of `figure` (`states`, one per leg) walking on `schedule` with `body` moving
     and `bend` placing the carried sections, `dt_s` per frame; `steps` each leg's generic step."""
@@ -142,19 +154,27 @@ class FootholdPlanner:
 
     def _foothold(self, i: int, k_touch: int) -> np.ndarray:
         """Eq. 11: the reference leg position in the world at f1 = touchdown + support / 2, on the ground,
-        moved with the centre of mass on a bend (`centred`)."""
+        moved with the centre of mass on a bend (`centred`). The reference is taken about the hip with
+        the section level: the hip where the section puts it at f1, the reference foot's offset from
+        it (section axes) turned by the section's heading alone. Turned with the section's pitch and
+        roll as well, a section pitched at mid-stance would swing the whole stroke by the leg's height
+        × sin(pitch): the PODA bound's front section, 6.6° nose down at its pair's mid-stance (the
+        bounce of eq. 12–13), put the front strokes 61 mm back and their lift-offs at the edge of the
+        legs' reach. A level section places them as before."""
         c = self.legs[i]
         f1 = self._mid_stance_after(i, k_touch)
         T = pose_between(self.body, f1)
-        S = self.bend.offset(int(round(f1)), c.parent)
-        p = T[:2, :3] @ (S[:3, :3] @ c.reference_in_parent + S[:3, 3]) + T[:2, 3]
-        p = p + T[:2, :2] @ self.centred.offset(int(round(f1)))          # about the centre of mass
+        TS = T @ self.bend.offset(int(round(f1)), c.parent)
+        hip = TS[:2, :3] @ c.base[:3, 3] + TS[:2, 3]                              # (2,) in the world
+        p = hip + level(TS) @ (np.asarray(c.reference_in_parent)[:2] - c.base[:2, 3])   # the reference from the hip
+        p = p + level(T) @ self.centred.offset(int(round(f1)))           # about the centre of mass
         return np.array([p[0], p[1], self.foot_radius[i]])
 
     def _in_section(self, k: int, i: int, p_w: np.ndarray) -> np.ndarray:
-        """(2,) the horizontal part of world point p_w (3,) in leg i's section frame at frame k."""
+        """(2,) world point p_w (3,) horizontally from leg i's section at frame k, in the section's level
+        axes (`level`): what `targets` and `_touch_down` turn back into the world."""
         T = self._section_pose(k, i)
-        return (p_w - T[:3, 3]) @ T[:3, :2]
+        return (p_w[:2] - T[:2, 3]) @ level(T)
 
     def _lift_off(self, i: int, k_lift: int, foot_w: np.ndarray) -> Swinging:
         """Leg i lifting off at frame k_lift from foot_w (3,): its transfer to the eq. 11 foothold,
@@ -171,7 +191,7 @@ class FootholdPlanner:
         pose at frame k (the planned foothold when the body went where it was predicted)."""
         H, height = swing.transfer.end()
         T = self._section_pose(k, i)
-        p = T[:2, :2] @ H + T[:2, 3]
+        p = level(T) @ H + T[:2, 3]
         return Planted(np.array([p[0], p[1], self.foot_radius[i] + height]))
 
     def start(self) -> None:
@@ -255,7 +275,7 @@ class FootholdPlanner:
             leg = np.concatenate([np.full(s[2] - s[1], s[0]) for s in swings])
             frame = np.concatenate([np.arange(s[1], s[2]) for s in swings])
             T = T_ws[frame, leg]
-            target_w[frame, leg, :2] = np.einsum("mij,mj->mi", T[:, :2, :2], H) + T[:, :2, 3]
+            target_w[frame, leg, :2] = np.einsum("mij,mj->mi", level(T), H) + T[:, :2, 3]
             target_w[frame, leg, 2] = self.foot_radius[leg] + height
             start = 0
             for i, j0, j1, transfer, _ in swings:
