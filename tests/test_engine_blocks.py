@@ -139,11 +139,12 @@ def test_a_refused_speed_keeps_the_walk_plan_and_the_frames():
 
 #: commands the steady plan's check passes and the walk-through refuses (issue 18: a faster check keeps
 #: refusing them): (figure, keywords, frame, message). The PODA animal's longer period fails only in the
-#: body's cross-fade to the new bounce, over 8 s into the change: the walk-through must reach that far.
+#: body's cross-fade to the new bounce, over 8 s into the change: the walk-through must reach that far
+#: (0.6 mm since its forelegs' reference stands 30 mm behind the shoulder, 2.x mm at 55 mm).
 WALKED_REFUSALS = [
     ("servo_quadruped", dict(speed=0.0747), r"leg rear_right: 0\.\d mm out of reach 1\.63 s into the change"),
     ("servo_quadruped", dict(turn_rate_dps=20.0), r"leg front_right: 0\.\d mm out of reach 2\.27 s into the change"),
-    ("poda_quadruped", dict(period=1.6), r"leg front_left: 2\.\d mm out of reach 8\.69 s into the change"),
+    ("poda_quadruped", dict(period=1.6), r"leg front_left: 0\.\d mm out of reach 8\.69 s into the change"),
 ]
 
 
