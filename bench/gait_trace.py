@@ -7,7 +7,7 @@ quasi-static lateral check of a pair on a curve: v²/(r·g) (the needed lateral 
 with the centripetal acceleration v²/r of the commanded path) against (w/2)/h (half the pair's foot
 spacing over the root's height: the ratio at which the inner foot unloads). No pass/fail: it measures.
 
-    .venv/bin/python bench/gait_trace.py [FIGURE] [--gait G] [--path P] [--seconds S]
+    .venv/bin/python bench/gait_trace.py [FIGURE] [--gait G] [--path P] [--seconds S] [--d-gain S]
 """
 
 from __future__ import annotations
@@ -50,10 +50,11 @@ def pair_splits(planned: np.ndarray, touch: np.ndarray, pairs: list[tuple[int, i
     return out
 
 
-def trace(figure: str, gait: str | None, path: str, seconds: float) -> dict:
+def trace(figure: str, gait: str | None, path: str, seconds: float, d_gain_s: float = 0.0) -> dict:
     """Run the walk in physics and gather the measurements (module doc)."""
     from poda_hw import load_figure
     from poda_hw.locomotion.engine import Engine
+    from poda_hw.sim.mjcf import ModelOptions
     from poda_hw.sim.preview import physics_preview
     fig = load_figure(figure)
     engine = Engine(fig, gait=gait, path=path)
@@ -63,7 +64,7 @@ def trace(figure: str, gait: str | None, path: str, seconds: float) -> dict:
     def record(k: int, mjf) -> None:
         root.append(mjf.root_pose())
         touch.append(mjf.foot_contacts())
-    rep = physics_preview(engine, seconds, on_frame=record, stop_when_fallen=True)
+    rep = physics_preview(engine, seconds, ModelOptions(d_gain_s=d_gain_s), on_frame=record, stop_when_fallen=True)
     n = min(len(root), len(frames))
     R, T = np.array(root[:n]), np.array(touch[:n])                      # (n, 4, 4), (n, L)
     body = np.array([f.body_in_world for f in frames[:n]])
@@ -102,9 +103,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--gait", default="bound")
     p.add_argument("--path", action="append", help="paths (default straight:3 and circle:1.0)")
     p.add_argument("--seconds", type=float, default=2.0)
+    p.add_argument("--d-gain", type=float, default=0.0, metavar="S", help="a D gain on every joint, S s x its P gain")
     a = p.parse_args(argv)
     for path in a.path or ["straight:3", "circle:1.0"]:
-        for k, v in trace(a.figure, a.gait, path, a.seconds).items():
+        for k, v in trace(a.figure, a.gait, path, a.seconds, a.d_gain).items():
             print(f"{k:>26}: {v}")
         print()
 

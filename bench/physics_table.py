@@ -7,7 +7,7 @@ writes its rows into bench/physics_table.json: a row of the same figure, gait, p
 replaced, the others are kept (a subset run updates its rows; --out FILE writes only this run's).
 
     .venv/bin/python bench/physics_table.py [--only FIGURE] [--gait G] [--path P] [--servo S] [--jobs 2]
-                                            [--open-loop]
+                                            [--open-loop] [--d-gain S --out FILE]
     .venv/bin/python bench/physics_table.py --show        # the Markdown table of the JSON, as it is
 
 A case is exactly what `poda preview FIGURE --gait GAIT --path PATH --physics --closed-loop --seconds S`
@@ -42,7 +42,7 @@ TABLE = Path(__file__).with_name("physics_table.json")
 
 
 def run_case(fig_name: str, gait: str | None, path: str, distance_m: float, servo: str | None = None,
-             closed_loop: bool = True) -> dict:
+             closed_loop: bool = True, d_gain_s: float = 0.0) -> dict:
     from poda_hw import load_figure
     from poda_hw.errors import PodaError
     from poda_hw.locomotion.engine import Engine
@@ -55,7 +55,8 @@ def run_case(fig_name: str, gait: str | None, path: str, distance_m: float, serv
     except PodaError as e:
         return dict(figure=fig_name, gait=gait or "", path=path, loop="closed" if closed_loop else "open",
                     refused=str(e))
-    rep = physics_preview(eng, distance_m / eng.gait.speed_mps, ModelOptions(servo=servo), stop_when_fallen=True,
+    rep = physics_preview(eng, distance_m / eng.gait.speed_mps, ModelOptions(servo=servo, d_gain_s=d_gain_s),
+                          stop_when_fallen=True,
                           closed_loop=closed_loop)
     sat = sorted(rep.saturation.items(), key=lambda kv: -kv[1])
     return dict(rep.as_dict(), figure=fig_name, gait=eng.gait.name, duty=eng.gait.duty,
@@ -93,6 +94,8 @@ def main() -> None:
     ap.add_argument("--gait", default=None, help="one gait ('default': the figure's own)")
     ap.add_argument("--path", default=None, help="one path (straight:3, circle:1.0, eight:1.0)")
     ap.add_argument("--servo", default=None, help="one servo profile for every joint (default: the figure's)")
+    ap.add_argument("--d-gain", type=float, default=0.0, metavar="S",
+                    help="a D gain on every joint, S s x its P gain (a probe: only with --out)")
     ap.add_argument("--eight-m", type=float, default=PATHS["eight:1.0"], help="distance on the eight (m)")
     ap.add_argument("--jobs", type=int, default=2, help="processes (at most 2 on this machine)")
     ap.add_argument("--open-loop", action="store_true",
@@ -101,6 +104,8 @@ def main() -> None:
     ap.add_argument("--show", action="store_true",
                     help="print the table of bench/physics_table.json (closed loop where measured), run nothing")
     a = ap.parse_args()
+    if a.d_gain and a.out is None:
+        ap.error("--d-gain is a probe, not the table's model: give --out FILE")
     if a.show:
         print(HEADER)
         rows = json.loads(TABLE.read_text())
@@ -108,7 +113,7 @@ def main() -> None:
         print("\n".join(row(r) for r in rows if _key(r)[3] == "closed" or _key(r)[:3] not in closed))
         return
     paths = dict(PATHS, **{"eight:1.0": a.eight_m})
-    todo = [(f, g, p, d, a.servo, not a.open_loop) for f, g in CASES for p, d in paths.items()
+    todo = [(f, g, p, d, a.servo, not a.open_loop, a.d_gain) for f, g in CASES for p, d in paths.items()
             if (a.only is None or f in a.only.split(",")) and (a.gait is None or a.gait == (g or "default"))
             and a.path in (None, p)]
     print(HEADER, flush=True)

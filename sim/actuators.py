@@ -11,7 +11,7 @@ Which one a joint gets (`actuators_for`), first that applies: a servo profile na
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -94,6 +94,9 @@ class Actuator:
     kp_nm_per_rad: float
     armature_kg_m2: float
     frictionloss_nm: float
+    #: the D term on the joint's velocity (N·m·s/rad), within the same torque limit as the P term;
+    #: 0 (no servo profile here sets one: the XL430's Position D gain ships at 0)
+    kv_nm_s_per_rad: float = 0.0
 
     @property
     def damping_nm_s(self) -> float:
@@ -114,9 +117,15 @@ class Actuator:
                    stall_torque_nm * FRICTION_OF_STALL)
 
     def scaled_gain(self, gain_scale: float) -> Actuator:
-        """The same servo with its P gain multiplied (a gain raised from its default)."""
-        return Actuator(self.source, self.stall_torque_nm, self.no_load_speed_rad_s,
-                        self.kp_nm_per_rad * gain_scale, self.armature_kg_m2, self.frictionloss_nm)
+        """The same servo with its P gain multiplied (a gain raised from its default), its D gain in
+        the same ratio to it."""
+        return replace(self, kp_nm_per_rad=self.kp_nm_per_rad * gain_scale,
+                       kv_nm_s_per_rad=self.kv_nm_s_per_rad * gain_scale)
+
+    def with_d_gain(self, d_gain_s: float) -> Actuator:
+        """The same servo with a D gain of `d_gain_s` × its P gain (kv = d_gain_s · kp: the error's
+        rate, in s, that the D term weighs as much as the error itself)."""
+        return replace(self, kv_nm_s_per_rad=d_gain_s * self.kp_nm_per_rad)
 
 
 def profile(name: str, where: str) -> ServoProfile:
@@ -205,10 +214,12 @@ def _descends(parent: np.ndarray, b: int, ancestor: int) -> bool:
 
 
 def actuators_for(figure, compile_model, servo: str | None = None, rig=None,
-                  gain_scale: float = 1.0) -> list[Actuator]:
+                  gain_scale: float = 1.0, d_gain_s: float = 0.0) -> list[Actuator]:
     """(n_joints,) the actuators of `figure`'s joints, in joint order (module doc for the order of
     precedence). `servo` a profile for every joint; `rig` a poda_hw.bridge.rig.Rig driving the figure;
-    `compile_model` as derived_torques_nm's (used only when some joint's actuator is derived)."""
+    `compile_model` as derived_torques_nm's (used only when some joint's actuator is derived);
+    `gain_scale` multiplies every P gain; `d_gain_s` gives every actuator a D gain of that many
+    seconds × its P gain (`Actuator.with_d_gain`; 0: none)."""
     from ..figure.model import ActuatorSpec
     n = figure.n_joints
     spec = figure.actuators if figure.actuators is not None else ActuatorSpec.none(n)
@@ -232,4 +243,4 @@ def actuators_for(figure, compile_model, servo: str | None = None, rig=None,
         out = [a if a is not None else Actuator.sized(float(torque[j]), float(speed[j]), "derived",
                                                       DERIVED_SATURATION_RAD)
                for j, a in enumerate(out)]
-    return [a.scaled_gain(gain_scale) for a in out]  # type: ignore[union-attr]
+    return [a.with_d_gain(d_gain_s).scaled_gain(gain_scale) for a in out]  # type: ignore[union-attr]

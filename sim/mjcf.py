@@ -38,12 +38,14 @@ class ModelOptions:
     """Simulation settings: `timestep_s`; foot `friction` (sliding, torsional, rolling: rubber on a
     floor); `servo` (a key of actuators.SERVOS) for every joint, None: each joint's own (sim/actuators.py
     `actuators_for`); `gain_scale` multiplies kp (a servo's P gain raised from its default, e.g. 2 for
-    XL430 P gain 1600); `floor_size_m` half-extent of the ground."""
+    XL430 P gain 1600); `d_gain_s` a D gain on every joint, kv = d_gain_s · kp (0: none, the servos'
+    default; docs/mujoco.md *The bound's legs given a D gain*); `floor_size_m` half-extent of the ground."""
 
     timestep_s: float = 0.002
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     servo: str | None = None
     gain_scale: float = 1.0
+    d_gain_s: float = 0.0
     floor_size_m: float = 10.0
     impratio: float = 1.0
     cone: str = "pyramidal"
@@ -217,7 +219,8 @@ class _Builder:
         self.emit(1, "<actuator>")
         for name in f.joint_names:
             a = self.act[name]
-            self.emit(2, f'<position name="{name}" joint="{name}" kp="{_f(a.kp_nm_per_rad)}" '
+            kv = f' kv="{_f(a.kv_nm_s_per_rad)}"' if a.kv_nm_s_per_rad > 0 else ""
+            self.emit(2, f'<position name="{name}" joint="{name}" kp="{_f(a.kp_nm_per_rad)}"{kv} '
                          f'forcerange="{_f(-a.stall_torque_nm)} {_f(a.stall_torque_nm)}"/>')
         self.emit(1, "</actuator>")
         self.emit(0, "</mujoco>")
@@ -227,11 +230,11 @@ class _Builder:
 def figure_mjcf(figure: Figure, options: ModelOptions | None = None, rig=None,
                 actuators: list[Actuator] | None = None) -> str:
     """The MJCF text of `figure` (see the module docstring): its joints' `actuators` (n_joints,), by
-    default `actuators_for(figure, ..., options.servo, rig, options.gain_scale)`."""
+    default `actuators_for(figure, ..., options.servo, rig, options.gain_scale, options.d_gain_s)`."""
     opts = options or ModelOptions()
     if actuators is None:
         actuators = actuators_for(figure, lambda a: compiled_with(figure, a, opts), opts.servo, rig,
-                                  opts.gain_scale)
+                                  opts.gain_scale, opts.d_gain_s)
     return _Builder(figure, opts, actuators).xml()
 
 

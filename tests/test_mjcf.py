@@ -137,6 +137,25 @@ def test_actuators_carry_the_servo_profile():
         figure_mjcf(fig, ModelOptions(servo="SCS0009"))
 
 
+def test_a_d_gain_damps_the_joints_velocity_within_the_torque_limit():
+    """`d_gain_s`: kv = d_gain_s · kp on every actuator (with the P gain's scale), inside the position
+    actuator, so its torque -kv · q̇ at zero error is clamped to the stall torque like the P term's; at
+    0 the model is the servos' own (no kv: the same MJCF text)."""
+    fig = load_figure("servo_quadruped")
+    sts = SERVOS["STS3215"]
+    plain = figure_mjcf(fig, ModelOptions(servo="STS3215"))
+    assert figure_mjcf(fig, ModelOptions(servo="STS3215", d_gain_s=0.0)) == plain and " kv=" not in plain
+    m = build_model(fig, ModelOptions(servo="STS3215", gain_scale=2.0, d_gain_s=0.03))
+    assert np.allclose(m.actuator_biasprm[:, 2], -0.03 * 2.0 * sts.kp_nm_per_rad)
+    d = mujoco.MjData(m)
+    lay = Layout(m, fig)
+    d.ctrl[lay.actuators] = d.qpos[lay.qpos]                    # at the target: no P term
+    for v, want in ((0.5, -0.03 * 2.0 * sts.kp_nm_per_rad * 0.5), (200.0, -sts.stall_torque_nm)):
+        d.qvel[lay.qvel] = v
+        mujoco.mj_forward(m, d)
+        assert np.allclose(d.actuator_force[lay.actuators], want)
+
+
 def test_mat2quat_inverts_mujocos_quat2mat():
     rng = np.random.default_rng(3)
     for _ in range(50):

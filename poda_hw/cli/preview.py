@@ -40,6 +40,9 @@ def register(sub) -> None:
                    help="a rig driving the figure: its servos' models are the actuators, their speeds the engine's")
     p.add_argument("--gain-scale", type=real(0.0, 100.0, lo_open=True), default=1.0, metavar="X",
                    help="multiply the servo's default position gain (physics; up to 100)")
+    p.add_argument("--d-gain", type=real(0.0, 1.0, unit="s"), default=0.0, metavar="S",
+                   help="a D gain on every joint, S seconds x its position gain (physics; default 0, the "
+                        "servos' own)")
     p.add_argument("--timestep", type=real(*TIMESTEP_S, unit="s"), default=None, metavar="S",
                    help="physics timestep (default 0.002)")
     p.add_argument("--fps", type=real(1.0, 240.0, unit="fps"), default=30.0, help="video frame rate (default 30)")
@@ -88,7 +91,7 @@ def run(args) -> int:
         args.rate = args.rate or bounds.DEFAULT_RATE_HZ  # a preview streams nothing: the bus rate does not apply
         offline_frames(args, args.rate)  # engine_from_args checks --seconds only without a rig
     engine = engine_from_args(args, figure_for_rig(args.figure, rig) if rig else None, rig)
-    opts = ModelOptions(servo=servo, gain_scale=args.gain_scale,
+    opts = ModelOptions(servo=servo, gain_scale=args.gain_scale, d_gain_s=args.d_gain,
                         **({"timestep_s": args.timestep} if args.timestep else {}))
     mjf = MjFigure(engine.figure, opts, frame_dt_s=engine.dt, rig=rig)
     n_frames = int(round(args.seconds * engine.rate_hz))
