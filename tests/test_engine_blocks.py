@@ -13,10 +13,10 @@ from poda_hw.locomotion.footholds import Swinging
 CASES = [
     ("servo_quadruped", dict(path="circle:1.0"), (130, dict(speed=0.05))),
     ("hexapod", dict(gait="tripod", period=0.5), (65, dict(gait="wave"))),
-    # the trot: the PODA animal's bound at duty 0.6 (its [gaits.bound] since the figure's bound passes
-    # in physics) carries a rounding difference of 1e-16 to 0.15 rad by frame 240 on a straight path — its
-    # body dynamics are that sensitive (docs/mujoco.md, What is left), not a block's state leaking
-    ("poda_quadruped", dict(gait="trot", path="circle:1.0"), None),
+    # the PODA animal's bound (duty 0.6, 0.4 s; its body pitches ±6.6°): until its footholds took the
+    # sections' level axes its front legs were solved past their reach, which grew a rounding difference
+    # of 1e-16 to 0.15 rad by frame 240 (the trot stood in for it here); now ≤ 1e-14 through frame 260
+    ("poda_quadruped", dict(gait="bound", path="circle:1.0"), None),
     ("insect14", dict(kinematic=True), (70, dict(period=1.2))),
 ]
 
@@ -139,11 +139,12 @@ def test_a_refused_speed_keeps_the_walk_plan_and_the_frames():
 
 #: commands the steady plan's check passes and the walk-through refuses (issue 18: a faster check keeps
 #: refusing them): (figure, keywords, frame, message). The PODA animal's longer period fails only in the
-#: body's cross-fade to the new bounce, over 8 s into the change: the walk-through must reach that far.
+#: body's cross-fade to the new bounce, over 8 s into the change: the walk-through must reach that far
+#: (0.6 mm since its forelegs' reference stands 30 mm behind the shoulder, 2.x mm at 55 mm).
 WALKED_REFUSALS = [
     ("servo_quadruped", dict(speed=0.0747), r"leg rear_right: 0\.\d mm out of reach 1\.63 s into the change"),
     ("servo_quadruped", dict(turn_rate_dps=20.0), r"leg front_right: 0\.\d mm out of reach 2\.27 s into the change"),
-    ("poda_quadruped", dict(period=1.6), r"leg front_left: 2\.\d mm out of reach 8\.69 s into the change"),
+    ("poda_quadruped", dict(period=1.6), r"leg front_left: 0\.\d mm out of reach 8\.69 s into the change"),
 ]
 
 

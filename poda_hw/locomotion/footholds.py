@@ -100,10 +100,30 @@ def pose_between(A: list[list[float]], B: list[list[float]], w: float) -> list[l
     return [rot[0] + [p[0]], rot[1] + [p[1]], rot[2] + [p[2]], [0.0, 0.0, 0.0, 1.0]]
 
 
+def _heading(T: list[list[float]]) -> tuple[float, float]:
+    """(cos, sin) of the heading of pose T (4 × 4 nested lists): its level axes' rotation (`level`)."""
+    h = math.atan2(T[1][0], T[0][0])
+    return math.cos(h), math.sin(h)
+
+
 def _in_section(T: list[list[float]], p: list[float]) -> tuple[float, float]:
-    """The horizontal part of world point p (3 floats) in the section frame T (4 × 4 nested lists)."""
-    d0, d1, d2 = p[0] - T[0][3], p[1] - T[1][3], p[2] - T[2][3]
-    return d0 * T[0][0] + d1 * T[1][0] + d2 * T[2][0], d0 * T[0][1] + d1 * T[1][1] + d2 * T[2][1]
+    """World point p (3 floats) horizontally from the section at T (4 × 4 nested lists), in the section's
+    level axes (`level`): what `targets` and `_touch_down` turn back into the world."""
+    c, s = _heading(T)
+    d0, d1 = p[0] - T[0][3], p[1] - T[1][3]
+    return d0 * c + d1 * s, d1 * c - d0 * s
+
+
+def level(T: np.ndarray) -> np.ndarray:
+    """(2, 2), or (m, 2, 2) for T (m, 4, 4): the horizontal axes of pose T (4, 4) levelled — the
+    rotation by its heading alone. The transfers run horizontally in a section's level axes: in its
+    own x and y axes, which a pitched or rolled section tilts, a point's horizontal coordinates would
+    take in its height (a foot 0.54 m below a section pitched 2.2° moved 21 mm on the first frame of
+    its transfer, where it is at rest in the world) and turned back through the horizontal part of
+    those axes would not return to where they came from. For a level section the two are the same."""
+    heading = np.arctan2(T[..., 1, 0], T[..., 0, 0])
+    c, s = np.cos(heading), np.sin(heading)
+    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
 
 
 class FootholdPlanner:
@@ -177,7 +197,13 @@ class FootholdPlanner:
     def _footholds(self, legs: list[int], k_touch: list[int]) -> list[list[float]]:
         """Eq. 11 for legs touching down at frames k_touch, each (3 floats) in the world: the reference
         leg position in the world at f1 = touchdown + support / 2, on the ground, moved with the centre
-        of mass on a bend (`centred`)."""
+        of mass on a bend (`centred`). The reference is taken about the hip with the section level: the
+        hip where the section puts it at f1, the reference foot's offset from it (section axes) turned by
+        the section's heading alone. Turned with the section's pitch and roll as well, a section pitched
+        at mid-stance would swing the whole stroke by the leg's height × sin(pitch): the PODA bound's
+        front section, 6.6° nose down at its pair's mid-stance (the bounce of eq. 12–13), put the front
+        strokes 61 mm back and their lift-offs at the edge of the legs' reach. A level section places
+        them as before."""
         if not legs:
             return []
         f1 = [self._mid_stance_after(i, k) for i, k in zip(legs, k_touch)]
@@ -190,11 +216,15 @@ class FootholdPlanner:
         out = []
         for j, i in enumerate(legs):
             T, Sj, (d0, d1) = pose_between(body[j], body[m + j], f1[j] - k0[j]), S[j], delta[j]
+            TS = [[sum(T[a][b] * Sj[b][e] for b in range(4)) for e in range(4)] for a in range(2)]
+            hip_s = self.legs[i].base[:3, 3].tolist()                       # the hip in the section
             ref = np.asarray(self.legs[i].reference_in_parent).tolist()
-            r = [Sj[a][0] * ref[0] + Sj[a][1] * ref[1] + Sj[a][2] * ref[2] + Sj[a][3] for a in range(3)]
-            p = [T[a][0] * r[0] + T[a][1] * r[1] + T[a][2] * r[2] + T[a][3] + (T[a][0] * d0 + T[a][1] * d1)
-                 for a in range(2)]
-            out.append([p[0], p[1], float(self.foot_radius[i])])
+            hip = [TS[a][0] * hip_s[0] + TS[a][1] * hip_s[1] + TS[a][2] * hip_s[2] + TS[a][3] for a in range(2)]
+            cs, ss = _heading(TS)                                          # the reference from the hip, level
+            r0, r1 = ref[0] - hip_s[0], ref[1] - hip_s[1]
+            cb, sb = _heading(T)                                           # about the centre of mass, level
+            out.append([hip[0] + cs * r0 - ss * r1 + cb * d0 - sb * d1,
+                        hip[1] + ss * r0 + cs * r1 + sb * d0 + cb * d1, float(self.foot_radius[i])])
         return out
 
     def _plan(self, lifting: list[int], k_lift: list[int], landing: list[int], k_land: list[int]) -> _Plan:
@@ -221,7 +251,8 @@ class FootholdPlanner:
         """Leg i landing with its section at T (4 × 4 nested lists) in the world: planted where its transfer
         puts the foot at φ = 1 (the planned foothold when the body went where it was predicted)."""
         x, y, height = swing.transfer.landing()
-        return Planted(np.array([T[0][0] * x + T[0][1] * y + T[0][3], T[1][0] * x + T[1][1] * y + T[1][3],
+        c, s = _heading(T)                                                 # the section's level axes
+        return Planted(np.array([c * x - s * y + T[0][3], s * x + c * y + T[1][3],
                                  float(self.foot_radius[i]) + height]))
 
     def start(self) -> None:
@@ -318,7 +349,7 @@ class FootholdPlanner:
             leg = np.concatenate([np.full(s[2] - s[1], s[0]) for s in swings])
             frame = np.concatenate([np.arange(s[1], s[2]) for s in swings])
             T = T_ws[frame, leg]
-            target_w[frame, leg, :2] = np.einsum("mij,mj->mi", T[:, :2, :2], H) + T[:, :2, 3]
+            target_w[frame, leg, :2] = np.einsum("mij,mj->mi", level(T), H) + T[:, :2, 3]
             target_w[frame, leg, 2] = self.foot_radius[leg] + height
             start = 0
             for i, j0, j1, transfer, _ in swings:
