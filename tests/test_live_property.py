@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
 from collections import Counter
 from pathlib import Path
@@ -67,6 +68,10 @@ TOL_M = 1e-4
 #: frames between commands, and walked after the last
 GAP_FRAMES = (0, 220)
 TAIL_FRAMES = 150
+#: gait periods walked after the last command when the walk then turns (a steered turn, a curved path): its
+#: yaw settles over several, and a turn that went out of reach did so 3–10 periods after its command
+#: (docs/performance.md, "A turning walk's steady state")
+TURN_TAIL_PERIODS = 12 if FULL else 4
 
 #: the joint speed limit (rad/s) of a figure with no shipped rig, its engine's joint_speed_rad_s in a
 #: session. Not the engine's default (3 rad/s): the walk is not planned under joint_speed_rad_s, and
@@ -116,6 +121,13 @@ def _commands(gaits: list[str], v0: float):
                      st.builds(lambda p: dict(path=p), paths))
 
 
+def _tail(eng: Engine, frames: int) -> int:
+    """Frames to walk after the last command: `frames`, or TURN_TAIL_PERIODS gait periods when the walk turns."""
+    if eng.turn_rate_dps == 0.0 and eng.plan.max_curvature_per_m == 0.0:
+        return frames
+    return max(frames, int(math.ceil(TURN_TAIL_PERIODS * eng.gait.period_s * eng.rate_hz)))
+
+
 def _check_frames(eng: Engine, n: int, prev):
     """Step n frames, asserting the frame properties; returns the last frame's (feet, contact)."""
     lo, hi = eng.checked_height_m
@@ -159,12 +171,34 @@ def test_random_live_commands_keep_every_frame_safe(figure_path, kinematic):
             except PodaError as e:
                 assert "\n" not in str(e) and eng.plan is plan
                 counts["refused"] += 1
-        _check_frames(eng, TAIL_FRAMES, prev)
+        _check_frames(eng, _tail(eng, TAIL_FRAMES), prev)
         assert eng.event_counts["unreachable"] == 0
 
     run()
     total = counts["taken"] + counts["refused"]
     assert counts["taken"] >= 0.25 * total, f"only {counts['taken']} of {total} commands took effect"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="the long variant (2-4 s a figure): PODA_FUZZ_FULL=1")
+@pytest.mark.parametrize("figure_path", FIGURES, ids=[p.stem for p in FIGURES])
+def test_the_fastest_turn_taken_up_to_the_yaw_limit_stays_safe_long_after(figure_path):
+    """The first turn taken of ±1, ±0.6, ±0.3, ±0.1 × the fastest the yaw follows at the figure's period
+    (`WalkPlan.check_turn`), from frame 37 on the dynamics, walks 2 × TURN_TAIL_PERIODS periods with every
+    frame safe and no 'unreachable' event (the hole: a turn taken, out of reach 25 s later)."""
+    base = _engine(figure_path, False)
+    most = math.degrees(base.plan.max_turn_per_period_rad) / base.gait.period_s / 1.01
+    for w in most * np.array([1.0, -1.0, 0.6, -0.6, 0.3, -0.3, 0.1, -0.1]):
+        eng = _engine(figure_path, False)
+        prev = _check_frames(eng, 37, None)
+        try:
+            eng.command(turn_rate_dps=float(w))
+        except PodaError:
+            continue
+        _check_frames(eng, int(2 * TURN_TAIL_PERIODS * eng.gait.period_s * eng.rate_hz), prev)
+        assert eng.event_counts["unreachable"] == 0
+        return
+    pytest.fail("no turn taken")
 
 
 # -- live sessions through the performer ---------------------------------------------------------------
@@ -348,8 +382,8 @@ def test_random_live_sessions_through_the_performer_keep_every_frame_safe(figure
         eng, inbox, recorder, lines = _engine(figure_path, False, limit_rad_s), Inbox(), _Recorder(), []
         performer = Performer(eng, inbox, check, recorder=recorder, say=lines.append)
         prev = None
-        for gap, batch in [*sequence, (SESSION_TAIL_FRAMES, [])]:
-            for _ in range(gap):
+        for gap, batch in [*sequence, (None, [])]:
+            for _ in range(_tail(performer.engine, SESSION_TAIL_FRAMES) if gap is None else gap):
                 f = next(performer)      # StopIteration: the frames ended on their own (fails the test)
                 _check_frame(f, performer.engine, prev, limits, posture_m)
                 prev = f

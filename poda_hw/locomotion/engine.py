@@ -44,7 +44,7 @@ from .gait import Gait, named_gait
 from .gaitwalk import DEFAULT_LIFT, GaitWalk
 from .outlook import Outlook, outlook_of
 from .path import BodyPath, parse_path
-from .plan import UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
+from .plan import MAX_TURN_PER_PERIOD_RAD, UNREACHABLE_M, WalkPlan, max_curvature, plan_gait
 from .posture import Move, Pose, Poser, body_offset
 from .reach import LegReach
 from .schedule import Schedule
@@ -346,7 +346,8 @@ class Engine:
         lift = (own.step_lift or DEFAULT_LIFT, own.step_land or DEFAULT_LIFT)
         steps = tuple(Step(c.step_keys or default_keys(stroke_m, step_height_m, *lift), c.center, c.gain)
                       for c in self.legs)
-        plan = WalkPlan(g, walk, stroke_m, step_height_m, kmax, steps)
+        plan = WalkPlan(g, walk, stroke_m, step_height_m, kmax, steps,
+                        math.inf if self.kinematic else MAX_TURN_PER_PERIOD_RAD)     # (the yaw law's: dynamics.py)
         self._check(plan, body, 0)
         return plan, schedule, body
 

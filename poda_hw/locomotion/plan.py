@@ -5,6 +5,7 @@ current one and the engine swaps it in only when it passes (`WalkPlan.check`).""
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,6 +20,21 @@ from .step import Step
 
 #: a foothold farther than this from what IK reaches counts as unreachable (m)
 UNREACHABLE_M = 1e-4
+#: the most the dynamic body's yaw follows in a gait period (rad): at each mid-stance a leg commits its
+#: share of the change to the desired yaw one period ahead, and the desired yaw holds when it is more than
+#: 90° from the yaw (a body moving against its facing steps back without turning round: dynamics.py's
+#: "Rotation"); a turn of 60° a period leaves 30° for the yaw's lag while it settles. Beyond ~85° a period
+#: the yaw never settles (docs/performance.md, "A turning walk's steady state")
+MAX_TURN_PER_PERIOD_RAD = math.radians(60.0)
+#: a steered path's tightest curvature over its commanded one (steer.py: the Catmull-Rom ripple is under 1 %)
+RIPPLE = 1.01
+
+
+def _digits(x: float, rounding: Callable[[float], float]) -> float:
+    """x to 3 significant digits, rounded down (`math.floor`) or up (`math.ceil`): a limit named in a
+    message that holds as printed."""
+    scale = 10.0 ** (2 - math.floor(math.log10(abs(x)))) if x else 1.0
+    return rounding(x * scale) / scale
 
 
 def max_curvature(path: BodyPath) -> float:
@@ -85,14 +101,40 @@ class WalkPlan:
     step_height_m: float
     max_curvature_per_m: float
     steps: tuple[Step, ...]
+    #: the largest turn of the body in a gait period (rad) its model follows (the dynamic body's yaw law:
+    #: MAX_TURN_PER_PERIOD_RAD; the kinematic body faces along the path: any)
+    max_turn_per_period_rad: float = math.inf
 
     def with_(self, **changes) -> WalkPlan:
         """A copy with `changes` (field: value)."""
         return dataclasses.replace(self, **changes)
 
+    def speed_mps(self) -> float:
+        """The fastest the body walks (m/s): the gait's speed, or the path's fastest key."""
+        keys = self.path.speed_keys
+        return float(self.gait.speed_mps if keys is None else max(self.gait.speed_mps, float(np.max(keys[:, 1]))))
+
+    def check_turn(self) -> None:
+        """Refuse a turn of the body faster than its model's yaw follows: v κ P (the speed, the path's
+        tightest curvature, the gait period) above `max_turn_per_period_rad`, naming the turn rate and the
+        radius that work."""
+        v, k, P = self.speed_mps(), self.max_curvature_per_m, self.gait.period_s
+        turn = v * k * P
+        if turn <= self.max_turn_per_period_rad * (1 + 1e-9):
+            return
+        most = math.degrees(self.max_turn_per_period_rad)
+        rate, radius = _digits(most / P / RIPPLE, math.floor), _digits(1000 * v * P / self.max_turn_per_period_rad * RIPPLE, math.ceil)
+        raise PodaError(
+            f"the walk turns the body {math.degrees(turn):.0f}° a gait period ({math.degrees(v * k):.3g} deg/s: "
+            f"a radius of {1000 / k:.0f} mm at {v:.3g} m/s, period {P:.3g} s); the body's yaw (each leg commits "
+            f"its share of the turn one period ahead) follows at most {most:.0f}° a period: turn at most "
+            f"{rate:g} deg/s at this period (a radius of at least {radius:g} mm at this speed), or shorten the period")
+
     def check(self, reach: LegReach, z_lo: np.ndarray, z_hi: np.ndarray) -> None:
-        """Refuse what cannot work: strokes and steps out of reach with the sections bobbing between
-        z_lo and z_hi (S,) m, transfers faster than the figure's feet may move."""
+        """Refuse what cannot work: a turn faster than the body's yaw follows (`check_turn`), strokes and
+        steps out of reach with the sections bobbing between z_lo and z_hi (S,) m, transfers faster than
+        the figure's feet may move."""
+        self.check_turn()
         g, fig = self.gait, reach.figure
         loc = fig.locomotion
         names = ("rear end of the stroke", "front end of the stroke", "top of the step")
