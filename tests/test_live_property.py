@@ -382,8 +382,8 @@ def test_random_live_sessions_through_the_performer_keep_every_frame_safe(figure
         eng, inbox, recorder, lines = _engine(figure_path, False, limit_rad_s), Inbox(), _Recorder(), []
         performer = Performer(eng, inbox, check, recorder=recorder, say=lines.append)
         prev = None
-        for gap, batch in [*sequence, (None, [])]:
-            for _ in range(_tail(performer.engine, SESSION_TAIL_FRAMES) if gap is None else gap):
+        for gap, batch in [*sequence, (SESSION_TAIL_FRAMES, [])]:
+            for _ in range(gap):
                 f = next(performer)      # StopIteration: the frames ended on their own (fails the test)
                 _check_frame(f, performer.engine, prev, limits, posture_m)
                 prev = f

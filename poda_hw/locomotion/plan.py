@@ -123,7 +123,8 @@ class WalkPlan:
         if turn <= self.max_turn_per_period_rad * (1 + 1e-9):
             return
         most = math.degrees(self.max_turn_per_period_rad)
-        rate, radius = _digits(most / P / RIPPLE, math.floor), _digits(1000 * v * P / self.max_turn_per_period_rad * RIPPLE, math.ceil)
+        rate = _digits(most / P / RIPPLE, math.floor)
+        radius = _digits(1000 * v * P / self.max_turn_per_period_rad * RIPPLE, math.ceil)
         raise PodaError(
             f"the walk turns the body {math.degrees(turn):.0f}° a gait period ({math.degrees(v * k):.3g} deg/s: "
             f"a radius of {1000 / k:.0f} mm at {v:.3g} m/s, period {P:.3g} s); the body's yaw (each leg commits "
