@@ -196,6 +196,29 @@ def test_on_a_circle_the_yaw_has_no_steady_lag_behind_the_motion(fig_name):
     assert eng.body.yaw(5 * per) - eng.body.yaw(3 * per) > 0.1          # it turns
 
 
+@pytest.mark.parametrize("degrees_a_period", [70.0, 88.0])
+def test_a_turn_of_up_to_90_degrees_a_period_settles_facing_the_motion(degrees_a_period):
+    """The desired yaw a period ahead is judged against the heading now, not the yaw: judged against the
+    yaw, a turn of 70° a gait period lagging ~20° at a commit passed 90° and held there, losing the turn's
+    feed-forward, and the yaw settled 72° behind the motion (88° a period: 91°) — the servo quadruped's
+    walk on the circle that turns it so far, the body model alone (docs/performance.md, "A turning walk's
+    steady state")."""
+    from poda_hw.locomotion.dynamics import DynamicBody
+    from poda_hw.locomotion.path import parse_path
+    from poda_hw.locomotion.schedule import Schedule
+    eng = Engine(figure("servo_quadruped"))
+    g = eng.gait
+    radius_m = g.speed_mps * g.period_s / np.radians(degrees_a_period)
+    path = parse_path(f"circle:{radius_m:.5f}").with_speed(g.speed_mps)
+    body = DynamicBody.for_walk(eng.figure, eng.dynamics, path, Schedule(g), eng.dt, eng.height_m)
+    per = int(round(g.period_s * eng.rate_hz))
+    ks = range(10 * per, 13 * per, 5)
+    err = [(body.yaw(k) - np.arctan2(*body.velocity(k)[::-1]) + np.pi) % (2 * np.pi) - np.pi for k in ks]
+    assert np.degrees(np.abs(err)).max() <= 1.0
+    turned = body.yaw(13 * per) - body.yaw(10 * per)            # the circle's 3 periods (its body ~2 % faster)
+    assert 3 * np.radians(degrees_a_period) <= turned <= 1.05 * 3 * np.radians(degrees_a_period)
+
+
 @pytest.mark.parametrize("kinematic", [False, True], ids=["dynamics", "kinematic"])
 def test_the_spine_bends_with_the_turn_and_joins_the_sections_by_ik(kinematic):
     fig = figure("poda_quadruped")

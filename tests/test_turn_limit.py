@@ -2,11 +2,12 @@
 guarantee on turning walks; docs/performance.md, "A turning walk's steady state").
 
 Under the dynamics (the paper's σ̈ equation, poda_hw.locomotion.dynamics "Rotation") each leg commits, at
-its mid-stance, its share of the change to the desired yaw one gait period ahead, and the desired yaw
-holds when it is over 90° from the yaw. servo_quadruped told to turn −41.8 deg/s at frame 129 (105° a
-period of 2.5 s) was accepted — its walk-through of 2.5 periods passed — and its yaw never settled: an
-'unreachable' event 25 s later with no further command. `WalkPlan.check_turn` refuses a turn of more than
-60° a gait period (`plan.MAX_TURN_PER_PERIOD_RAD`) on the dynamic body, at a command and at the start.
+its mid-stance, its share of the change to the desired yaw one gait period ahead, and that desired yaw
+holds when the heading then is over 90° from the heading now (it was: from the yaw). servo_quadruped told
+to turn −41.8 deg/s at frame 129 (105° a period of 2.5 s) was accepted — its walk-through of 2.5 periods
+passed — and its yaw never settled: an 'unreachable' event 25 s later with no further command.
+`WalkPlan.check_turn` refuses a turn of more than 60° a gait period (`plan.MAX_TURN_PER_PERIOD_RAD`) on
+the dynamic body, at a command and at the start.
 """
 
 from __future__ import annotations

@@ -108,12 +108,12 @@ class _Span:
 
 def test_a_turn_keeps_the_full_walk_through(monkeypatch):
     """A turn's yaw settles geometrically (each leg commits a share of the error at its mid-stance): no
-    cycle of it repeats a checked one exactly, and servo_quadruped's turn of 23.5 deg/s from frame 40 is
-    first refused 5.17 s in, in a leg's second cycle under it — the full length is kept. (The turn of
+    cycle of it repeats a checked one exactly, and servo_quadruped's turn of 23.5 deg/s from frame 100 is
+    first refused 4.62 s in, in a leg's second cycle under it — the full length is kept. (The turn of
     −30.2 deg/s from frame 30 this test had, refused 5.88 s in, turns the body 76° a period: now refused
     before it is walked, `WalkPlan.check_turn`.)"""
-    eng = _walked("servo_quadruped", 40)
-    with pytest.raises(UnreachableError, match=r"leg front_right: 0\.3 mm out of reach 5\.17 s into the change"):
+    eng = _walked("servo_quadruped", 100)
+    with pytest.raises(UnreachableError, match=r"leg front_right: 0\.2 mm out of reach 4\.62 s into the change"):
         eng.command(turn_rate_dps=23.5)
 
 

@@ -382,8 +382,12 @@ def _area(c, a, b, alpha):
 
 
 @_jit
-def _desired(vel, vbase, k, ys):
-    """Desired yaw at frame k unwrapped near the current yaw ys[0]; ys[2] the last desired yaw."""
+def _desired(vel, vbase, k, ys, ref):
+    """Desired yaw at frame k unwrapped near the angle ref (rad); ys[2] the last desired yaw. It holds when
+    the velocity's heading is more than 90° from ref: a commit's present desired yaw is judged against the
+    yaw (a body moving against its facing), the one a period ahead against the present one (a body about
+    to reverse) — not against the yaw, which a turn of ωP a period lagging λ behind would put over 90° at
+    ωP + λ, dropping the turn's feed-forward (docs/performance.md, "A turning walk's steady state")."""
     i = k - vbase
     if k >= 0:
         if i < 0 or i >= vel.shape[0]:
@@ -395,9 +399,9 @@ def _desired(vel, vbase, k, ys):
         d = math.atan2(vy, vx)
         # a body moving against its facing (braking, settling at an open path's end) steps back
         # without turning round: the desired yaw holds
-        if abs((d - ys[0] + math.pi) % (2 * math.pi) - math.pi) <= 0.5 * math.pi:
+        if abs((d - ref + math.pi) % (2 * math.pi) - math.pi) <= 0.5 * math.pi:
             ys[2] = d
-    return ys[0] + ((ys[2] - ys[0] + math.pi) % (2 * math.pi) - math.pi)
+    return ref + ((ys[2] - ref + math.pi) % (2 * math.pi) - math.pi)
 
 
 @_jit
@@ -416,8 +420,8 @@ def _commit(cyc, i, r, vel, vbase, dt, ys, alpha, committed):
     c = cyc[i, r]
     L = cyc.shape[0]
     committed[i] = c[0]
-    now = _desired(vel, vbase, _round(c[0] / dt), ys)
-    nxt = _desired(vel, vbase, _round(c[3] / dt), ys)
+    now = _desired(vel, vbase, _round(c[0] / dt), ys, ys[0])
+    nxt = _desired(vel, vbase, _round(c[3] / dt), ys, now)
     push, fall, restore = c[1] - c[0], c[2] - c[1], c[3] - c[2]
     alpha[i] = ((nxt - now) + (now - ys[0])) / L / max(push * (0.5 * push + fall + 0.5 * restore), 1e-12)
 

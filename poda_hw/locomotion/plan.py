@@ -21,10 +21,10 @@ from .step import Step
 #: a foothold farther than this from what IK reaches counts as unreachable (m)
 UNREACHABLE_M = 1e-4
 #: the most the dynamic body's yaw follows in a gait period (rad): at each mid-stance a leg commits its
-#: share of the change to the desired yaw one period ahead, and the desired yaw holds when it is more than
-#: 90° from the yaw (a body moving against its facing steps back without turning round: dynamics.py's
-#: "Rotation"); a turn of 60° a period leaves 30° for the yaw's lag while it settles. Beyond ~85° a period
-#: the yaw never settles (docs/performance.md, "A turning walk's steady state")
+#: share of the change to the desired yaw one period ahead, and that desired yaw holds when the heading
+#: then is more than 90° from the heading now (a body about to reverse: body_kernels._desired); a turn of
+#: more than 90° a period would hold at every commit, losing the turn's feed-forward, and the yaw never
+#: settles. 60° a period leaves 30° (docs/performance.md, "A turning walk's steady state")
 MAX_TURN_PER_PERIOD_RAD = math.radians(60.0)
 #: a steered path's tightest curvature over its commanded one (steer.py: the Catmull-Rom ripple is under 1 %)
 RIPPLE = 1.01
