@@ -41,8 +41,8 @@ from ._flags import real, seconds
 from ._twin import BusTwin, EngineTwin
 
 #: frames the engine computes at a time in a live run: a block is computed in the clock thread between
-#: sends, and a posture's move costs ~3 ms a frame on servo_quadruped (12 on poda_quadruped), so 64
-#: frames at once held the clock past a 100 ms bus watchdog; the frames do not depend on it
+#: sends, and before session 12 a posture's move cost ~3 ms a frame on servo_quadruped (12 on poda_quadruped),
+#: so 64 frames at once held the clock past a 100 ms bus watchdog; the frames do not depend on it
 LIVE_BLOCK_FRAMES = 16
 #: without a rig (only a display follows the frames, no bus watchdog): a command prepared for the frame
 #: its preparation is expected to end at (this × its recent cost ahead), and waited for when late

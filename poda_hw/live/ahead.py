@@ -1,7 +1,7 @@
 """Frames computed ahead in a process of their own, so that no computation shares the stream's
 interpreter lock: a stream's clock and bus threads (and the emulated servos behind `--port emulated`)
 must get the lock within a fraction of a slot, and a thread computing frames beside them (a show's
-posture move, ~3 ms a frame on servo_quadruped; a live command walked through; the controlled stop's
+posture move, solved ahead in chunks of 64 frames since session 12; a live command walked through; the controlled stop's
 frames) held them past the 100 ms bus watchdog now and then (measured: docs/live.md#computed-apart). A
 forked child holds a copy of everything the parent had, so only its results cross the pipe.
 
@@ -34,8 +34,9 @@ T = TypeVar("T")
 #: how long the parent waits for the child at a time before it looks whether the child is alive and the
 #: run interrupted (s)
 POLL_S = 0.05
-#: frames computed ahead at most, by default: a scripted run's command (a posture's checks: ~0.3 s alone,
-#: seconds on a loaded machine) is absorbed by the frames already made (~1 kB each)
+#: frames computed ahead at most, by default: a scripted run's command (a posture's checks and move: 2-15 ms
+#: of CPU alone since session 12, more on a loaded machine; a walk-through tens of ms) is absorbed by the
+#: frames already made (~1 kB each)
 LIMIT = 1000
 
 

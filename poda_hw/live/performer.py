@@ -618,8 +618,8 @@ class Performer:
 
     def _compute_ahead(self, frame: Frame) -> None:
         """In the background: start computing the block after the pending one (the walk's, no command)
-        in a thread of its own, so that no block's computation holds the clock thread (a posture's
-        move costs ~3 ms a frame)."""
+        in a thread of its own, so that no block's computation holds the clock thread (a walk-through, a
+        posture move's chunk)."""
         k = self._k0 + len(self._pending)
         ahead = self._ahead = _Ahead(k, self._epoch)
         engine, q_last, left = snapshot(self._engine), self._pending[-1].q, self._left(k)
