@@ -116,4 +116,7 @@ def test_jog_on_a_maestro_starts_from_the_reference_angle_and_moves_that_channel
         far_q = 4 * round(j.ticks(rig.figure.reference_q[j.index] + math.radians(10)))
         assert {start_q, far_q} <= seen[j.id] and max(seen[j.id]) == max(start_q, far_q)
         assert all(seen[ch] == {0} for ch in seen if ch != j.id)  # every other channel stays off
+        deadline = time.monotonic() + 2.0  # the emulator reads the pty in its own thread: the last bytes may
+        while maestro.channel(j.id).target_q != 0 and time.monotonic() < deadline:  # still be in it
+            time.sleep(0.005)
         assert maestro.channel(j.id).target_q == 0  # off at the end

@@ -113,11 +113,12 @@ def test_joint_speed_limits_are_checked():
 @pytest.mark.slow
 def test_a_move_along_which_the_ik_jumps_is_refused():
     """The PODA animal, its feet straight below its hips (0.18 m apart, as it shipped until its
-    stance was widened), lowered to 0.6 of its height: a hip changes IK solution on the way (once
-    measured at 1.7× its speed limit in a single frame). With the shipped stance (0.24 m) no height
-    it can reach makes a joint jump."""
+    stance was widened; the forelegs' reference 55 mm behind the shoulder, as until session 12),
+    lowered to 0.6 of its height: a hip changes IK solution on the way (once measured at 1.7× its
+    speed limit in a single frame). With the shipped stance (0.24 m) no height it can reach makes a
+    joint jump."""
     path = resolve_figure("poda_quadruped")
-    text = path.read_text().replace("reference_from_hip_m = [-0.055, 0.03,", "reference_from_hip_m = [-0.055, 0.0,")
+    text = path.read_text().replace("reference_from_hip_m = [-0.030, 0.03,", "reference_from_hip_m = [-0.055, 0.0,")
     text = text.replace("reference_from_hip_m = [0.021, 0.03,", "reference_from_hip_m = [0.021, 0.0,")
     assert text.count(", 0.0, -0.530]") == 2
     fig = figure_from_source(Source.parse(text + "\n[postures.low]\nheight = 0.6", str(path)))
