@@ -13,7 +13,9 @@ import contextlib
 import os
 import shutil
 import signal
+import socket
 import threading
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -23,6 +25,7 @@ pytest.importorskip("viser")
 pytest.importorskip("playwright")
 
 import viser.transforms as vtf  # noqa: E402
+from playwright.sync_api import Error as PlaywrightError  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from poda_hw.figure.loader import load_figure, resolve_figure  # noqa: E402
@@ -93,6 +96,24 @@ def first(opened: Opened):
     return opened.studios[0] if until(lambda: opened.studios, 120) else None
 
 
+def goto(page, url: str, tries: int = 3) -> None:
+    """page.goto(url), tried again (2 s apart) where the browser's connection was refused: once, in a
+    fresh clone's suite, Chromium was refused by the studio's port while the studio served it (the run
+    went on to its 400 s); the port is probed with a plain socket first, so a server that is not
+    listening still fails, saying so."""
+    for n in range(tries):
+        try:
+            page.goto(url)
+            return
+        except PlaywrightError as e:
+            if "ERR_CONNECTION_REFUSED" not in str(e) or n == tries - 1:
+                raise
+            host, port = url.split("//")[1].split("/")[0].rsplit(":", 1)
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=5):
+                pass                                      # listening: the browser is tried again
+            time.sleep(2.0)
+
+
 @contextlib.contextmanager
 def page_of(url: str) -> Iterator:
     """A page of the headless Chromium at `url` (software WebGL: SwiftShader), closed after."""
@@ -100,7 +121,7 @@ def page_of(url: str) -> Iterator:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=SOFTWARE_GL)
         try:
             page = browser.new_page(viewport={"width": 900, "height": 700})
-            page.goto(url)
+            goto(page, url)
             yield page
         finally:
             browser.close()
