@@ -82,3 +82,21 @@ def test_the_copy_shares_the_values_no_frame_changes_and_they_are_read_only():
         for a in arrays:
             with pytest.raises(ValueError, match="read-only"):
                 a[0] = 0.0
+
+
+def test_a_walk_given_a_command_in_every_block_forgets_its_past_as_one_without():
+    """A command within every block hands the frames out of adopted blocks; the past the engine keeps (the
+    body's stored poses) stays two periods and two frames, as without commands (it once grew by every frame:
+    RSS +140 MiB over 10⁵ frames with a command every 100)."""
+    eng = Engine(load_figure("servo_quadruped"))
+    v = eng.gait.speed_mps
+    commands = [dict(turn_rate_dps=8.0), dict(speed=0.9 * v), dict(turn_rate_dps=0.0), dict(speed=v)]
+    past = []
+    for k in range(6000):
+        if k % 50 == 49:
+            eng.command(**commands[(k // 50) % 4])
+        eng.step()
+        if k % 1000 == 999:
+            past.append(eng.index - eng.body._poses.base)        # frames of the past stored
+    assert max(past) <= 4 * eng._kept_frames(), past             # bounded (amortized drops), not growing
+    assert past[-1] <= max(past[:3]), past

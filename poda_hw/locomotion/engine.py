@@ -492,7 +492,7 @@ class Engine:
                 self._queued = []
                 self._steer_ahead(k)
                 b = self._block = self._compute_block(k, self.block_frames)
-            self._forget_before(k - int(np.ceil(2 * self.gait.period_s * self.rate_hz)) - 2)
+            self._forget_before(k - self._kept_frames())
         return b
 
     def compute_ahead(self) -> None:
@@ -593,6 +593,14 @@ class Engine:
         vars(self).update(vars(trial))
         self.index, self.q, self.events, self.event_counts, self.connector_residual_m = keep
         self._block, self._queued = blocks[0], blocks[1:]
+        self._forget_before(self.index - self._kept_frames())
+
+    def _kept_frames(self) -> int:
+        """Frames of the past kept before the frame being computed (two periods and two frames): what
+        `_block_at` keeps, and a command too — a live walk given a command within every block is handed its
+        frames from adopted blocks and would otherwise keep every frame's body pose (10⁵ frames with a command
+        every 100: RSS +140 MiB)."""
+        return int(np.ceil(2 * self.gait.period_s * self.rate_hz)) + 2
 
     def _copy_memo(self) -> dict[int, object]:
         """A deepcopy memo for a trial copy of the engine: the figure, the IK solver and the reach
