@@ -39,8 +39,9 @@ def _walked(name: str, frames: int, kinematic: bool = False) -> Engine:
 def test_the_turn_that_went_out_of_reach_25_s_later_is_refused_naming_the_rate_that_works():
     eng = _walked("servo_quadruped", 129)
     plan = eng.plan
-    with pytest.raises(PodaError, match=r"turns the body 105° a gait period .* turn at most 23\.7 deg/s at this "
-                                        r"period \(a radius of at least 72\.1 mm at this speed\)") as e:
+    with pytest.raises(PodaError, match=r"turns the body 104° a gait period over 2 periods .* turn at most "
+                                        r"23\.7 deg/s at this period \(a radius of at least 72\.1 mm at this "
+                                        r"speed\)") as e:
         eng.command(turn_rate_dps=-41.8)
     assert "\n" not in str(e.value) and eng.plan is plan and eng.turn_rate_dps == 0.0
     for w in (-23.7, 23.7):                           # the rate named passes the turn's check
@@ -66,7 +67,7 @@ def test_a_period_or_a_start_that_turns_too_far_a_period_is_refused_and_the_kine
     eng = _walked("servo_quadruped", 100)
     eng.command(turn_rate_dps=20.0)                         # 50° a period of 2.5 s
     plan = eng.plan
-    with pytest.raises(PodaError, match=r"turns the body 81° a gait period .* turn at most 14\.8 deg/s"):
+    with pytest.raises(PodaError, match=r"turns the body 80° a gait period over 2 periods .* turn at most 14\.8 deg/s"):
         eng.command(period=4.0)                            # 80° a period: refused, the turn kept
     assert eng.plan is plan and eng.turn_rate_dps == 20.0
     fig = load_figure("servo_quadruped")
@@ -75,3 +76,18 @@ def test_a_period_or_a_start_that_turns_too_far_a_period_is_refused_and_the_kine
     kin = _walked("servo_quadruped", 0, kinematic=True)   # it faces along its path: no yaw law
     assert math.isinf(kin.plan.max_turn_per_period_rad)
     assert _walked("servo_quadruped", 0).plan.max_turn_per_period_rad == MAX_TURN_PER_PERIOD_RAD
+
+
+def test_the_shipped_slalom_is_not_refused_its_bends_alternate_within_two_periods():
+    """configs/paths/slalom.toml turns the PODA animal's walk and trot 93-95° within one period's travel but
+    56-57° a period over two: the yaw's lag does not settle on bends that alternate (make bench's slalom rows
+    were refused while the limit read one period)."""
+    from pathlib import Path
+
+    from poda_hw.locomotion.path import load_path_file
+    slalom = Path(__file__).resolve().parents[1] / "configs" / "paths" / "slalom.toml"
+    for gait in (None, "trot"):
+        eng = Engine(load_figure("poda_quadruped"), gait=gait, path=load_path_file(slalom))
+        for _ in range(300):
+            eng.step()
+        assert not eng.event_counts, (gait, dict(eng.event_counts))

@@ -26,6 +26,11 @@ UNREACHABLE_M = 1e-4
 #: more than 90° a period would hold at every commit, losing the turn's feed-forward, and the yaw never
 #: settles. 60° a period leaves 30° (docs/performance.md, "A turning walk's steady state")
 MAX_TURN_PER_PERIOD_RAD = math.radians(60.0)
+#: the turn a period is averaged over this many periods' travel: the yaw's lag behind a turn settles over
+#: cycles (out of reach from a turn's third period on, docs/performance.md), and bends that alternate within
+#: it do not settle it — the PODA animal walks and trots configs/paths/slalom.toml (93-95° within one period,
+#: 56-57° a period over two) 30 s with no event, residual <= 1e-4 mm
+TURN_WINDOW_PERIODS = 2
 #: a steered path's tightest curvature over its commanded one (steer.py: the Catmull-Rom ripple is under 1 %)
 RIPPLE = 1.01
 
@@ -114,19 +119,42 @@ class WalkPlan:
         keys = self.path.speed_keys
         return float(self.gait.speed_mps if keys is None else max(self.gait.speed_mps, float(np.max(keys[:, 1]))))
 
+    def turn_per_period_rad(self) -> float:
+        """The path's turn a gait period, averaged over TURN_WINDOW_PERIODS periods' travel: max over s of
+        |∫ κ ds'| from s to s + n v P, over n (κ the path's curvature, v the speed, P the period): v κ P on a
+        circle or a steady live turn; less on bends that alternate within n periods (the slalom's)."""
+        n_p = TURN_WINDOW_PERIODS
+        v, P, path = self.speed_mps(), self.gait.period_s, self.path
+        window = n_p * v * P
+        if window <= 0 or self.max_curvature_per_m * v * P <= self.max_turn_per_period_rad:
+            return self.max_curvature_per_m * v * P             # within the limit however the bends lie
+        n = int(math.ceil(path.length_m / min(path.length_m / 400, window / 64)))
+        ds = path.length_m / n
+        kappa = np.asarray(path.curvature(np.arange(n + 1) * ds), float)
+        if path.closed:                                          # windows run on past the start
+            kappa = np.concatenate([kappa[:-1], np.resize(kappa[:-1], int(math.ceil(window / ds)) + 1)])
+        turned = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]))]) * ds
+        w = max(1, int(round(window / ds)))
+        if len(turned) <= w:                                     # a path shorter than the window
+            return float(np.max(np.abs(turned - turned[0]))) / n_p
+        return float(np.max(np.abs(turned[w:] - turned[:-w]))) / n_p
+
     def check_turn(self) -> None:
-        """Refuse a turn of the body faster than its model's yaw follows: v κ P (the speed, the path's
-        tightest curvature, the gait period) above `max_turn_per_period_rad`, naming the turn rate and the
-        radius that work."""
+        """Refuse a turn of the body faster than its model's yaw follows: the path turning more than
+        `max_turn_per_period_rad` a period over TURN_WINDOW_PERIODS periods' travel (`turn_per_period_rad`),
+        naming the turn rate and the radius that work."""
         v, k, P = self.speed_mps(), self.max_curvature_per_m, self.gait.period_s
-        turn = v * k * P
+        if v * k * P <= self.max_turn_per_period_rad * (1 + 1e-9):
+            return
+        turn = self.turn_per_period_rad()
         if turn <= self.max_turn_per_period_rad * (1 + 1e-9):
             return
         most = math.degrees(self.max_turn_per_period_rad)
         rate = _digits(most / P / RIPPLE, math.floor)
         radius = _digits(1000 * v * P / self.max_turn_per_period_rad * RIPPLE, math.ceil)
         raise PodaError(
-            f"the walk turns the body {math.degrees(turn):.0f}° a gait period ({math.degrees(v * k):.3g} deg/s: "
+            f"the walk turns the body {math.degrees(turn):.0f}° a gait period over {TURN_WINDOW_PERIODS} periods "
+            f"({math.degrees(v * k):.3g} deg/s at most: "
             f"a radius of {1000 / k:.0f} mm at {v:.3g} m/s, period {P:.3g} s); the body's yaw (each leg commits "
             f"its share of the turn one period ahead) follows at most {most:.0f}° a period: turn at most "
             f"{rate:g} deg/s at this period (a radius of at least {radius:g} mm at this speed), or shorten the period")
