@@ -126,7 +126,7 @@ class WalkPlan:
         n_p = TURN_WINDOW_PERIODS
         v, P, path = self.speed_mps(), self.gait.period_s, self.path
         window = n_p * v * P
-        if window <= 0 or self.max_curvature_per_m * v * P <= self.max_turn_per_period_rad:
+        if window <= 0 or self.max_curvature_per_m * v * P <= self.max_turn_per_period_rad * (1 + 1e-9):
             return self.max_curvature_per_m * v * P             # within the limit however the bends lie
         n = int(math.ceil(path.length_m / min(path.length_m / 400, window / 64)))
         ds = path.length_m / n
@@ -144,8 +144,6 @@ class WalkPlan:
         `max_turn_per_period_rad` a period over TURN_WINDOW_PERIODS periods' travel (`turn_per_period_rad`),
         naming the turn rate and the radius that work."""
         v, k, P = self.speed_mps(), self.max_curvature_per_m, self.gait.period_s
-        if v * k * P <= self.max_turn_per_period_rad * (1 + 1e-9):
-            return
         turn = self.turn_per_period_rad()
         if turn <= self.max_turn_per_period_rad * (1 + 1e-9):
             return
